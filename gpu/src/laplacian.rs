@@ -1,0 +1,217 @@
+//! The graph-Laplacian product `y = (D − W) x` on the GPU, and its CPU twin.
+//!
+//! Inputs are a CSR graph in f32 (`offsets` has `rows + 1` entries, `adj` and
+//! `weight` one per directed edge) and `x` with one value per row. The GPU
+//! kernel is `shaders/laplacian_mul.wgsl`; [`laplacian_mul_cpu`] performs the
+//! same f32 operations in the same order. Used by spectral sequencing's
+//! smoothing steps and as the end-to-end proof that the GPU path works.
+
+use wgpu::util::DeviceExt;
+
+use crate::device::{GpuContext, GpuError};
+
+const WORKGROUP: u32 = 64;
+const MAX_GROUPS_PER_DIM: u32 = 65_535;
+
+/// A graph in CSR form, f32 weights.
+#[derive(Debug, Clone)]
+pub struct CsrGraph {
+    pub offsets: Vec<u32>,
+    pub adj: Vec<u32>,
+    pub weight: Vec<f32>,
+}
+
+impl CsrGraph {
+    pub fn rows(&self) -> usize {
+        self.offsets.len().saturating_sub(1)
+    }
+}
+
+/// CPU twin of `laplacian_mul.wgsl`.
+pub fn laplacian_mul_cpu(g: &CsrGraph, x: &[f32]) -> Vec<f32> {
+    (0..g.rows())
+        .map(|v| {
+            let (a, b) = (g.offsets[v] as usize, g.offsets[v + 1] as usize);
+            let mut sum = 0.0f32;
+            let mut degree = 0.0f32;
+            for k in a..b {
+                let w = g.weight[k];
+                degree += w;
+                sum += w * x[g.adj[k] as usize];
+            }
+            degree * x[v] - sum
+        })
+        .collect()
+}
+
+/// The compiled pipeline; build once per device, run many times.
+pub struct LaplacianKernel {
+    pipeline: wgpu::ComputePipeline,
+}
+
+#[repr(C)]
+#[derive(Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
+struct Params {
+    rows: u32,
+    row_pitch: u32,
+}
+
+impl LaplacianKernel {
+    pub fn new(ctx: &GpuContext) -> LaplacianKernel {
+        let module = ctx.device.create_shader_module(wgpu::ShaderModuleDescriptor {
+            label: Some("laplacian_mul.wgsl"),
+            source: wgpu::ShaderSource::Wgsl(include_str!("../../shaders/laplacian_mul.wgsl").into()),
+        });
+        let pipeline = ctx.device.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
+            label: Some("laplacian_mul"),
+            layout: None,
+            module: &module,
+            entry_point: Some("laplacian_mul"),
+            compilation_options: Default::default(),
+            cache: None,
+        });
+        LaplacianKernel { pipeline }
+    }
+
+    /// `y = L x` on the device.
+    pub fn run(&self, ctx: &GpuContext, g: &CsrGraph, x: &[f32]) -> Result<Vec<f32>, GpuError> {
+        let rows = g.rows();
+        assert_eq!(x.len(), rows, "x must have one value per row");
+        let limit = ctx.limits.max_storage_buffer_binding_size as u64;
+        for bytes in [g.offsets.len() * 4, g.adj.len() * 4, g.weight.len() * 4, rows * 4] {
+            if bytes as u64 > limit {
+                return Err(GpuError::TooLarge { bytes: bytes as u64, limit });
+            }
+        }
+        if rows == 0 {
+            return Ok(Vec::new());
+        }
+        let dev = &ctx.device;
+        let groups = (rows as u32).div_ceil(WORKGROUP);
+        let gx = groups.min(MAX_GROUPS_PER_DIM);
+        let gy = groups.div_ceil(gx);
+        let params = Params { rows: rows as u32, row_pitch: gx * WORKGROUP };
+        let storage = |label, data: &[u8]| {
+            // Zero-length storage bindings are invalid; pad to one word.
+            let contents: &[u8] = if data.is_empty() { &[0u8; 4] } else { data };
+            dev.create_buffer_init(&wgpu::util::BufferInitDescriptor { label: Some(label), contents, usage: wgpu::BufferUsages::STORAGE })
+        };
+        let params_buf = dev.create_buffer_init(&wgpu::util::BufferInitDescriptor {
+            label: Some("params"),
+            contents: bytemuck::bytes_of(&params),
+            usage: wgpu::BufferUsages::UNIFORM,
+        });
+        let offsets = storage("offsets", bytemuck::cast_slice(&g.offsets));
+        let adj = storage("adj", bytemuck::cast_slice(&g.adj));
+        let weight = storage("weight", bytemuck::cast_slice(&g.weight));
+        let xb = storage("x", bytemuck::cast_slice(x));
+        let out_bytes = (rows * 4) as u64;
+        let y = dev.create_buffer(&wgpu::BufferDescriptor {
+            label: Some("y"),
+            size: out_bytes,
+            usage: wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_SRC,
+            mapped_at_creation: false,
+        });
+        let staging = dev.create_buffer(&wgpu::BufferDescriptor {
+            label: Some("y staging"),
+            size: out_bytes,
+            usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
+            mapped_at_creation: false,
+        });
+        let layout = self.pipeline.get_bind_group_layout(0);
+        let bind = dev.create_bind_group(&wgpu::BindGroupDescriptor {
+            label: Some("laplacian_mul"),
+            layout: &layout,
+            entries: &[
+                wgpu::BindGroupEntry { binding: 0, resource: params_buf.as_entire_binding() },
+                wgpu::BindGroupEntry { binding: 1, resource: offsets.as_entire_binding() },
+                wgpu::BindGroupEntry { binding: 2, resource: adj.as_entire_binding() },
+                wgpu::BindGroupEntry { binding: 3, resource: weight.as_entire_binding() },
+                wgpu::BindGroupEntry { binding: 4, resource: xb.as_entire_binding() },
+                wgpu::BindGroupEntry { binding: 5, resource: y.as_entire_binding() },
+            ],
+        });
+        let mut enc = dev.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: Some("laplacian_mul") });
+        {
+            let mut pass = enc.begin_compute_pass(&wgpu::ComputePassDescriptor { label: Some("laplacian_mul"), timestamp_writes: None });
+            pass.set_pipeline(&self.pipeline);
+            pass.set_bind_group(0, &bind, &[]);
+            pass.dispatch_workgroups(gx, gy, 1);
+        }
+        enc.copy_buffer_to_buffer(&y, 0, &staging, 0, out_bytes);
+        ctx.queue.submit([enc.finish()]);
+        // map_async's callback fires during poll; waiting makes this synchronous.
+        let (tx, rx) = std::sync::mpsc::channel();
+        staging.slice(..).map_async(wgpu::MapMode::Read, move |r| {
+            let _ = tx.send(r);
+        });
+        dev.poll(wgpu::PollType::wait_indefinitely()).map_err(|e| GpuError::Readback(e.to_string()))?;
+        rx.recv().map_err(|e| GpuError::Readback(e.to_string()))?.map_err(|e| GpuError::Readback(e.to_string()))?;
+        let out = {
+            let view = staging.slice(..).get_mapped_range().map_err(|e| GpuError::Readback(format!("{e:?}")))?;
+            bytemuck::cast_slice::<u8, f32>(&view).to_vec()
+        };
+        staging.unmap();
+        Ok(out)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A ring of `n` vertices, each also linked to the vertex `n/3` ahead.
+    fn ring(n: usize) -> CsrGraph {
+        let mut offsets = vec![0u32];
+        let mut adj = Vec::new();
+        let mut weight = Vec::new();
+        for v in 0..n {
+            let mut nb = vec![(v + 1) % n, (v + n - 1) % n, (v + n / 3) % n, (v + n - n / 3) % n];
+            nb.sort();
+            nb.dedup();
+            for u in nb {
+                adj.push(u as u32);
+                weight.push(1.0 + (u % 5) as f32 * 0.25);
+            }
+            offsets.push(adj.len() as u32);
+        }
+        CsrGraph { offsets, adj, weight }
+    }
+
+    #[test]
+    fn cpu_twin_annihilates_constants() {
+        let g = ring(100);
+        let y = laplacian_mul_cpu(&g, &vec![3.0; 100]);
+        assert!(y.iter().all(|v| v.abs() < 1e-4));
+    }
+
+    /// GPU and CPU agree. Runs on llvmpipe in CI; on a machine without any
+    /// Vulkan driver it says so loudly, and fails when `CI` or
+    /// `JND_REQUIRE_GPU` is set, so it is never skipped silently there.
+    #[test]
+    fn gpu_matches_cpu_twin() {
+        let ctx = match GpuContext::new() {
+            Ok(c) => c,
+            Err(e) => {
+                if std::env::var_os("CI").is_some() || std::env::var_os("JND_REQUIRE_GPU").is_some() {
+                    panic!("GPU test required but no adapter: {e}");
+                }
+                eprintln!("SKIPPED gpu_matches_cpu_twin: {e}");
+                return;
+            }
+        };
+        eprintln!("gpu_matches_cpu_twin on {}", ctx.describe());
+        let kernel = LaplacianKernel::new(&ctx);
+        for n in [1usize, 63, 64, 65, 10_000, 200_003] {
+            let g = ring(n.max(3));
+            let rows = g.rows();
+            let x: Vec<f32> = (0..rows).map(|i| ((i * 2654435761usize) % 1000) as f32 / 1000.0 - 0.5).collect();
+            let cpu = laplacian_mul_cpu(&g, &x);
+            let gpu = kernel.run(&ctx, &g, &x).expect("kernel runs");
+            assert_eq!(cpu.len(), gpu.len());
+            for (i, (a, b)) in cpu.iter().zip(&gpu).enumerate() {
+                assert!((a - b).abs() <= 1e-5 * (1.0 + a.abs()), "row {i} of {rows}: cpu {a} gpu {b}");
+            }
+        }
+    }
+}

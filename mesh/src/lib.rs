@@ -1,0 +1,16 @@
+//! jnd-mesh: mesh algorithms.
+//!
+//! Graph construction ([`graph`]), spectral sequencing ([`spectral`]),
+//! Morton order ([`morton`]), applying an order to triangles ([`order`]),
+//! stream-layout figures ([`layout`]) and mesh statistics ([`stats`]).
+//! Data comes in as slices (usually mapped from a `jnd-storage` store); no
+//! file formats, folders or configuration are known here.
+
+pub mod graph;
+pub mod layout;
+pub mod morton;
+pub mod order;
+pub mod spectral;
+pub mod stats;
+
+pub use order::{compute_order, OrderKind, Ordering};

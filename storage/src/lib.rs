@@ -1,0 +1,35 @@
+//! jnd-storage: files and formats.
+//!
+//! Owns every byte jnd reads or writes: the memory-mapped mesh store
+//! ([`store`]), the streaming importers ([`ply`], [`obj`], [`off`],
+//! [`gltf_import`]) that fill it through the welding [`builder`], the exporters,
+//! and permuted rewrites of a store ([`reorder`]). Nothing here knows about
+//! jobs, folders or configuration; nothing here does geometry beyond welding.
+//!
+//! Architecture invariant: no reader allocates from a count it has not first
+//! checked against the bytes that can back it.
+
+pub mod builder;
+pub mod byte_stream;
+pub mod error;
+pub mod gltf_import;
+pub mod import;
+pub mod obj;
+pub mod off;
+pub mod ply;
+pub mod reorder;
+pub mod store;
+
+pub use error::{ImportError, ImportErrorKind, Location, StoreError};
+pub use import::{import_mesh, MeshFormat, DEFAULT_MEMORY_BUDGET_BYTES};
+pub use store::{AttributeKind, MeshStore, StoreMeta};
+
+/// Export a store to `path`; the format follows the extension (ply, obj, off).
+pub fn export_mesh(store: &MeshStore, path: &std::path::Path) -> Result<(), StoreError> {
+    match path.extension().and_then(|e| e.to_str()).map(|e| e.to_ascii_lowercase()).as_deref() {
+        Some("ply") => ply::export_ply(store, path),
+        Some("obj") => obj::export_obj(store, path),
+        Some("off") => off::export_off(store, path),
+        _ => Err(StoreError::invalid(path, "unknown export format (use .ply, .obj or .off)")),
+    }
+}
