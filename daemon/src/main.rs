@@ -1,1 +1,91 @@
-fn main(){}
+//! `jnd`: the command line (DESIGN §3).
+//!
+//! Every command: `--json` prints exactly one JSON object on stdout, human
+//! text goes to stderr; exit code 0 on success, 1 when the work failed, 2 on
+//! bad usage. Only this crate knows about files-as-jobs, folders and
+//! configuration; the work itself lives in the library crates.
+
+mod bench;
+mod cmd;
+mod config;
+mod pipeline;
+mod rss;
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use clap::{Parser, Subcommand};
+
+#[derive(Parser)]
+#[command(name = "jnd", version, about = "Streaming, out-of-core mesh and texture processing")]
+struct Cli {
+    /// Configuration file layered over the embedded defaults.
+    #[arg(long, global = true)]
+    config: Option<PathBuf>,
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Ingest a mesh into a memory-mapped store, reordered.
+    Import(cmd::ImportArgs),
+    /// Counts, bounds, components, defects and stream layout of a mesh or store.
+    Stats(cmd::StatsArgs),
+    /// Write a synthetic mesh (sphere, torus, terrain, noisy-scan).
+    Gen(cmd::GenArgs),
+    /// Run the pipeline once on files, writing results to the outbox.
+    Process(cmd::ProcessArgs),
+    /// Export a store to PLY, OBJ or OFF.
+    Export(cmd::ExportArgs),
+    /// Run-time-versus-quality tables for a stage.
+    Bench(bench::BenchArgs),
+}
+
+fn main() -> ExitCode {
+    let cli = match Cli::try_parse() {
+        Ok(c) => c,
+        Err(e) => {
+            let code = if e.use_stderr() { 2 } else { 0 };
+            let _ = e.print();
+            return ExitCode::from(code);
+        }
+    };
+    tracing_subscriber::fmt()
+        .with_writer(std::io::stderr)
+        .with_env_filter(tracing_subscriber::EnvFilter::try_from_env("JND_LOG").unwrap_or_else(|_| "warn".into()))
+        .init();
+    let cfg = match config::Config::load(cli.config.as_deref()) {
+        Ok(c) => c,
+        Err(e) => {
+            eprintln!("jnd: {e:#}");
+            return ExitCode::from(2);
+        }
+    };
+    let (json, result) = match &cli.command {
+        Command::Import(a) => (a.json, cmd::import(a, &cfg)),
+        Command::Stats(a) => (a.json, cmd::stats(a, &cfg)),
+        Command::Gen(a) => (a.json, cmd::gen(a)),
+        Command::Process(a) => (a.json, cmd::process(a, &cfg)),
+        Command::Export(a) => (a.json, cmd::export(a)),
+        Command::Bench(a) => (a.json, bench::run(a, &cfg)),
+    };
+    match result {
+        Ok(out) => {
+            if json {
+                println!("{out}");
+            }
+            ExitCode::SUCCESS
+        }
+        Err(e) => {
+            eprintln!("jnd: error: {e:#}");
+            if json {
+                match e.downcast_ref::<cmd::PartialFailure>() {
+                    Some(p) => println!("{}", p.json),
+                    None => println!("{}", serde_json::json!({ "error": format!("{e:#}") })),
+                }
+            }
+            ExitCode::from(1)
+        }
+    }
+}

@@ -6,6 +6,7 @@
 //! Data comes in as slices (usually mapped from a `jnd-storage` store); no
 //! file formats, folders or configuration are known here.
 
+pub mod generate;
 pub mod graph;
 pub mod layout;
 pub mod morton;

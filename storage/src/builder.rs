@@ -26,6 +26,16 @@ use crate::store::{
 /// Marks "no value" in corner and vertex tables.
 pub const NONE: u32 = u32::MAX;
 
+/// Number of weld tables (a power of two).
+const WELD_SHARDS: usize = 64;
+
+fn shard_of(k: &[u32; 3]) -> usize {
+    use std::hash::{BuildHasher, Hasher};
+    let mut h = rustc_hash::FxBuildHasher.build_hasher();
+    h.write_u32(k[0] ^ k[1].rotate_left(11) ^ k[2].rotate_left(22));
+    (h.finish() >> 58) as usize & (WELD_SHARDS - 1)
+}
+
 /// Approximate bytes per hash-map entry including load-factor slack.
 const MAP_ENTRY_OVERHEAD: u64 = 16;
 
@@ -75,8 +85,8 @@ struct Channel<K: Copy + Eq + Hash + bytemuck::Pod> {
     /// Value bound to each welded vertex so far, or `NONE`.
     vertex_value: Vec<u32>,
     seam: bool,
+    /// Triangles whose three corners carry this attribute.
     corners_with: u64,
-    corners_without: u64,
     corners: Option<ArrayWriter<[u32; 3]>>,
 }
 
@@ -89,7 +99,6 @@ impl<K: Copy + Eq + Hash + bytemuck::Pod> Channel<K> {
             vertex_value: Vec::new(),
             seam: false,
             corners_with: 0,
-            corners_without: 0,
             corners: None,
         }
     }
@@ -130,9 +139,15 @@ impl<K: Copy + Eq + Hash + bytemuck::Pod> Channel<K> {
 pub struct MeshBuilder {
     staged: StagedDir,
     positions: ArrayWriter<[f32; 3]>,
-    weld: FxHashMap<[u32; 3], u32>,
+    /// Position → index of its first input vertex, split into `WELD_SHARDS`
+    /// tables by key hash so a block of positions can be welded shard by
+    /// shard, in parallel, each table small enough to stay in cache.
+    weld: Vec<FxHashMap<[u32; 3], u32>>,
+    /// Welded vertex id of every input vertex so far.
+    input_to_id: Vec<u32>,
     triangles: ArrayWriter<[u32; 3]>,
-    materials_file: ArrayWriter<u32>,
+    /// Created at the first triangle whose material is not 0.
+    materials_file: Option<ArrayWriter<u32>>,
     materials: Vec<MaterialRef>,
     max_material: u32,
     normals: Channel<[u32; 3]>,
@@ -154,13 +169,13 @@ impl MeshBuilder {
         let staged = StagedDir::new(dest)?;
         let positions = ArrayWriter::create(staged.path("positions.f32"))?;
         let triangles = ArrayWriter::create(staged.path("triangles.u32"))?;
-        let materials_file = ArrayWriter::create(staged.path("materials.u32"))?;
         Ok(MeshBuilder {
             staged,
             positions,
-            weld: FxHashMap::default(),
+            weld: (0..WELD_SHARDS).map(|_| FxHashMap::default()).collect(),
+            input_to_id: Vec::new(),
             triangles,
-            materials_file,
+            materials_file: None,
             materials: Vec::new(),
             max_material: 0,
             normals: Channel::new(AttributeKind::Normal),
@@ -181,26 +196,100 @@ impl MeshBuilder {
         self.positions.count() as u32
     }
 
+    fn push_new_position(&mut self, p: [f32; 3]) -> Result<(), ImportErrorKind> {
+        self.budget.charge(12 + 4 + MAP_ENTRY_OVERHEAD)?;
+        self.positions.push(&p).map_err(|e| ImportErrorKind::Io(e.to_string()))?;
+        for k in 0..3 {
+            self.bbox[0][k] = self.bbox[0][k].min(p[k]);
+            self.bbox[1][k] = self.bbox[1][k].max(p[k]);
+        }
+        Ok(())
+    }
+
     /// Add a position (finite; the caller names the place of a non-finite
     /// one) and return its welded vertex id.
     pub fn add_position(&mut self, p: [f32; 3]) -> Result<u32, ImportErrorKind> {
-        self.report.input_vertices += 1;
-        let next = self.positions.count() as u32;
-        if next == NONE {
-            return Err(ImportErrorKind::Unsupported("more than 4 294 967 294 vertices".into()));
+        Ok(self.add_positions(&[p])?[0])
+    }
+
+    /// Add a block of finite positions, in order; returns their welded ids.
+    /// The hash work runs shard by shard on all cores.
+    pub fn add_positions(&mut self, ps: &[[f32; 3]]) -> Result<Vec<u32>, ImportErrorKind> {
+        use rayon::prelude::*;
+        let n = ps.len();
+        let base = self.input_to_id.len() as u64;
+        if base + n as u64 >= u32::MAX as u64 {
+            return Err(ImportErrorKind::Unsupported("more than 4 294 967 294 input vertices".into()));
         }
-        let id = *self.weld.entry(key(p)).or_insert(next);
-        if id == next {
-            self.budget.charge(12 + 4 + MAP_ENTRY_OVERHEAD)?;
-            self.positions.push(&p).map_err(|e| ImportErrorKind::Io(e.to_string()))?;
-            for k in 0..3 {
-                self.bbox[0][k] = self.bbox[0][k].min(p[k]);
-                self.bbox[1][k] = self.bbox[1][k].max(p[k]);
-            }
+        let base = base as u32;
+        self.report.input_vertices += n as u64;
+        self.budget.charge(n as u64 * 4)?;
+        let (keys, shard): (Vec<[u32; 3]>, Vec<u8>) = if n < 4096 {
+            ps.iter().map(|&p| { let k = key(p); (k, shard_of(&k) as u8) }).unzip()
         } else {
-            self.report.welded_vertices += 1;
+            ps.par_iter().map(|&p| { let k = key(p); (k, shard_of(&k) as u8) }).unzip()
+        };
+        // Input indices grouped by shard, ascending within each (counting sort).
+        let mut start = vec![0usize; WELD_SHARDS + 1];
+        for &s in &shard {
+            start[s as usize + 1] += 1;
         }
-        Ok(id)
+        for s in 0..WELD_SHARDS {
+            start[s + 1] += start[s];
+        }
+        let mut members = vec![0u32; n];
+        let mut fill = start.clone();
+        for (i, &s) in shard.iter().enumerate() {
+            members[fill[s as usize]] = i as u32;
+            fill[s as usize] += 1;
+        }
+        drop(fill);
+        drop(shard);
+        // Per shard: the first input vertex with the same position, if any.
+        let lookup = |(s, map): (usize, &mut FxHashMap<[u32; 3], u32>)| {
+            let mine = &members[start[s]..start[s + 1]];
+            let mut out = Vec::new();
+            for &i in mine {
+                match map.entry(keys[i as usize]) {
+                    std::collections::hash_map::Entry::Occupied(e) => out.push((i, *e.get())),
+                    std::collections::hash_map::Entry::Vacant(e) => {
+                        e.insert(base + i);
+                    }
+                }
+            }
+            out
+        };
+        let per_shard: Vec<Vec<(u32, u32)>> = if n < 4096 {
+            self.weld.iter_mut().enumerate().map(lookup).collect()
+        } else {
+            self.weld.par_iter_mut().enumerate().map(lookup).collect()
+        };
+        let mut first = vec![u32::MAX; n];
+        for list in &per_shard {
+            for &(i, j) in list {
+                first[i as usize] = j;
+            }
+        }
+        drop(per_shard);
+        // Assign ids in input order: a new position gets the next id, a
+        // repeated one the id of its first input vertex (assigned earlier).
+        let mut ids = Vec::with_capacity(n);
+        for i in 0..n {
+            let id = match first[i] {
+                u32::MAX => {
+                    let id = self.positions.count() as u32;
+                    self.push_new_position(ps[i])?;
+                    id
+                }
+                j => {
+                    self.report.welded_vertices += 1;
+                    self.input_to_id[j as usize]
+                }
+            };
+            self.input_to_id.push(id);
+            ids.push(id);
+        }
+        Ok(ids)
     }
 
     pub fn add_normal(&mut self, n: [f32; 3]) -> Result<u32, ImportErrorKind> {
@@ -249,7 +338,16 @@ impl MeshBuilder {
         }
         let io = |e: StoreError| ImportErrorKind::Io(e.to_string());
         self.triangles.push(&[a, b, d]).map_err(io)?;
-        self.materials_file.push(&material).map_err(io)?;
+        if material != 0 && self.materials_file.is_none() {
+            let mut w = ArrayWriter::create(self.staged.path("materials.u32")).map_err(io)?;
+            for _ in 1..self.triangles.count() {
+                w.push(&0).map_err(io)?;
+            }
+            self.materials_file = Some(w);
+        }
+        if let Some(w) = self.materials_file.as_mut() {
+            w.push(&material).map_err(io)?;
+        }
         self.max_material = self.max_material.max(material);
         let budget = &mut self.budget;
         macro_rules! corners {
@@ -260,16 +358,14 @@ impl MeshBuilder {
                     for j in 0..3 {
                         $ch.bind(c[j].vertex, ids[j], budget)?;
                     }
-                } else {
-                    $ch.corners_without += 1;
-                }
-                if $ch.corners.is_none() && $ch.corners_with > 0 {
-                    // Corners before the first attributed triangle were all NONE.
-                    let mut w = ArrayWriter::create(self.staged.path($ch.kind.corners_file_name())).map_err(io)?;
-                    for _ in 1..self.triangles.count() {
-                        w.push(&[NONE; 3]).map_err(io)?;
+                    if $ch.corners.is_none() {
+                        // Corners before the first attributed triangle were all NONE.
+                        let mut w = ArrayWriter::create(self.staged.path($ch.kind.corners_file_name())).map_err(io)?;
+                        for _ in 1..self.triangles.count() {
+                            w.push(&[NONE; 3]).map_err(io)?;
+                        }
+                        $ch.corners = Some(w);
                     }
-                    $ch.corners = Some(w);
                 }
                 if let Some(w) = $ch.corners.as_mut() {
                     w.push(&ids).map_err(io)?;
@@ -295,22 +391,36 @@ impl MeshBuilder {
         let mut attributes = Vec::new();
         let staged = &self.staged;
         let report = &mut self.report;
-        if let Some(a) = finish_channel(self.normals, vertices, staged, report)? {
+        if let Some(a) = finish_channel(self.normals, vertices, triangles, staged, report)? {
             attributes.push(a);
         }
-        if let Some(a) = finish_channel(self.uvs, vertices, staged, report)? {
+        if let Some(a) = finish_channel(self.uvs, vertices, triangles, staged, report)? {
             attributes.push(a);
         }
-        if let Some(a) = finish_channel(self.colors, vertices, staged, report)? {
+        if let Some(a) = finish_channel(self.colors, vertices, triangles, staged, report)? {
             attributes.push(a);
         }
         // One material (or none) needs no per-triangle file.
         let triangle_materials = self.materials.len() > 1;
-        self.materials_file.finish().map_err(io)?;
-        if !triangle_materials {
-            let _ = std::fs::remove_file(staged.path("materials.u32"));
-        } else if self.max_material as usize >= self.materials.len() {
+        if self.max_material as usize >= self.materials.len().max(1) {
             return Err(ImportErrorKind::Syntax(format!("material {} referenced but not defined", self.max_material)));
+        }
+        match self.materials_file.take() {
+            Some(w) => {
+                w.finish().map_err(io)?;
+                if !triangle_materials {
+                    let _ = std::fs::remove_file(staged.path("materials.u32"));
+                }
+            }
+            None if triangle_materials => {
+                // Every triangle uses material 0.
+                let mut w = ArrayWriter::<u32>::create(staged.path("materials.u32")).map_err(io)?;
+                for _ in 0..triangles {
+                    w.push(&0).map_err(io)?;
+                }
+                w.finish().map_err(io)?;
+            }
+            None => {}
         }
         let bbox = if vertices == 0 { bbox_of(std::iter::empty()) } else { self.bbox };
         let meta = StoreMeta {
@@ -335,6 +445,7 @@ impl MeshBuilder {
 fn finish_channel<K: Copy + Eq + Hash + bytemuck::Pod>(
     mut ch: Channel<K>,
     vertices: u64,
+    triangles: u64,
     staged: &StagedDir,
     report: &mut ImportReport,
 ) -> Result<Option<AttributeMeta>, ImportErrorKind> {
@@ -351,13 +462,14 @@ fn finish_channel<K: Copy + Eq + Hash + bytemuck::Pod>(
         }
         return Ok(None);
     }
-    if ch.corners_without > 0 {
+    let corners_without = triangles - ch.corners_with;
+    if corners_without > 0 {
         let _ = std::fs::remove_file(&corners_path);
         report.warnings.push(format!(
             "{} given on {} triangles but missing on {}; dropped",
             kind.name(),
             ch.corners_with,
-            ch.corners_without
+            corners_without
         ));
         return Ok(None);
     }

@@ -63,6 +63,21 @@ impl Scalar {
             Scalar::F64 => 8,
         }
     }
+    /// Decode an integer value (indices), without going through f64.
+    #[inline]
+    fn decode_index(self, b: &[u8], enc: Encoding) -> i64 {
+        let be = enc == Encoding::BinaryBe;
+        match self {
+            Scalar::I8 => b[0] as i8 as i64,
+            Scalar::U8 => b[0] as i64,
+            Scalar::I16 => { let a = [b[0], b[1]]; (if be { i16::from_be_bytes(a) } else { i16::from_le_bytes(a) }) as i64 }
+            Scalar::U16 => { let a = [b[0], b[1]]; (if be { u16::from_be_bytes(a) } else { u16::from_le_bytes(a) }) as i64 }
+            Scalar::I32 => { let a = [b[0], b[1], b[2], b[3]]; (if be { i32::from_be_bytes(a) } else { i32::from_le_bytes(a) }) as i64 }
+            Scalar::U32 => { let a = [b[0], b[1], b[2], b[3]]; (if be { u32::from_be_bytes(a) } else { u32::from_le_bytes(a) }) as i64 }
+            // Float index types are rejected before faces are read.
+            Scalar::F32 | Scalar::F64 => -1,
+        }
+    }
     fn is_float(self) -> bool {
         matches!(self, Scalar::F32 | Scalar::F64)
     }
@@ -124,6 +139,8 @@ impl Element {
 struct Header {
     encoding: Encoding,
     elements: Vec<Element>,
+    /// Header lines that are not PLY keywords, read as comments.
+    warnings: Vec<String>,
 }
 
 fn parse_header<R: Read>(s: &mut ByteStream<R>, file_bytes: u64) -> Result<Header, ImportErrorKind> {
@@ -134,7 +151,9 @@ fn parse_header<R: Read>(s: &mut ByteStream<R>, file_bytes: u64) -> Result<Heade
     }
     let mut encoding = None;
     let mut elements: Vec<Element> = Vec::new();
+    let mut warnings = Vec::new();
     loop {
+        let line_no = s.line();
         let line = s.next_line()?.ok_or_else(|| ImportErrorKind::Truncated("header has no end_header".into()))?;
         let line = std::str::from_utf8(line).map_err(|_| ImportErrorKind::NotUtf8)?;
         let words: Vec<&str> = line.split_whitespace().collect();
@@ -181,7 +200,8 @@ fn parse_header<R: Read>(s: &mut ByteStream<R>, file_bytes: u64) -> Result<Heade
                 el.props.push(prop);
             }
             Some("end_header") => break,
-            Some(w) => return Err(syntax(format!("unknown header keyword `{w}`"))),
+            // Some exporters write free text without `comment` (Blender 2.4x).
+            Some(w) => warnings.push(format!("header line {line_no}: unknown keyword `{w}` read as a comment")),
         }
     }
     let encoding = encoding.ok_or_else(|| syntax("header has no format line".into()))?;
@@ -195,7 +215,7 @@ fn parse_header<R: Read>(s: &mut ByteStream<R>, file_bytes: u64) -> Result<Heade
             return Err(ImportErrorKind::CountExceedsFile { what: format!("`{}` elements", e.name), claimed: e.count, file_bytes });
         }
     }
-    Ok(Header { encoding, elements })
+    Ok(Header { encoding, elements, warnings })
 }
 
 /// Reads one element instance's values into `vals` (scalars) and `lists`.
@@ -243,6 +263,7 @@ pub fn import_ply(path: &Path, b: &mut MeshBuilder) -> Result<(), ImportError> {
     let mut s = ByteStream::new(file);
     let header = parse_header(&mut s, file_bytes).map_err(|k| ImportError::new(path, s.line_location(), k))?;
     let enc = header.encoding;
+    b.report.warnings.extend(header.warnings.iter().cloned());
     b.report.format = format!("ply ({})", match enc { Encoding::Ascii => "ascii", Encoding::BinaryLe => "binary little-endian", Encoding::BinaryBe => "binary big-endian" });
     let rr = RecordReader { encoding: enc };
     // Input vertex -> welded corner.
@@ -272,26 +293,42 @@ pub fn import_ply(path: &Path, b: &mut MeshBuilder) -> Result<(), ImportError> {
                 let alpha = el.find(&["alpha", "a", "diffuse_alpha"]);
                 let color = if let [Some(a), Some(bb), Some(c)] = cp { Some([a, bb, c]) } else { None };
                 b.budget.charge(el.count * 16).map_err(|k| at(&s, k))?;
+                // The count was checked against the file size, so this is bounded.
                 remap.reserve_exact(el.count as usize);
+                let mut block: Vec<[f32; 3]> = Vec::with_capacity(el.count as usize);
                 let mut vals = vec![0f64; el.props.len()];
+                // Byte offset of each property when the record has a fixed size.
+                let fixed: Option<Vec<usize>> = (enc != Encoding::Ascii && el.props.iter().all(|p| p.list.is_none())).then(|| {
+                    el.props.iter().scan(0, |o, p| { let here = *o; *o += p.ty.size(); Some(here) }).collect()
+                });
+                let stride: usize = el.props.iter().map(|p| p.ty.size()).sum();
                 for i in 0..el.count {
                     let here = loc(&s, enc);
-                    for (j, p) in el.props.iter().enumerate() {
-                        if p.list.is_some() {
-                            let n = rr.list_len(&mut s, p).map_err(|k| at(&s, k))?;
-                            for _ in 0..n {
-                                rr.scalar(&mut s, p.ty).map_err(|k| at(&s, k))?;
+                    if let Some(offsets) = &fixed {
+                        // Binary record of scalars only: one read, decode in place.
+                        let rec = s.take(stride, "a vertex record").map_err(|k| ImportError::new(path, here, k))?;
+                        for (j, p) in el.props.iter().enumerate() {
+                            vals[j] = p.ty.decode(&rec[offsets[j]..], enc);
+                        }
+                    } else {
+                        for (j, p) in el.props.iter().enumerate() {
+                            if p.list.is_some() {
+                                let n = rr.list_len(&mut s, p).map_err(|k| at(&s, k))?;
+                                for _ in 0..n {
+                                    rr.scalar(&mut s, p.ty).map_err(|k| at(&s, k))?;
+                                }
+                            } else {
+                                vals[j] = rr.scalar(&mut s, p.ty).map_err(|k| at(&s, k))?;
                             }
-                        } else {
-                            vals[j] = rr.scalar(&mut s, p.ty).map_err(|k| at(&s, k))?;
                         }
                     }
                     let p = [vals[x] as f32, vals[y] as f32, vals[z] as f32];
                     if !p.iter().all(|c| c.is_finite()) {
                         return Err(ImportError::new(path, here, ImportErrorKind::NonFinite { vertex: i }));
                     }
-                    let vid = b.add_position(p).map_err(|k| ImportError::new(path, here, k))?;
-                    let mut c = Corner::new(vid);
+                    block.push(p);
+                    // The vertex id is filled in once the block is welded.
+                    let mut c = Corner::new(u32::MAX);
                     if let Some(n) = normal {
                         let nv = n.map(|k| vals[k] as f32);
                         if nv.iter().all(|c| c.is_finite()) {
@@ -310,8 +347,12 @@ pub fn import_ply(path: &Path, b: &mut MeshBuilder) -> Result<(), ImportError> {
                         let a = alpha.map(to8).unwrap_or(255);
                         c.color = b.add_color([to8(cc[0]), to8(cc[1]), to8(cc[2]), a]).map_err(|k| ImportError::new(path, here, k))?;
                     }
-                    b.bind_vertex(c).map_err(|k| ImportError::new(path, here, k))?;
                     remap.push(c);
+                }
+                let ids = b.add_positions(&block).map_err(|k| at(&s, k))?;
+                for (c, id) in remap.iter_mut().zip(ids) {
+                    c.vertex = id;
+                    b.bind_vertex(*c).map_err(|k| at(&s, k))?;
                 }
             }
             "face" => {
@@ -344,12 +385,25 @@ pub fn import_ply(path: &Path, b: &mut MeshBuilder) -> Result<(), ImportError> {
                             continue;
                         }
                         poly.clear();
-                        for _ in 0..n {
-                            let v = rr.scalar(&mut s, p.ty).map_err(|k| at(&s, k))?;
-                            if v < 0.0 || v >= nverts as f64 {
-                                return Err(ImportError::new(path, here, ImportErrorKind::IndexOutOfRange { index: v as i64, vertices: nverts }));
+                        if enc == Encoding::Ascii {
+                            for _ in 0..n {
+                                let v = rr.scalar(&mut s, p.ty).map_err(|k| at(&s, k))?;
+                                if v < 0.0 || v >= nverts as f64 {
+                                    return Err(ImportError::new(path, here, ImportErrorKind::IndexOutOfRange { index: v as i64, vertices: nverts }));
+                                }
+                                poly.push(remap[v as usize]);
                             }
-                            poly.push(remap[v as usize]);
+                        } else {
+                            // The whole index list in one read.
+                            let sz = p.ty.size();
+                            let list = s.take(n as usize * sz, "a face's vertex indices").map_err(|k| ImportError::new(path, here, k))?;
+                            for c in list.chunks_exact(sz) {
+                                let v = p.ty.decode_index(c, enc);
+                                if v < 0 || v as u64 >= nverts {
+                                    return Err(ImportError::new(path, here, ImportErrorKind::IndexOutOfRange { index: v, vertices: nverts }));
+                                }
+                                poly.push(remap[v as usize]);
+                            }
                         }
                     }
                     add_polygon(b, &poly, 0).map_err(|k| ImportError::new(path, here, k))?;
@@ -391,12 +445,60 @@ pub(crate) fn add_polygon(b: &mut MeshBuilder, poly: &[Corner], material: u32) -
     Ok(())
 }
 
+/// Per-vertex arrays to write as binary little-endian PLY.
+pub struct PlyArrays<'a> {
+    pub positions: &'a [[f32; 3]],
+    pub normals: Option<&'a [[f32; 3]]>,
+    pub uvs: Option<&'a [[f32; 2]]>,
+    pub colors: Option<&'a [[u8; 4]]>,
+    pub triangles: &'a [[u32; 3]],
+}
+
+/// Write per-vertex arrays as binary little-endian PLY (fsynced).
+pub fn write_ply(path: &Path, m: &PlyArrays<'_>) -> Result<(), StoreError> {
+    let io = |e: std::io::Error| StoreError::io(path, e);
+    let mut w = BufWriter::with_capacity(1 << 20, File::create(path).map_err(io)?);
+    let mut h = String::from("ply\nformat binary_little_endian 1.0\ncomment written by jnd\n");
+    h += &format!("element vertex {}\nproperty float x\nproperty float y\nproperty float z\n", m.positions.len());
+    if m.normals.is_some() {
+        h += "property float nx\nproperty float ny\nproperty float nz\n";
+    }
+    if m.uvs.is_some() {
+        h += "property float u\nproperty float v\n";
+    }
+    if m.colors.is_some() {
+        h += "property uchar red\nproperty uchar green\nproperty uchar blue\nproperty uchar alpha\n";
+    }
+    h += &format!("element face {}\nproperty list uchar uint vertex_indices\nend_header\n", m.triangles.len());
+    w.write_all(h.as_bytes()).map_err(io)?;
+    let mut rec = Vec::with_capacity(40);
+    for v in 0..m.positions.len() {
+        rec.clear();
+        rec.extend_from_slice(bytemuck::cast_slice(&m.positions[v]));
+        if let Some(n) = m.normals {
+            rec.extend_from_slice(bytemuck::cast_slice(&n[v]));
+        }
+        if let Some(u) = m.uvs {
+            rec.extend_from_slice(bytemuck::cast_slice(&u[v]));
+        }
+        if let Some(c) = m.colors {
+            rec.extend_from_slice(&c[v]);
+        }
+        w.write_all(&rec).map_err(io)?;
+    }
+    for t in m.triangles {
+        let mut r = [3u8; 13];
+        r[1..].copy_from_slice(bytemuck::cast_slice(t));
+        w.write_all(&r).map_err(io)?;
+    }
+    w.into_inner().map_err(|e| io(e.into_error()))?.sync_all().map_err(io)
+}
+
 /// Write a store as binary little-endian PLY: positions, per-vertex normals,
 /// uv and colours. Per-corner attributes are written by splitting each vertex
 /// once per distinct attribute combination (the extra copies follow the
 /// originals, so re-importing welds them back into the same vertex order).
 pub fn export_ply(store: &MeshStore, path: &Path) -> Result<(), StoreError> {
-    let io = |e: std::io::Error| StoreError::io(path, e);
     let pos = store.positions();
     let tris = store.triangles();
     let normals = store.attribute(AttributeKind::Normal);
@@ -405,8 +507,7 @@ pub fn export_ply(store: &MeshStore, path: &Path) -> Result<(), StoreError> {
     // Output vertices: (position index, attribute indices).
     let mut out_vertices: Vec<(u32, [u32; 3])> = (0..pos.len() as u32).map(|v| (v, [v, v, v])).collect();
     let mut out_tris: Vec<[u32; 3]> = tris.to_vec();
-    let any_corner = store.attributes().iter().any(|a| a.meta.per_corner);
-    if any_corner {
+    if store.attributes().iter().any(|a| a.meta.per_corner) {
         let mut first: Vec<Option<[u32; 3]>> = vec![None; pos.len()];
         let mut split: rustc_hash::FxHashMap<(u32, [u32; 3]), u32> = Default::default();
         for (t, tri) in tris.iter().enumerate() {
@@ -418,7 +519,7 @@ pub fn export_ply(store: &MeshStore, path: &Path) -> Result<(), StoreError> {
                     colors.map_or(0, |a| a.index(t, k, v)),
                 ];
                 let slot = &mut first[v as usize];
-                let out = match slot {
+                out_tris[t][k] = match slot {
                     None => {
                         *slot = Some(ids);
                         out_vertices[v as usize].1 = ids;
@@ -430,47 +531,12 @@ pub fn export_ply(store: &MeshStore, path: &Path) -> Result<(), StoreError> {
                         out_vertices.len() as u32 - 1
                     }),
                 };
-                out_tris[t][k] = out;
             }
         }
     }
-    let mut w = BufWriter::with_capacity(1 << 20, File::create(path).map_err(io)?);
-    let mut h = String::from("ply\nformat binary_little_endian 1.0\ncomment written by jnd\n");
-    h += &format!("element vertex {}\nproperty float x\nproperty float y\nproperty float z\n", out_vertices.len());
-    if normals.is_some() {
-        h += "property float nx\nproperty float ny\nproperty float nz\n";
-    }
-    if uvs.is_some() {
-        h += "property float u\nproperty float v\n";
-    }
-    if colors.is_some() {
-        h += "property uchar red\nproperty uchar green\nproperty uchar blue\nproperty uchar alpha\n";
-    }
-    h += &format!("element face {}\nproperty list uchar uint vertex_indices\nend_header\n", out_tris.len());
-    w.write_all(h.as_bytes()).map_err(io)?;
-    for &(v, ids) in &out_vertices {
-        for c in pos[v as usize] {
-            w.write_all(&c.to_le_bytes()).map_err(io)?;
-        }
-        if let Some(n) = normals.and_then(|a| a.normals()) {
-            for c in n[ids[0] as usize] {
-                w.write_all(&c.to_le_bytes()).map_err(io)?;
-            }
-        }
-        if let Some(u) = uvs.and_then(|a| a.uvs()) {
-            for c in u[ids[1] as usize] {
-                w.write_all(&c.to_le_bytes()).map_err(io)?;
-            }
-        }
-        if let Some(c) = colors.and_then(|a| a.colors()) {
-            w.write_all(&c[ids[2] as usize]).map_err(io)?;
-        }
-    }
-    for t in &out_tris {
-        w.write_all(&[3u8]).map_err(io)?;
-        for i in t {
-            w.write_all(&i.to_le_bytes()).map_err(io)?;
-        }
-    }
-    w.into_inner().map_err(|e| io(e.into_error()))?.sync_all().map_err(io)
+    let positions: Vec<[f32; 3]> = out_vertices.iter().map(|&(v, _)| pos[v as usize]).collect();
+    let n: Option<Vec<[f32; 3]>> = normals.and_then(|a| a.normals()).map(|t| out_vertices.iter().map(|&(_, i)| t[i[0] as usize]).collect());
+    let u: Option<Vec<[f32; 2]>> = uvs.and_then(|a| a.uvs()).map(|t| out_vertices.iter().map(|&(_, i)| t[i[1] as usize]).collect());
+    let c: Option<Vec<[u8; 4]>> = colors.and_then(|a| a.colors()).map(|t| out_vertices.iter().map(|&(_, i)| t[i[2] as usize]).collect());
+    write_ply(path, &PlyArrays { positions: &positions, normals: n.as_deref(), uvs: u.as_deref(), colors: c.as_deref(), triangles: &out_tris })
 }

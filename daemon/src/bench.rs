@@ -1,0 +1,177 @@
+//! `jnd bench`: run-time-versus-quality tables (DESIGN §8).
+//!
+//! `jnd bench import` measures, side by side in one run and for each input
+//! (the shared scans when present, and generated terrains of the requested
+//! sizes written as binary PLY): import throughput (MB/s of file, triangles
+//! per second) and peak RSS; Morton and spectral sequencing time and peak
+//! RSS; and the stream-layout figures of input, Morton and spectral order.
+//! Peak RSS is reset before each measured step (Linux `clear_refs`).
+
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use anyhow::{bail, Context, Result};
+use clap::Args;
+use serde_json::{json, Value};
+
+use jnd_mesh::layout::{layout, Layout};
+use jnd_mesh::{compute_order, OrderKind};
+use jnd_storage::{import_mesh, MeshStore};
+
+use crate::config::Config;
+use crate::rss::{peak_rss_bytes, reset_peak_rss};
+
+#[derive(Args)]
+pub struct BenchArgs {
+    /// Stage to measure: import.
+    #[arg(value_parser = ["import"])]
+    pub stage: String,
+    /// Generated terrain sizes in triangles, comma-separated.
+    #[arg(long, value_delimiter = ',', default_value = "1000000")]
+    pub sizes: Vec<usize>,
+    /// Folder of real scans [default: ../shared/data/meshes when present].
+    #[arg(long)]
+    pub data: Option<PathBuf>,
+    /// Skip the real scans.
+    #[arg(long)]
+    pub no_scans: bool,
+    #[arg(long)]
+    pub json: bool,
+}
+
+pub fn machine() -> String {
+    let cpu = std::fs::read_to_string("/proc/cpuinfo")
+        .ok()
+        .and_then(|s| s.lines().find_map(|l| l.strip_prefix("model name").map(|v| v.trim_start_matches([' ', '\t', ':']).to_string())))
+        .unwrap_or_else(|| "unknown CPU".into());
+    let cores = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1);
+    format!("{cpu}, {cores} threads")
+}
+
+struct Row {
+    name: String,
+    file_bytes: u64,
+    vertices: u64,
+    triangles: u64,
+    import_s: f64,
+    import_rss: u64,
+    morton_s: f64,
+    spectral_s: f64,
+    spectral_rss: u64,
+    layouts: [Layout; 3],
+    lambda: f64,
+}
+
+fn measure(path: &Path, name: &str, cfg: &Config, work: &Path) -> Result<Row> {
+    let file_bytes = std::fs::metadata(path)?.len();
+    let store_dir = work.join(format!("{name}.store"));
+    reset_peak_rss();
+    let base = peak_rss_bytes();
+    let t = Instant::now();
+    let meta = import_mesh(path, &store_dir, cfg.memory_budget_bytes()?)?;
+    let import_s = t.elapsed().as_secs_f64();
+    let import_rss = peak_rss_bytes().saturating_sub(base);
+    let store = MeshStore::open(&store_dir)?;
+    let (pos, tris) = (store.positions(), store.triangles());
+    let opts = cfg.spectral_options();
+    let t = Instant::now();
+    let morton = compute_order(OrderKind::Morton, pos, tris, meta.bbox, &opts);
+    let morton_s = t.elapsed().as_secs_f64();
+    reset_peak_rss();
+    let base = peak_rss_bytes();
+    let t = Instant::now();
+    let spectral = compute_order(OrderKind::Spectral, pos, tris, meta.bbox, &opts);
+    let spectral_s = t.elapsed().as_secs_f64();
+    let spectral_rss = peak_rss_bytes().saturating_sub(base);
+    let apply = |o: &jnd_mesh::Ordering| -> Vec<[u32; 3]> {
+        let mut rank = vec![0u32; pos.len()];
+        for (new, &old) in o.vertex_order.iter().enumerate() {
+            rank[old as usize] = new as u32;
+        }
+        o.triangle_order.iter().map(|&t| tris[t as usize].map(|v| rank[v as usize])).collect()
+    };
+    let layouts = [layout(pos.len(), tris), layout(pos.len(), &apply(&morton)), layout(pos.len(), &apply(&spectral))];
+    let lambda = spectral.spectral.iter().map(|r| r.eigenvalue).next().unwrap_or(0.0);
+    drop(store);
+    let _ = std::fs::remove_dir_all(&store_dir);
+    Ok(Row { name: name.into(), file_bytes, vertices: meta.vertices, triangles: meta.triangles, import_s, import_rss, morton_s, spectral_s, spectral_rss, layouts, lambda })
+}
+
+pub fn run(a: &BenchArgs, cfg: &Config) -> Result<Value> {
+    if a.stage != "import" {
+        bail!("unknown bench stage {}", a.stage);
+    }
+    let work = tempfile::Builder::new().prefix("jnd-bench-").tempdir().context("temporary directory")?;
+    let mut inputs: Vec<(PathBuf, String)> = Vec::new();
+    if !a.no_scans {
+        let dir = a.data.clone().unwrap_or_else(|| PathBuf::from("../shared/data/meshes"));
+        if dir.is_dir() {
+            let mut files: Vec<PathBuf> = std::fs::read_dir(&dir)?.filter_map(|e| e.ok().map(|e| e.path())).filter(|p| jnd_storage::MeshFormat::detect(p).is_some() && p.extension().is_some()).collect();
+            files.sort();
+            for f in files {
+                let n = f.file_name().and_then(|n| n.to_str()).unwrap_or("scan").to_string();
+                inputs.push((f, n));
+            }
+        } else {
+            eprintln!("bench: {} not found; real scans skipped", dir.display());
+        }
+    }
+    for &n in &a.sizes {
+        let m = jnd_mesh::generate::terrain(n);
+        let p = work.path().join(format!("terrain-{n}.ply"));
+        jnd_storage::ply::write_ply(&p, &jnd_storage::ply::PlyArrays { positions: &m.positions, normals: None, uvs: None, colors: None, triangles: &m.triangles })?;
+        inputs.push((p, format!("terrain {} (binary ply)", m.triangles.len())));
+    }
+    let mut rows = Vec::new();
+    for (p, name) in &inputs {
+        eprintln!("bench: {name} …");
+        match measure(p, &name.replace([' ', '(', ')'], "_"), cfg, work.path()) {
+            Ok(mut r) => {
+                r.name = name.clone();
+                rows.push(r);
+            }
+            Err(e) => eprintln!("bench: {name}: {e:#}"),
+        }
+    }
+    let mib = |b: u64| b as f64 / (1 << 20) as f64;
+    let mut table = format!("jnd bench import — {} — budget {}\n\n", machine(), cfg.memory_budget);
+    table += &format!(
+        "{:<36} {:>9} {:>9} {:>8} {:>8} {:>9} {:>9} {:>8} {:>9} {:>9}\n",
+        "input", "triangles", "file MiB", "import s", "MB/s", "Mtri/s", "RSS MiB", "morton s", "spectral s", "RSS MiB"
+    );
+    for r in &rows {
+        table += &format!(
+            "{:<36} {:>9} {:>9.1} {:>8.3} {:>8.1} {:>9.2} {:>9.1} {:>8.3} {:>9.3} {:>9.1}\n",
+            r.name, r.triangles, mib(r.file_bytes), r.import_s, r.file_bytes as f64 / 1e6 / r.import_s,
+            r.triangles as f64 / 1e6 / r.import_s, mib(r.import_rss), r.morton_s, r.spectral_s, mib(r.spectral_rss)
+        );
+    }
+    table += &format!(
+        "\n{:<36} {:>26} {:>26} {:>26} {:>20}\n{:<36} {:>26} {:>26} {:>26} {:>20}\n",
+        "stream layout", "front width", "front span", "vertex span", "ACMR (FIFO 32)",
+        "", "input/morton/spectral", "input/morton/spectral", "input/morton/spectral", "in/mor/spec"
+    );
+    for r in &rows {
+        let f = |g: fn(&Layout) -> u64| format!("{}/{}/{}", g(&r.layouts[0]), g(&r.layouts[1]), g(&r.layouts[2]));
+        table += &format!(
+            "{:<36} {:>26} {:>26} {:>26} {:>20}\n",
+            r.name, f(|l| l.front_width), f(|l| l.front_span), f(|l| l.vertex_span),
+            format!("{:.2}/{:.2}/{:.2}", r.layouts[0].acmr, r.layouts[1].acmr, r.layouts[2].acmr)
+        );
+    }
+    if a.json {
+        eprint!("{table}");
+    } else {
+        print!("{table}");
+    }
+    Ok(json!({
+        "machine": machine(),
+        "rows": rows.iter().map(|r| json!({
+            "input": r.name, "vertices": r.vertices, "triangles": r.triangles, "file_bytes": r.file_bytes,
+            "import_seconds": r.import_s, "import_mb_per_s": r.file_bytes as f64 / 1e6 / r.import_s,
+            "import_peak_rss_bytes": r.import_rss, "morton_seconds": r.morton_s,
+            "spectral_seconds": r.spectral_s, "spectral_peak_rss_bytes": r.spectral_rss, "fiedler_eigenvalue": r.lambda,
+            "layout": {"input": r.layouts[0], "morton": r.layouts[1], "spectral": r.layouts[2]},
+        })).collect::<Vec<_>>(),
+    }))
+}

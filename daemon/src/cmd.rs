@@ -1,0 +1,284 @@
+//! The commands that ingest, describe, generate and export meshes.
+
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use anyhow::{bail, Context, Result};
+use clap::Args;
+use serde_json::{json, Value};
+
+use jnd_mesh::layout::layout;
+use jnd_mesh::stats::mesh_stats;
+use jnd_mesh::OrderKind;
+use jnd_storage::MeshStore;
+
+use crate::config::{parse_bytes, Config};
+use crate::pipeline::ingest;
+use crate::rss::peak_rss_bytes;
+
+#[derive(Args)]
+pub struct ImportArgs {
+    /// Mesh file (.ply, .obj, .off, .gltf, .glb).
+    pub input: PathBuf,
+    /// Store directory to create (replaced atomically if it exists).
+    #[arg(short, long)]
+    pub output: PathBuf,
+    /// Vertex and triangle order [default: import.order of the config].
+    #[arg(long, value_parser = ["spectral", "morton", "input"])]
+    pub order: Option<String>,
+    /// Memory budget, e.g. 512MiB [default: memory_budget of the config].
+    #[arg(long)]
+    pub memory_budget: Option<String>,
+    #[arg(long)]
+    pub json: bool,
+}
+
+fn budget(flag: &Option<String>, cfg: &Config) -> Result<u64> {
+    match flag {
+        Some(s) => parse_bytes(s),
+        None => cfg.memory_budget_bytes(),
+    }
+}
+
+fn order_of(flag: &Option<String>, cfg: &Config) -> OrderKind {
+    // Both were validated (clap's value parser, Config::load).
+    OrderKind::parse(flag.as_deref().unwrap_or(&cfg.import.order)).unwrap_or(OrderKind::Spectral)
+}
+
+pub fn import(a: &ImportArgs, cfg: &Config) -> Result<Value> {
+    let order = order_of(&a.order, cfg);
+    let t = Instant::now();
+    let r = ingest(&a.input, &a.output, order, budget(&a.memory_budget, cfg)?, &cfg.spectral_options())?;
+    let seconds = t.elapsed().as_secs_f64();
+    let m = &r.meta;
+    eprintln!(
+        "imported {}: {} vertices, {} triangles ({} welded, {} degenerate dropped) in {:.2} s (import {:.2} s, {} order {:.2} s) → {}",
+        a.input.display(), m.vertices, m.triangles, m.report.welded_vertices, m.report.dropped_degenerate,
+        seconds, r.import_seconds, order.name(), r.order_seconds, a.output.display()
+    );
+    for w in &m.report.warnings {
+        eprintln!("warning: {w}");
+    }
+    Ok(json!({
+        "vertices": m.vertices,
+        "triangles": m.triangles,
+        "seconds": seconds,
+        "import_seconds": r.import_seconds,
+        "order_seconds": r.order_seconds,
+        "peak_rss_bytes": peak_rss_bytes(),
+        "order": order.name(),
+        "components": r.components,
+        "attributes": m.attributes,
+        "materials": m.materials.len(),
+        "report": m.report,
+        "store": a.output,
+    }))
+}
+
+#[derive(Args)]
+pub struct StatsArgs {
+    /// A mesh file or a store directory.
+    pub input: PathBuf,
+    #[arg(long)]
+    pub memory_budget: Option<String>,
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// Open `input` as a store, importing it (input order) into a temporary one
+/// when it is a mesh file. The temporary directory lives as long as the result.
+pub fn open_or_import(input: &Path, budget_bytes: u64) -> Result<(MeshStore, Option<tempfile::TempDir>)> {
+    if input.join("meta.json").is_file() {
+        return Ok((MeshStore::open(input)?, None));
+    }
+    if !input.exists() {
+        bail!("{}: no such file or store", input.display());
+    }
+    let tmp = tempfile::Builder::new().prefix("jnd-stats-").tempdir().context("temporary directory")?;
+    let dest = tmp.path().join("store");
+    jnd_storage::import_mesh(input, &dest, budget_bytes)?;
+    Ok((MeshStore::open(&dest)?, Some(tmp)))
+}
+
+pub fn stats(a: &StatsArgs, cfg: &Config) -> Result<Value> {
+    let (store, _tmp) = open_or_import(&a.input, budget(&a.memory_budget, cfg)?)?;
+    let s = mesh_stats(store.positions(), store.triangles(), store.meta.bbox);
+    let l = layout(store.positions().len(), store.triangles());
+    let m = &store.meta;
+    eprintln!("{}", a.input.display());
+    eprintln!("  vertices {}  triangles {}  components {}  order {}", s.vertices, s.triangles, s.components, m.order);
+    eprintln!("  bbox {:?} – {:?} (diagonal {:.6})", s.bbox[0], s.bbox[1], s.diagonal);
+    eprintln!(
+        "  edges {}  boundary {}  non-manifold {}  degenerate triangles {}  duplicate triangles {}  isolated vertices {}",
+        s.edges, s.boundary_edges, s.non_manifold_edges, s.degenerate_triangles, s.duplicate_triangles, s.isolated_vertices
+    );
+    eprintln!(
+        "  front width {}  front span {}  vertex span {}  triangle span {}  ACMR(FIFO {}) {:.3}",
+        l.front_width, l.front_span, l.vertex_span, l.triangle_span, jnd_mesh::layout::ACMR_CACHE, l.acmr
+    );
+    let attrs: Vec<String> = m.attributes.iter().map(|x| format!("{}{}", x.kind.name(), if x.per_corner { " (per corner)" } else { "" })).collect();
+    if !attrs.is_empty() {
+        eprintln!("  attributes {}", attrs.join(", "));
+    }
+    let mut v = serde_json::to_value(&s)?;
+    let o = v.as_object_mut().expect("stats serialize to an object");
+    for (k, x) in serde_json::to_value(l)?.as_object().expect("layout is an object") {
+        o.insert(k.clone(), x.clone());
+    }
+    o.insert("order".into(), json!(m.order));
+    o.insert("attributes".into(), json!(m.attributes));
+    o.insert("materials".into(), json!(m.materials));
+    Ok(v)
+}
+
+#[derive(Args)]
+pub struct GenArgs {
+    /// sphere, torus, terrain or noisy-scan.
+    #[arg(value_parser = jnd_mesh::generate::KINDS)]
+    pub kind: String,
+    /// Triangles wanted (the generator's grid rounds it).
+    #[arg(long, default_value_t = 100_000)]
+    pub triangles: usize,
+    /// Output file: .ply (binary), .obj or .off.
+    #[arg(short, long)]
+    pub output: PathBuf,
+    #[arg(long)]
+    pub json: bool,
+}
+
+pub fn gen(a: &GenArgs) -> Result<Value> {
+    if a.triangles == 0 || a.triangles > 1 << 31 {
+        bail!("--triangles must be between 1 and 2^31");
+    }
+    let m = jnd_mesh::generate::generate(&a.kind, a.triangles).context("unknown kind")?;
+    if let Some(dir) = a.output.parent().filter(|p| !p.as_os_str().is_empty()) {
+        std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+    }
+    let ext = a.output.extension().and_then(|e| e.to_str()).unwrap_or("").to_ascii_lowercase();
+    // Write to a temporary name and rename, so a reader never sees half a file.
+    let tmp = a.output.with_file_name(format!(".{}.tmp", a.output.file_name().and_then(|n| n.to_str()).unwrap_or("gen")));
+    match ext.as_str() {
+        "ply" => jnd_storage::ply::write_ply(
+            &tmp,
+            &jnd_storage::ply::PlyArrays { positions: &m.positions, normals: None, uvs: None, colors: None, triangles: &m.triangles },
+        )?,
+        "obj" | "off" => {
+            // Through a store, so the text writers stay the only ones.
+            let dir = tempfile::tempdir()?;
+            let ply = dir.path().join("g.ply");
+            jnd_storage::ply::write_ply(&ply, &jnd_storage::ply::PlyArrays { positions: &m.positions, normals: None, uvs: None, colors: None, triangles: &m.triangles })?;
+            let store_dir = dir.path().join("s");
+            jnd_storage::import_mesh(&ply, &store_dir, u64::MAX)?;
+            jnd_storage::export_mesh(&MeshStore::open(&store_dir)?, &tmp.with_extension(&ext))?;
+            std::fs::rename(tmp.with_extension(&ext), &tmp)?;
+        }
+        _ => bail!("{}: use .ply, .obj or .off", a.output.display()),
+    }
+    std::fs::rename(&tmp, &a.output).with_context(|| format!("writing {}", a.output.display()))?;
+    eprintln!("wrote {} ({} vertices, {} triangles)", a.output.display(), m.positions.len(), m.triangles.len());
+    Ok(json!({"kind": a.kind, "vertices": m.positions.len(), "triangles": m.triangles.len(), "output": a.output}))
+}
+
+#[derive(Args)]
+pub struct ExportArgs {
+    /// Store directory or mesh file.
+    pub input: PathBuf,
+    /// Output .ply, .obj or .off.
+    #[arg(short, long)]
+    pub output: PathBuf,
+    #[arg(long)]
+    pub json: bool,
+}
+
+pub fn export(a: &ExportArgs) -> Result<Value> {
+    let (store, _tmp) = open_or_import(&a.input, u64::MAX)?;
+    jnd_storage::export_mesh(&store, &a.output)?;
+    eprintln!("wrote {}", a.output.display());
+    Ok(json!({"vertices": store.meta.vertices, "triangles": store.meta.triangles, "output": a.output}))
+}
+
+#[derive(Args)]
+pub struct ProcessArgs {
+    /// Mesh files to process.
+    #[arg(required = true)]
+    pub inputs: Vec<PathBuf>,
+    #[arg(long, default_value = "outbox")]
+    pub outbox: PathBuf,
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// One asset: `outbox/<stem>/store/` (the ordered mesh store) and
+/// `outbox/<stem>/manifest.json`, both written atomically. One bad asset
+/// is reported and the others still run; the exit code says if any failed.
+pub fn process(a: &ProcessArgs, cfg: &Config) -> Result<Value> {
+    let order = order_of(&None, cfg);
+    let budget = cfg.memory_budget_bytes()?;
+    let mut assets = Vec::new();
+    let mut failed = 0;
+    for input in &a.inputs {
+        let t = Instant::now();
+        let stem = input.file_stem().and_then(|s| s.to_str()).unwrap_or("asset").to_string();
+        let dir = a.outbox.join(&stem);
+        let store = dir.join("store");
+        let mut skipped = serde_json::Map::new();
+        let result = ingest(input, &store, order, budget, &cfg.spectral_options());
+        let entry = match result {
+            Ok(r) => {
+                if r.meta.attributes.is_empty() && r.meta.materials.iter().all(|m| m.diffuse_texture.is_none()) {
+                    skipped.insert("texture".into(), json!("no textures"));
+                }
+                json!({
+                    "input": input, "outputs": [store], "skipped": skipped,
+                    "seconds": t.elapsed().as_secs_f64(), "error": null,
+                    "stages": {"import": r.import_seconds, "order": r.order_seconds},
+                    "order": order.name(), "vertices": r.meta.vertices, "triangles": r.meta.triangles,
+                })
+            }
+            Err(e) => {
+                failed += 1;
+                eprintln!("jnd: {}: {e:#}", input.display());
+                json!({"input": input, "outputs": [], "skipped": skipped, "seconds": t.elapsed().as_secs_f64(), "error": format!("{e:#}")})
+            }
+        };
+        if entry["error"].is_null() {
+            write_atomic(&dir.join("manifest.json"), serde_json::to_string_pretty(&entry)?.as_bytes())?;
+            eprintln!("processed {} → {}", input.display(), dir.display());
+        }
+        assets.push(entry);
+    }
+    let out = json!({ "assets": assets });
+    if failed > 0 {
+        // The JSON still lists every asset; the exit code says something failed.
+        return Err(PartialFailure { json: out, failed }.into());
+    }
+    Ok(out)
+}
+
+/// Some of the work failed; `json` is still the command's full answer.
+#[derive(Debug)]
+pub struct PartialFailure {
+    pub json: Value,
+    pub failed: usize,
+}
+
+impl std::fmt::Display for PartialFailure {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "{} of the inputs failed", self.failed)
+    }
+}
+
+impl std::error::Error for PartialFailure {}
+
+/// Write a file by temp name, fsync, rename, fsync the folder.
+pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
+    use std::io::Write;
+    let dir = path.parent().unwrap_or(Path::new("."));
+    std::fs::create_dir_all(dir)?;
+    let mut f = tempfile::NamedTempFile::new_in(dir)?;
+    f.write_all(bytes)?;
+    f.as_file().sync_all()?;
+    f.persist(path).with_context(|| format!("writing {}", path.display()))?;
+    jnd_storage::store::sync_dir(dir)?;
+    Ok(())
+}

@@ -1,0 +1,140 @@
+//! Configuration: the embedded `config/jnd.toml`, an optional `--config`
+//! file on top, then `JND_*` environment variables, then flags (applied by
+//! the commands). Unknown keys are errors, so a typo is never ignored.
+
+use std::path::Path;
+
+use anyhow::{bail, Context, Result};
+use serde::Deserialize;
+
+pub const DEFAULT_CONFIG: &str = include_str!("../../config/jnd.toml");
+
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Config {
+    pub memory_budget: String,
+    pub gpu: String,
+    pub import: ImportConfig,
+    pub spectral: SpectralConfig,
+}
+
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ImportConfig {
+    pub order: String,
+}
+
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SpectralConfig {
+    pub coarse_size: usize,
+    pub max_iterations: usize,
+    pub tolerance: f64,
+}
+
+/// Merge `over` into `base`, table by table.
+fn merge(base: &mut toml::Table, over: toml::Table) {
+    for (k, v) in over {
+        match (base.get_mut(&k), v) {
+            (Some(toml::Value::Table(b)), toml::Value::Table(o)) => merge(b, o),
+            (_, v) => {
+                base.insert(k, v);
+            }
+        }
+    }
+}
+
+impl Config {
+    pub fn load(file: Option<&Path>) -> Result<Config> {
+        let mut table: toml::Table = DEFAULT_CONFIG.parse().context("embedded config/jnd.toml")?;
+        if let Some(f) = file {
+            let text = std::fs::read_to_string(f).with_context(|| format!("reading config {}", f.display()))?;
+            let over: toml::Table = text.parse().with_context(|| format!("parsing config {}", f.display()))?;
+            merge(&mut table, over);
+        }
+        // Environment: JND_MEMORY_BUDGET, JND_IMPORT_ORDER, JND_SPECTRAL_TOLERANCE, …
+        let keys: Vec<(Option<String>, String)> = table
+            .iter()
+            .flat_map(|(k, v)| match v {
+                toml::Value::Table(t) => t.keys().map(|s| (Some(k.clone()), s.clone())).collect::<Vec<_>>(),
+                _ => vec![(None, k.clone())],
+            })
+            .collect();
+        for (section, key) in keys {
+            let name = match &section {
+                Some(s) => format!("JND_{}_{}", s.to_uppercase(), key.to_uppercase()),
+                None => format!("JND_{}", key.to_uppercase()),
+            };
+            let Ok(val) = std::env::var(&name) else { continue };
+            let slot = match &section {
+                Some(s) => table.get_mut(s).and_then(|t| t.as_table_mut()).and_then(|t| t.get_mut(&key)),
+                None => table.get_mut(&key),
+            };
+            if let Some(slot) = slot {
+                *slot = match slot {
+                    toml::Value::Integer(_) => toml::Value::Integer(val.parse().with_context(|| format!("{name}={val} is not an integer"))?),
+                    toml::Value::Float(_) => toml::Value::Float(val.parse().with_context(|| format!("{name}={val} is not a number"))?),
+                    _ => toml::Value::String(val),
+                };
+            }
+        }
+        let cfg: Config = table.try_into().context("configuration")?;
+        cfg.memory_budget_bytes()?;
+        if jnd_gpu::GpuMode::parse(&cfg.gpu).is_none() {
+            bail!("gpu = \"{}\": expected \"auto\", \"off\" or \"require\"", cfg.gpu);
+        }
+        if jnd_mesh::OrderKind::parse(&cfg.import.order).is_none() {
+            bail!("import.order = \"{}\": expected \"spectral\", \"morton\" or \"input\"", cfg.import.order);
+        }
+        Ok(cfg)
+    }
+
+    pub fn memory_budget_bytes(&self) -> Result<u64> {
+        parse_bytes(&self.memory_budget)
+    }
+
+    pub fn spectral_options(&self) -> jnd_mesh::spectral::SpectralOptions {
+        jnd_mesh::spectral::SpectralOptions {
+            coarse_size: self.spectral.coarse_size,
+            max_iterations: self.spectral.max_iterations,
+            tolerance: self.spectral.tolerance,
+        }
+    }
+}
+
+/// "2GiB", "512 MiB", "1.5GB", "1000000" → bytes.
+pub fn parse_bytes(s: &str) -> Result<u64> {
+    let t = s.trim();
+    let split = t.find(|c: char| !(c.is_ascii_digit() || c == '.')).unwrap_or(t.len());
+    let (num, unit) = t.split_at(split);
+    let n: f64 = num.parse().with_context(|| format!("`{s}` is not a size (e.g. 2GiB)"))?;
+    let mul = match unit.trim().to_ascii_lowercase().as_str() {
+        "" | "b" => 1u64,
+        "k" | "kb" | "kib" => 1 << 10,
+        "m" | "mb" | "mib" => 1 << 20,
+        "g" | "gb" | "gib" => 1 << 30,
+        "t" | "tb" | "tib" => 1 << 40,
+        u => bail!("`{s}`: unknown size unit `{u}` (use KiB, MiB or GiB)"),
+    };
+    Ok((n * mul as f64) as u64)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn embedded_defaults_parse() {
+        let c = Config::load(None).unwrap();
+        assert_eq!(c.memory_budget_bytes().unwrap(), 2 << 30);
+        assert_eq!(c.import.order, "spectral");
+    }
+
+    #[test]
+    fn sizes() {
+        assert_eq!(parse_bytes("512MiB").unwrap(), 512 << 20);
+        assert_eq!(parse_bytes("1000").unwrap(), 1000);
+        assert!(parse_bytes("lots").is_err());
+        assert!(parse_bytes("3 parsecs").is_err());
+    }
+}

@@ -1,0 +1,43 @@
+//! Ingest: import a mesh file into a store and put it in the configured
+//! order. Shared by `jnd import` and `jnd process`.
+//!
+//! The input-order store is built in a temporary directory beside the
+//! destination, reordered into the destination, and removed; the destination
+//! only ever appears whole (see `jnd_storage::store::StagedDir`).
+
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use anyhow::{Context, Result};
+use jnd_mesh::{compute_order, OrderKind};
+use jnd_storage::{import_mesh, MeshStore, StoreMeta};
+
+pub struct Ingested {
+    pub meta: StoreMeta,
+    pub import_seconds: f64,
+    pub order_seconds: f64,
+    pub components: usize,
+}
+
+pub fn ingest(input: &Path, dest: &Path, order: OrderKind, budget_bytes: u64, opts: &jnd_mesh::spectral::SpectralOptions) -> Result<Ingested> {
+    let t0 = Instant::now();
+    if order == OrderKind::Input {
+        let meta = import_mesh(input, dest, budget_bytes)?;
+        return Ok(Ingested { meta, import_seconds: t0.elapsed().as_secs_f64(), order_seconds: 0.0, components: 0 });
+    }
+    let parent = match dest.parent() {
+        Some(p) if !p.as_os_str().is_empty() => p.to_path_buf(),
+        _ => PathBuf::from("."),
+    };
+    std::fs::create_dir_all(&parent).with_context(|| format!("creating {}", parent.display()))?;
+    let scratch = tempfile::Builder::new().prefix(".jnd-import-").tempdir_in(&parent).with_context(|| format!("temporary directory in {}", parent.display()))?;
+    let staged = scratch.path().join("input-order");
+    import_mesh(input, &staged, budget_bytes)?;
+    let import_seconds = t0.elapsed().as_secs_f64();
+    let t1 = Instant::now();
+    let store = MeshStore::open(&staged)?;
+    let ordering = compute_order(order, store.positions(), store.triangles(), store.meta.bbox, opts);
+    jnd_storage::reorder::write_reordered(&store, &ordering.vertex_order, &ordering.triangle_order, order.name(), dest)?;
+    let meta = MeshStore::open(dest)?.meta;
+    Ok(Ingested { meta, import_seconds, order_seconds: t1.elapsed().as_secs_f64(), components: ordering.components })
+}
