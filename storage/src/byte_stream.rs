@@ -137,21 +137,28 @@ impl<R: Read> ByteStream<R> {
         Ok(self.next_line()?.map(|l| (n, l)))
     }
 
-    /// The next whitespace-separated token, crossing line ends, or `None` at
-    /// end of file. Used by formats whose records need not follow line breaks.
-    pub fn next_token(&mut self) -> Result<Option<&[u8]>, ImportErrorKind> {
-        // Skip whitespace.
+    /// Skip whitespace and line ends, so `line()` names the next token's line.
+    /// Returns false at end of file.
+    pub fn skip_whitespace(&mut self) -> Result<bool, ImportErrorKind> {
         loop {
             if self.fill(1)? == 0 {
-                return Ok(None);
+                return Ok(false);
             }
             let b = self.buf[self.pos];
             if b == b'\n' {
                 self.line += 1;
             } else if !b.is_ascii_whitespace() {
-                break;
+                return Ok(true);
             }
             self.pos += 1;
+        }
+    }
+
+    /// The next whitespace-separated token, crossing line ends, or `None` at
+    /// end of file. Used by formats whose records need not follow line breaks.
+    pub fn next_token(&mut self) -> Result<Option<&[u8]>, ImportErrorKind> {
+        if !self.skip_whitespace()? {
+            return Ok(None);
         }
         let mut scanned = 0;
         loop {

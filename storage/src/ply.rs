@@ -252,8 +252,15 @@ impl RecordReader {
     }
 }
 
-fn loc<R: Read>(s: &ByteStream<R>, enc: Encoding) -> Location {
-    if enc == Encoding::Ascii { s.line_location() } else { s.byte_location() }
+/// Where the next record starts: its line (ASCII) or byte offset (binary).
+fn loc<R: Read>(s: &mut ByteStream<R>, enc: Encoding) -> Location {
+    if enc == Encoding::Ascii {
+        // Errors here surface when the record itself is read.
+        let _ = s.skip_whitespace();
+        s.line_location()
+    } else {
+        s.byte_location()
+    }
 }
 
 /// Import a PLY file into `b`.
@@ -270,7 +277,7 @@ pub fn import_ply(path: &Path, b: &mut MeshBuilder) -> Result<(), ImportError> {
     let mut remap: Vec<Corner> = Vec::new();
     let mut seen_vertex = false;
     for el in &header.elements {
-        let at = |s: &ByteStream<File>, k| ImportError::new(path, loc(s, enc), k);
+        let at = |s: &ByteStream<File>, k| ImportError::new(path, if enc == Encoding::Ascii { s.line_location() } else { s.byte_location() }, k);
         match el.name.as_str() {
             "vertex" => {
                 seen_vertex = true;
@@ -303,7 +310,7 @@ pub fn import_ply(path: &Path, b: &mut MeshBuilder) -> Result<(), ImportError> {
                 });
                 let stride: usize = el.props.iter().map(|p| p.ty.size()).sum();
                 for i in 0..el.count {
-                    let here = loc(&s, enc);
+                    let here = loc(&mut s, enc);
                     if let Some(offsets) = &fixed {
                         // Binary record of scalars only: one read, decode in place.
                         let rec = s.take(stride, "a vertex record").map_err(|k| ImportError::new(path, here, k))?;
@@ -357,7 +364,7 @@ pub fn import_ply(path: &Path, b: &mut MeshBuilder) -> Result<(), ImportError> {
             }
             "face" => {
                 if !seen_vertex {
-                    return Err(ImportError::new(path, loc(&s, enc), ImportErrorKind::Unsupported("face element before the vertex element".into())));
+                    return Err(ImportError::new(path, loc(&mut s, enc), ImportErrorKind::Unsupported("face element before the vertex element".into())));
                 }
                 let idx = el
                     .props
@@ -371,7 +378,7 @@ pub fn import_ply(path: &Path, b: &mut MeshBuilder) -> Result<(), ImportError> {
                 let mut poly: Vec<Corner> = Vec::new();
                 for _ in 0..el.count {
                     b.report.input_faces += 1;
-                    let here = loc(&s, enc);
+                    let here = loc(&mut s, enc);
                     for (j, p) in el.props.iter().enumerate() {
                         if p.list.is_none() {
                             rr.scalar(&mut s, p.ty).map_err(|k| at(&s, k))?;
