@@ -209,43 +209,56 @@ pub struct ProcessArgs {
 }
 
 /// One asset: `outbox/<stem>/store/` (the ordered mesh store) and
-/// `outbox/<stem>/manifest.json`, both written atomically. One bad asset
-/// is reported and the others still run; the exit code says if any failed.
+/// `outbox/<stem>/manifest.json`, built in a temporary folder of the outbox
+/// and renamed into place whole. One bad asset is reported and the others
+/// still run; the exit code says whether any failed.
 pub fn process(a: &ProcessArgs, cfg: &Config) -> Result<Value> {
     let order = order_of(&None, cfg);
     let budget = cfg.memory_budget_bytes()?;
+    std::fs::create_dir_all(&a.outbox).with_context(|| format!("creating outbox {}", a.outbox.display()))?;
     let mut assets = Vec::new();
     let mut failed = 0;
     for input in &a.inputs {
         let t = Instant::now();
         let stem = input.file_stem().and_then(|s| s.to_str()).unwrap_or("asset").to_string();
         let dir = a.outbox.join(&stem);
-        let store = dir.join("store");
-        let mut skipped = serde_json::Map::new();
-        let result = ingest(input, &store, order, budget, &cfg.spectral_options());
-        let entry = match result {
-            Ok(r) => {
-                if r.meta.attributes.is_empty() && r.meta.materials.iter().all(|m| m.diffuse_texture.is_none()) {
-                    skipped.insert("texture".into(), json!("no textures"));
-                }
-                json!({
-                    "input": input, "outputs": [store], "skipped": skipped,
-                    "seconds": t.elapsed().as_secs_f64(), "error": null,
-                    "stages": {"import": r.import_seconds, "order": r.order_seconds},
-                    "order": order.name(), "vertices": r.meta.vertices, "triangles": r.meta.triangles,
-                })
+        let result = (|| -> Result<Value> {
+            let staging = tempfile::Builder::new().prefix(&format!(".{stem}.")).tempdir_in(&a.outbox)?;
+            let r = ingest(input, &staging.path().join("store"), order, budget, &cfg.spectral_options())?;
+            let mut skipped = serde_json::Map::new();
+            if r.meta.attributes.is_empty() && r.meta.materials.iter().all(|m| m.diffuse_texture.is_none()) {
+                skipped.insert("texture".into(), json!("no textures"));
+            }
+            let entry = json!({
+                "input": input, "outputs": [dir.join("store")], "skipped": skipped,
+                "seconds": t.elapsed().as_secs_f64(), "error": null,
+                "stages": {"import": r.import_seconds, "order": r.order_seconds},
+                "order": order.name(), "vertices": r.meta.vertices, "triangles": r.meta.triangles,
+            });
+            write_atomic(&staging.path().join("manifest.json"), serde_json::to_string_pretty(&entry)?.as_bytes())?;
+            let staged = staging.keep();
+            if dir.exists() {
+                let old = a.outbox.join(format!(".{stem}.old-{}", std::process::id()));
+                std::fs::rename(&dir, &old)?;
+                std::fs::rename(&staged, &dir)?;
+                let _ = std::fs::remove_dir_all(&old);
+            } else {
+                std::fs::rename(&staged, &dir)?;
+            }
+            jnd_storage::store::sync_dir(&a.outbox)?;
+            Ok(entry)
+        })();
+        match result {
+            Ok(entry) => {
+                eprintln!("processed {} → {}", input.display(), dir.display());
+                assets.push(entry);
             }
             Err(e) => {
                 failed += 1;
                 eprintln!("jnd: {}: {e:#}", input.display());
-                json!({"input": input, "outputs": [], "skipped": skipped, "seconds": t.elapsed().as_secs_f64(), "error": format!("{e:#}")})
+                assets.push(json!({"input": input, "outputs": [], "skipped": {}, "seconds": t.elapsed().as_secs_f64(), "error": format!("{e:#}")}));
             }
-        };
-        if entry["error"].is_null() {
-            write_atomic(&dir.join("manifest.json"), serde_json::to_string_pretty(&entry)?.as_bytes())?;
-            eprintln!("processed {} → {}", input.display(), dir.display());
         }
-        assets.push(entry);
     }
     let out = json!({ "assets": assets });
     if failed > 0 {

@@ -1,0 +1,114 @@
+//! The command-line contract (DESIGN §3) end to end: JSON keys, exit codes,
+//! error messages that name file and place, atomic outputs.
+
+use jnd_tests::{jnd, json_of};
+
+#[test]
+fn gen_import_stats_export_round() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = |n: &str| dir.path().join(n).to_str().unwrap().to_string();
+    for kind in ["sphere", "torus", "terrain", "noisy-scan"] {
+        let out = jnd(&["gen", kind, "--triangles", "5000", "-o", &d(&format!("{kind}.ply")), "--json"], &[]);
+        assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+        let j = json_of(&out);
+        assert!(j["triangles"].as_u64().unwrap() > 4000);
+    }
+    let out = jnd(&["import", &d("torus.ply"), "-o", &d("torus.store"), "--json"], &[]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let j = json_of(&out);
+    for key in ["vertices", "triangles", "seconds", "peak_rss_bytes", "order"] {
+        assert!(!j[key].is_null(), "import --json lacks {key}: {j}");
+    }
+    assert_eq!(j["order"], "spectral");
+    assert!(j["peak_rss_bytes"].as_u64().unwrap() > 0);
+    let out = jnd(&["stats", &d("torus.store"), "--json"], &[]);
+    assert!(out.status.success());
+    let s = json_of(&out);
+    for key in ["vertices", "triangles", "components", "bbox", "front_width", "front_span", "vertex_span"] {
+        assert!(!s[key].is_null(), "stats --json lacks {key}: {s}");
+    }
+    assert_eq!(s["components"], 1);
+    assert_eq!(s["boundary_edges"], 0);
+    assert_eq!(s["triangles"], j["triangles"]);
+    // Export and read back: same counts from the file.
+    let out = jnd(&["export", &d("torus.store"), "-o", &d("torus.obj"), "--json"], &[]);
+    assert!(out.status.success());
+    let out = jnd(&["stats", &d("torus.obj"), "--json"], &[]);
+    let s2 = json_of(&out);
+    assert_eq!(s2["vertices"], s["vertices"]);
+    assert_eq!(s2["triangles"], s["triangles"]);
+    // Spectral order narrows the front of a torus compared with its input order.
+    let out = jnd(&["stats", &d("torus.ply"), "--json"], &[]);
+    let s_in = json_of(&out);
+    assert!(s["front_width"].as_u64().unwrap() <= s_in["front_width"].as_u64().unwrap());
+}
+
+#[test]
+fn exit_codes_and_error_messages() {
+    let dir = tempfile::tempdir().unwrap();
+    let bad = dir.path().join("bad.off");
+    std::fs::write(&bad, "OFF\n3 1 0\n0 0 0\n1 0 0\n0 1 0\n3 0 1 9\n").unwrap();
+    let store = dir.path().join("bad.store");
+    let out = jnd(&["import", bad.to_str().unwrap(), "-o", store.to_str().unwrap()], &[]);
+    assert_eq!(out.status.code(), Some(1));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("bad.off: line 6: vertex index 9 out of range"), "{err}");
+    assert!(out.stdout.is_empty(), "no stdout without --json");
+    assert!(!store.exists(), "no partial output");
+    let out = jnd(&["import", bad.to_str().unwrap(), "-o", store.to_str().unwrap(), "--json"], &[]);
+    assert_eq!(out.status.code(), Some(1));
+    assert!(json_of(&out)["error"].as_str().unwrap().contains("line 6"));
+    // Bad usage: exit 2.
+    assert_eq!(jnd(&["import", bad.to_str().unwrap()], &[]).status.code(), Some(2));
+    assert_eq!(jnd(&["frobnicate"], &[]).status.code(), Some(2));
+    assert_eq!(jnd(&["import", "x.ply", "-o", "y", "--order", "random"], &[]).status.code(), Some(2));
+    // Bad configuration is a setup problem: exit 2 with the reason.
+    let cfg = dir.path().join("jnd.toml");
+    std::fs::write(&cfg, "memry_budget = \"1GiB\"\n").unwrap();
+    let out = jnd(&["--config", cfg.to_str().unwrap(), "stats", bad.to_str().unwrap()], &[]);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("memry_budget"));
+    let out = jnd(&["stats", bad.to_str().unwrap()], &[("JND_MEMORY_BUDGET", "lots")]);
+    assert_eq!(out.status.code(), Some(2));
+    // Missing input.
+    let out = jnd(&["stats", dir.path().join("nothing.ply").to_str().unwrap()], &[]);
+    assert_eq!(out.status.code(), Some(1));
+}
+
+#[test]
+fn environment_overrides_configuration() {
+    let dir = tempfile::tempdir().unwrap();
+    let ply = dir.path().join("s.ply");
+    assert!(jnd(&["gen", "sphere", "--triangles", "2000", "-o", ply.to_str().unwrap()], &[]).status.success());
+    let store = dir.path().join("s.store");
+    let out = jnd(&["import", ply.to_str().unwrap(), "-o", store.to_str().unwrap(), "--json"], &[("JND_IMPORT_ORDER", "morton")]);
+    assert_eq!(json_of(&out)["order"], "morton");
+    // The flag wins over the environment.
+    let out = jnd(&["import", ply.to_str().unwrap(), "-o", store.to_str().unwrap(), "--json", "--order", "input"], &[("JND_IMPORT_ORDER", "morton")]);
+    assert_eq!(json_of(&out)["order"], "input");
+    let out = jnd(&["import", ply.to_str().unwrap(), "-o", store.to_str().unwrap(), "--memory-budget", "4KiB"], &[]);
+    assert_eq!(out.status.code(), Some(1));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("memory budget"));
+}
+
+#[test]
+fn process_reports_every_asset_and_fails_only_the_bad_one() {
+    let dir = tempfile::tempdir().unwrap();
+    let good = dir.path().join("good.ply");
+    let bad = dir.path().join("bad.ply");
+    assert!(jnd(&["gen", "noisy-scan", "--triangles", "5000", "-o", good.to_str().unwrap()], &[]).status.success());
+    std::fs::write(&bad, b"ply\nformat ascii 1.0\nelement vertex 4000000000\nproperty float x\nend_header\n").unwrap();
+    let outbox = dir.path().join("outbox");
+    let out = jnd(&["process", good.to_str().unwrap(), bad.to_str().unwrap(), "--outbox", outbox.to_str().unwrap(), "--json"], &[]);
+    assert_eq!(out.status.code(), Some(1));
+    let j = json_of(&out);
+    let assets = j["assets"].as_array().unwrap();
+    assert_eq!(assets.len(), 2);
+    assert!(assets[0]["error"].is_null());
+    assert_eq!(assets[0]["skipped"]["texture"], "no textures");
+    assert!(assets[1]["error"].as_str().unwrap().contains("bad.ply"));
+    let manifest: serde_json::Value = serde_json::from_slice(&std::fs::read(outbox.join("good/manifest.json")).unwrap()).unwrap();
+    assert_eq!(manifest["triangles"], 5120);
+    assert!(outbox.join("good/store/meta.json").is_file());
+    assert!(!outbox.join("bad").exists(), "nothing written for the failed asset");
+}
