@@ -159,6 +159,8 @@ pub fn run(a: &BenchArgs, cfg: &Config) -> Result<Value> {
             format!("{:.2}/{:.2}/{:.2}", r.layouts[0].acmr, r.layouts[1].acmr, r.layouts[2].acmr)
         );
     }
+    let gpu = gpu_row(cfg, a.sizes.iter().copied().max().unwrap_or(100_000));
+    table += &format!("\n{}\n", gpu.0);
     if a.json {
         eprint!("{table}");
     } else {
@@ -166,6 +168,7 @@ pub fn run(a: &BenchArgs, cfg: &Config) -> Result<Value> {
     }
     Ok(json!({
         "machine": machine(),
+        "gpu_laplacian": gpu.1,
         "rows": rows.iter().map(|r| json!({
             "input": r.name, "vertices": r.vertices, "triangles": r.triangles, "file_bytes": r.file_bytes,
             "import_seconds": r.import_s, "import_mb_per_s": r.file_bytes as f64 / 1e6 / r.import_s,
@@ -174,4 +177,41 @@ pub fn run(a: &BenchArgs, cfg: &Config) -> Result<Value> {
             "layout": {"input": r.layouts[0], "morton": r.layouts[1], "spectral": r.layouts[2]},
         })).collect::<Vec<_>>(),
     }))
+}
+
+/// The first GPU kernel against its CPU twins on a terrain graph: the f32
+/// twin (same arithmetic) and the f64 rayon product spectral sequencing uses.
+/// GPU time includes upload and readback. Timings count only on real GPUs;
+/// on llvmpipe they show that the path works, not how fast it is.
+fn gpu_row(cfg: &Config, triangles: usize) -> (String, Value) {
+    let mode = jnd_gpu::GpuMode::parse(&cfg.gpu).unwrap_or(jnd_gpu::GpuMode::Auto);
+    let ctx = match jnd_gpu::GpuContext::for_mode(mode) {
+        Ok(Some(c)) => c,
+        Ok(None) => return (format!("GPU: gpu = \"{}\", no adapter used; CPU path only", cfg.gpu), Value::Null),
+        Err(e) => return (format!("GPU: {e}"), Value::Null),
+    };
+    let m = jnd_mesh::generate::terrain(triangles);
+    let g = jnd_mesh::graph::Graph::from_triangles(m.positions.len(), &m.triangles);
+    let csr = jnd_gpu::laplacian::CsrGraph {
+        offsets: g.offsets.iter().map(|&o| o as u32).collect(),
+        adj: g.adj.clone(),
+        weight: g.weight.iter().map(|&w| w as f32).collect(),
+    };
+    let x: Vec<f32> = (0..g.len()).map(|i| ((i * 2654435761usize) % 1000) as f32 / 1000.0).collect();
+    let kernel = jnd_gpu::laplacian::LaplacianKernel::new(&ctx);
+    let best = |f: &mut dyn FnMut()| (0..5).map(|_| { let t = Instant::now(); f(); t.elapsed().as_secs_f64() }).fold(f64::INFINITY, f64::min);
+    let mut gpu_y = Vec::new();
+    let gpu_s = best(&mut || gpu_y = kernel.run(&ctx, &csr, &x).unwrap_or_default());
+    let mut cpu_y = Vec::new();
+    let cpu_s = best(&mut || cpu_y = jnd_gpu::laplacian::laplacian_mul_cpu(&csr, &x));
+    let x64: Vec<f64> = x.iter().map(|&v| v as f64).collect();
+    let mut y64 = vec![0.0; g.len()];
+    let f64_s = best(&mut || g.laplacian_mul(&x64, &mut y64));
+    let diff = gpu_y.iter().zip(&cpu_y).map(|(a, b)| (a - b).abs() / (1.0 + b.abs())).fold(0.0f32, f32::max);
+    let line = format!(
+        "Laplacian product, {} rows: GPU {} {:.2} ms (incl. transfers) | CPU twin f32 {:.2} ms | CPU f64 rayon {:.2} ms | max rel. diff GPU vs twin {:.1e}",
+        g.len(), ctx.describe(), gpu_s * 1e3, cpu_s * 1e3, f64_s * 1e3, diff
+    );
+    let v = json!({"rows": g.len(), "device": ctx.describe(), "gpu_seconds": gpu_s, "cpu_f32_seconds": cpu_s, "cpu_f64_seconds": f64_s, "max_rel_diff": diff});
+    (line, v)
 }

@@ -8,8 +8,8 @@
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
-use anyhow::{Context, Result};
-use jnd_mesh::{compute_order, OrderKind};
+use anyhow::{bail, Context, Result};
+use jnd_mesh::{compute_order, order_memory_estimate_bytes, OrderKind};
 use jnd_storage::{import_mesh, MeshStore, StoreMeta};
 
 pub struct Ingested {
@@ -36,6 +36,13 @@ pub fn ingest(input: &Path, dest: &Path, order: OrderKind, budget_bytes: u64, op
     let import_seconds = t0.elapsed().as_secs_f64();
     let t1 = Instant::now();
     let store = MeshStore::open(&staged)?;
+    let need = order_memory_estimate_bytes(order, store.meta.vertices, store.meta.triangles);
+    if need > budget_bytes {
+        bail!(
+            "{}: {} order needs about {} MiB for {} triangles but the memory budget is {} MiB; raise --memory-budget or use --order morton",
+            input.display(), order.name(), need >> 20, store.meta.triangles, budget_bytes >> 20
+        );
+    }
     let ordering = compute_order(order, store.positions(), store.triangles(), store.meta.bbox, opts);
     jnd_storage::reorder::write_reordered(&store, &ordering.vertex_order, &ordering.triangle_order, order.name(), dest)?;
     let meta = MeshStore::open(dest)?.meta;

@@ -14,4 +14,4 @@ pub mod order;
 pub mod spectral;
 pub mod stats;
 
-pub use order::{compute_order, OrderKind, Ordering};
+pub use order::{compute_order, order_memory_estimate_bytes, OrderKind, Ordering};

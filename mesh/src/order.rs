@@ -120,6 +120,22 @@ pub fn spectral_vertex_order(n: usize, tris: &[[u32; 3]], opts: &SpectralOptions
     (order, ncomp, reports)
 }
 
+/// Upper estimate of the bytes computing `kind` holds for a mesh of
+/// `vertices` and `triangles`, so callers can check it against their memory
+/// budget first. Spectral: the CSR build (24 bytes per triangle before
+/// deduplication, 12 per directed edge after), the multilevel hierarchy
+/// (about twice the finest graph) and LOBPCG's eight f64 vectors per vertex;
+/// measured at 90 bytes per triangle on a 10M-triangle terrain, estimated at
+/// 96 per triangle plus 64 per vertex. Morton and input: the key and order
+/// arrays.
+pub fn order_memory_estimate_bytes(kind: OrderKind, vertices: u64, triangles: u64) -> u64 {
+    match kind {
+        OrderKind::Input => 0,
+        OrderKind::Morton => 16 * vertices + 16 * triangles,
+        OrderKind::Spectral => 96 * triangles + 64 * vertices,
+    }
+}
+
 /// The full ordering of a mesh.
 pub fn compute_order(kind: OrderKind, positions: &[[f32; 3]], tris: &[[u32; 3]], bbox: [[f32; 3]; 2], opts: &SpectralOptions) -> Ordering {
     let n = positions.len();

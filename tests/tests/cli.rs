@@ -89,6 +89,13 @@ fn environment_overrides_configuration() {
     let out = jnd(&["import", ply.to_str().unwrap(), "-o", store.to_str().unwrap(), "--memory-budget", "4KiB"], &[]);
     assert_eq!(out.status.code(), Some(1));
     assert!(String::from_utf8_lossy(&out.stderr).contains("memory budget"));
+    // Enough to import, not enough to sequence spectrally: a clear error naming the way out.
+    let out = jnd(&["import", ply.to_str().unwrap(), "-o", store.to_str().unwrap(), "--memory-budget", "200KiB"], &[]);
+    assert_eq!(out.status.code(), Some(1));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("spectral order needs") && err.contains("--order morton"), "{err}");
+    let out = jnd(&["import", ply.to_str().unwrap(), "-o", store.to_str().unwrap(), "--memory-budget", "200KiB", "--order", "morton"], &[]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
 }
 
 #[test]
