@@ -238,7 +238,12 @@ pub fn import_gltf(path: &Path, b: &mut MeshBuilder) -> Result<(), ImportError> 
         _ => unreachable!("either JSON text or a GLB map is present"),
     };
     let root = gltf::json::Root::from_slice(json_bytes).map_err(|e| whole(ImportErrorKind::Syntax(format!("glTF JSON: {e}"))))?;
-    let doc = gltf::Document::from_json(root).map_err(|e| whole(ImportErrorKind::Syntax(format!("invalid glTF: {e}"))))?;
+    check_primitive_references(&root).map_err(whole)?;
+    // `gltf`'s validator has indexed out of range on hostile files before
+    // (regressions.rs); treat any panic inside it as an invalid file.
+    let validated = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| gltf::Document::from_json(root)))
+        .map_err(|_| whole(ImportErrorKind::Syntax("invalid glTF: the validator rejected the document".into())))?;
+    let doc = validated.map_err(|e| whole(ImportErrorKind::Syntax(format!("invalid glTF: {e}"))))?;
     let bin_range = json_range.and_then(|(_, bin)| bin);
     for (i, buf) in doc.buffers().enumerate() {
         let data = match buf.source() {
@@ -412,6 +417,22 @@ pub fn import_gltf(path: &Path, b: &mut MeshBuilder) -> Result<(), ImportError> 
                         emit(get(0)?, get(t)?, get(t + 1)?, b)?;
                     }
                 }
+            }
+        }
+    }
+    Ok(())
+}
+
+/// The `gltf` validator follows a primitive's POSITION accessor index
+/// without checking it; check every accessor a primitive names first.
+fn check_primitive_references(root: &gltf::json::Root) -> Result<(), ImportErrorKind> {
+    let n = root.accessors.len();
+    for (m, mesh) in root.meshes.iter().enumerate() {
+        for (p, prim) in mesh.primitives.iter().enumerate() {
+            let attrs = prim.attributes.values().map(|i| i.value());
+            let targets = prim.targets.iter().flatten().flat_map(|t| [t.positions, t.normals, t.tangents]).flatten().map(|i| i.value());
+            if let Some(bad) = attrs.chain(prim.indices.map(|i| i.value())).chain(targets).find(|&i| i >= n) {
+                return Err(ImportErrorKind::Syntax(format!("mesh {m} primitive {p} names accessor {bad}, but there are {n}")));
             }
         }
     }
