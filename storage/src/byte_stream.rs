@@ -97,10 +97,6 @@ impl<R: Read> ByteStream<R> {
         Ok(())
     }
 
-    pub fn at_eof(&mut self) -> Result<bool, ImportErrorKind> {
-        Ok(self.fill(1)? == 0)
-    }
-
     /// The next line without its terminator (`\n` or `\r\n`), or `None` at end
     /// of file. Lines longer than a chunk are read whole.
     pub fn next_line(&mut self) -> Result<Option<&[u8]>, ImportErrorKind> {

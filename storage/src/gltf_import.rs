@@ -53,6 +53,24 @@ impl Source {
     }
 }
 
+/// Files copied into the staging directory, deleted on drop.
+struct ScratchFiles(Vec<std::path::PathBuf>);
+
+impl ScratchFiles {
+    fn add(&mut self, p: std::path::PathBuf) -> std::path::PathBuf {
+        self.0.push(p.clone());
+        p
+    }
+}
+
+impl Drop for ScratchFiles {
+    fn drop(&mut self) {
+        for p in &self.0 {
+            let _ = fs::remove_file(p);
+        }
+    }
+}
+
 fn err(path: &Path, loc: Location, k: ImportErrorKind) -> ImportError {
     ImportError::new(path, loc, k)
 }
@@ -215,12 +233,16 @@ pub fn import_gltf(path: &Path, b: &mut MeshBuilder) -> Result<(), ImportError> 
         let n = std::io::Read::read(&mut f, &mut h).map_err(|e| whole(ImportErrorKind::Io(e.to_string())))?;
         h[..n].to_vec()
     };
+    // Copies made for mapping are removed when the import ends (declared
+    // before `src`, so they outlive its maps).
+    let mut scratch = ScratchFiles(Vec::new());
     let mut src = Source { glb: None, buffers: Vec::new() };
     let json_owned;
     let json_range;
     if head == GLB_MAGIC {
         b.report.format = "glb".into();
-        let map = copy_and_map(path, &b.scratch_path("input.glb")).map_err(whole)?;
+        let copy = scratch.add(b.scratch_path("input.glb"));
+        let map = copy_and_map(path, &copy).map_err(whole)?;
         let (j, bin) = glb_chunks(&map).map_err(|(o, k)| err(path, Location::Byte(o), k))?;
         json_range = Some((j, bin));
         src.glb = Some(map);
@@ -268,7 +290,8 @@ pub fn import_gltf(path: &Path, b: &mut MeshBuilder) -> Result<(), ImportError> 
                 }
                 let rel = percent_decode(uri);
                 let ext = path.parent().unwrap_or(Path::new(".")).join(&rel);
-                let map = copy_and_map(&ext, &b.scratch_path(&format!("buffer{i}.bin"))).map_err(whole)?;
+                let copy = scratch.add(b.scratch_path(&format!("buffer{i}.bin")));
+                let map = copy_and_map(&ext, &copy).map_err(whole)?;
                 BufferData::Mapped(map)
             }
         };

@@ -255,6 +255,10 @@ fn gltf_data_uri_and_glb_with_node_transforms() {
     let p = write(dir.path(), "b.glb", &glb(&gltf_json(None, bin.len()), &bin));
     let (m, s) = import(&p, dir.path());
     check_gltf(&m, &s);
+    // The copy made for mapping is not left in the store.
+    let mut files: Vec<String> = std::fs::read_dir(&s.dir).unwrap().map(|e| e.unwrap().file_name().into_string().unwrap()).collect();
+    files.sort();
+    assert_eq!(files, ["materials.u32", "meta.json", "normals.f32", "positions.f32", "triangles.u32"]);
     // External buffer file.
     write(dir.path(), "c.bin", &bin);
     let p = write(dir.path(), "c.gltf", gltf_json(Some("c.bin"), bin.len()).as_bytes());
