@@ -376,6 +376,28 @@ pub fn import_ply(path: &Path, b: &mut MeshBuilder) -> Result<(), ImportError> {
                 }
                 let nverts = remap.len() as u64;
                 let mut poly: Vec<Corner> = Vec::new();
+                // The common binary layout (one index list, one-byte count):
+                // two reads per face, no per-property dispatch.
+                let p0 = &el.props[0];
+                if enc != Encoding::Ascii && el.props.len() == 1 && p0.list == Some(Scalar::U8) {
+                    let sz = p0.ty.size();
+                    for _ in 0..el.count {
+                        b.report.input_faces += 1;
+                        let here = Location::Byte(s.offset());
+                        let n = s.take(1, "a face's vertex count").map_err(|k| ImportError::new(path, here, k))?[0] as usize;
+                        let list = s.take(n * sz, "a face's vertex indices").map_err(|k| ImportError::new(path, here, k))?;
+                        poly.clear();
+                        for c in list.chunks_exact(sz) {
+                            let v = p0.ty.decode_index(c, enc);
+                            if v < 0 || v as u64 >= nverts {
+                                return Err(ImportError::new(path, here, ImportErrorKind::IndexOutOfRange { index: v, vertices: nverts }));
+                            }
+                            poly.push(remap[v as usize]);
+                        }
+                        add_polygon(b, &poly, 0).map_err(|k| ImportError::new(path, here, k))?;
+                    }
+                    continue;
+                }
                 for _ in 0..el.count {
                     b.report.input_faces += 1;
                     let here = loc(&mut s, enc);
