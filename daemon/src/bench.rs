@@ -3,9 +3,10 @@
 //! `jnd bench import` measures, side by side in one run and for each input
 //! (the shared scans when present, and generated terrains of the requested
 //! sizes written as binary PLY): import throughput (MB/s of file, triangles
-//! per second) and peak RSS; Morton and spectral sequencing time and peak
+//! per second; the best of three imports) and peak RSS; Morton and spectral sequencing time and peak
 //! RSS; and the stream-layout figures of input, Morton and spectral order.
-//! Peak RSS is reset before each measured step (Linux `clear_refs`).
+//! Peak RSS is reset before each measured step (Linux `clear_refs`). The
+//! peer comparison for PLY reading is `storage/examples/ply_peer.rs`.
 
 use std::path::{Path, PathBuf};
 use std::time::Instant;
