@@ -44,7 +44,7 @@ pub struct SpectralOptions {
 
 impl Default for SpectralOptions {
     fn default() -> Self {
-        SpectralOptions { coarse_size: 768, max_iterations: 40, tolerance: 1e-3 }
+        SpectralOptions { coarse_size: 128, max_iterations: 40, tolerance: 1e-3 }
     }
 }
 
