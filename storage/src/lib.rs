@@ -10,6 +10,7 @@
 //! checked against the bytes that can back it.
 
 pub mod builder;
+pub mod collapse_queue;
 pub mod byte_stream;
 pub mod error;
 pub mod gltf_import;
