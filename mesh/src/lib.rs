@@ -11,6 +11,7 @@ pub mod graph;
 pub mod layout;
 pub mod morton;
 pub mod order;
+pub mod quadric;
 pub mod spectral;
 pub mod stats;
 
