@@ -11,7 +11,9 @@ pub mod graph;
 pub mod layout;
 pub mod morton;
 pub mod order;
+pub mod progressive;
 pub mod quadric;
+pub mod simplify;
 pub mod spectral;
 pub mod stats;
 

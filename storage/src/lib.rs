@@ -15,6 +15,7 @@ pub mod byte_stream;
 pub mod error;
 pub mod gltf_import;
 pub mod import;
+pub mod jpm;
 pub mod obj;
 pub mod off;
 pub mod ply;

@@ -1,0 +1,506 @@
+//! The `.jpm` progressive-mesh file (DESIGN §4, `docs/jpm.md`): writer,
+//! bounds-checked reader, and refinement (applying vertex splits).
+//!
+//! A progressive mesh is a base mesh plus vertex splits ordered coarse to
+//! fine (Hoppe 1996). Vertices are numbered base first, then one new vertex
+//! per split; triangles likewise (base first, then those each split adds).
+//! Split `j` splits vertex `vertex` (which must already exist): `vertex`
+//! moves back to `vertex_at`, a new vertex `base_vertices + j` appears at
+//! `new_at`, each triangle in `moved` has its `vertex` corner renamed to the
+//! new vertex, and `new_triangles` are appended. Applying all splits gives
+//! the input mesh exactly; `vertex_order` and `triangle_order` map file
+//! numbering back to the input's.
+//!
+//! Every count and offset is checked against the bytes present before it is
+//! used or allocated; a truncated or corrupt file gives a [`JpmError`], never
+//! a panic. The reader works on a byte slice (a memory map, or the header and
+//! page-index bytes a streaming client fetched).
+
+use std::fs::File;
+use std::io::{BufWriter, Write};
+use std::path::Path;
+
+use crate::error::StoreError;
+
+pub const MAGIC: [u8; 8] = *b"JNDPM\0\r\n";
+pub const VERSION: u32 = 1;
+pub const HEADER_BYTES: usize = 104;
+pub const PAGE_ENTRY_BYTES: usize = 48;
+/// Default page size: 64 KiB of split records.
+pub const DEFAULT_PAGE_BYTES: usize = 64 << 10;
+/// Fixed part of a split record: vertex, counts, two positions, error,
+/// distance, radius.
+pub const SPLIT_FIXED_BYTES: usize = 4 + 2 + 2 + 12 + 12 + 4 + 4 + 4;
+
+/// One vertex split.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Split {
+    pub vertex: u32,
+    pub vertex_at: [f32; 3],
+    pub new_at: [f32; 3],
+    /// Triangles whose `vertex` corner becomes the new vertex.
+    pub moved: Vec<u32>,
+    pub new_triangles: Vec<[u32; 3]>,
+    /// Geometric error of the mesh before this split, object units.
+    pub error: f32,
+    /// Closer than this (object units) the split must be applied to stay
+    /// under 1 JND; `+inf` = always.
+    pub split_distance: f32,
+    /// Radius of the region the split changes, around `vertex_at`.
+    pub radius: f32,
+}
+
+impl Split {
+    fn bytes(&self) -> usize {
+        SPLIT_FIXED_BYTES + 4 * self.moved.len() + 12 * self.new_triangles.len()
+    }
+}
+
+/// Per page: where its records are and what they cover.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PageEntry {
+    pub offset: u64,
+    pub bytes: u32,
+    pub first_split: u32,
+    pub splits: u32,
+    pub center: [f32; 3],
+    pub radius: f32,
+    pub max_split_distance: f32,
+    pub max_error: f32,
+}
+
+/// A whole progressive mesh in memory.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ProgressiveMesh {
+    pub base_positions: Vec<[f32; 3]>,
+    pub base_triangles: Vec<[u32; 3]>,
+    pub splits: Vec<Split>,
+    /// File vertex → input vertex.
+    pub vertex_order: Vec<u32>,
+    /// File triangle → input triangle.
+    pub triangle_order: Vec<u32>,
+    pub bbox: [[f32; 3]; 2],
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum JpmError {
+    #[error("not a .jpm file (bad magic)")]
+    Magic,
+    #[error(".jpm version {0}; this jnd reads version {VERSION}")]
+    Version(u32),
+    #[error("{what} at byte {offset} ({len} bytes) lies outside the {file} bytes present")]
+    OutOfBounds { what: &'static str, offset: u64, len: u64, file: u64 },
+    #[error("split {split}: {msg}")]
+    BadSplit { split: u64, msg: String },
+    #[error("{0}")]
+    Invalid(String),
+}
+
+fn put_u32(w: &mut Vec<u8>, v: u32) {
+    w.extend_from_slice(&v.to_le_bytes());
+}
+fn put_u64(w: &mut Vec<u8>, v: u64) {
+    w.extend_from_slice(&v.to_le_bytes());
+}
+fn put_f32(w: &mut Vec<u8>, v: f32) {
+    w.extend_from_slice(&v.to_le_bytes());
+}
+
+/// Group splits into pages of at most `page_bytes` (a split larger than a
+/// page gets a page of its own). Splits stay in order, so a split depends
+/// only on splits of earlier pages or of its own page.
+fn paginate(splits: &[Split], page_bytes: usize) -> Vec<(usize, usize)> {
+    let mut pages = Vec::new();
+    let mut start = 0;
+    let mut size = 0;
+    for (i, s) in splits.iter().enumerate() {
+        let b = s.bytes();
+        if size > 0 && size + b > page_bytes {
+            pages.push((start, i));
+            start = i;
+            size = 0;
+        }
+        size += b;
+    }
+    if start < splits.len() {
+        pages.push((start, splits.len()));
+    }
+    pages
+}
+
+impl ProgressiveMesh {
+    /// Serialize (layout in `docs/jpm.md`).
+    pub fn to_bytes(&self, page_bytes: usize) -> Vec<u8> {
+        let pages = paginate(&self.splits, page_bytes.max(SPLIT_FIXED_BYTES));
+        let index_bytes = pages.len() * PAGE_ENTRY_BYTES;
+        let base_pos_off = (HEADER_BYTES + index_bytes) as u64;
+        let base_tri_off = base_pos_off + 12 * self.base_positions.len() as u64;
+        let vorder_off = base_tri_off + 12 * self.base_triangles.len() as u64;
+        let torder_off = vorder_off + 4 * self.vertex_order.len() as u64;
+        let pages_off = torder_off + 4 * self.triangle_order.len() as u64;
+        let mut h = Vec::with_capacity(HEADER_BYTES);
+        h.extend_from_slice(&MAGIC);
+        put_u32(&mut h, VERSION);
+        put_u32(&mut h, HEADER_BYTES as u32);
+        put_u32(&mut h, self.base_positions.len() as u32);
+        put_u32(&mut h, self.base_triangles.len() as u32);
+        put_u32(&mut h, self.splits.len() as u32);
+        put_u32(&mut h, pages.len() as u32);
+        for k in 0..3 {
+            put_f32(&mut h, self.bbox[0][k]);
+        }
+        for k in 0..3 {
+            put_f32(&mut h, self.bbox[1][k]);
+        }
+        put_u64(&mut h, base_pos_off);
+        put_u64(&mut h, base_tri_off);
+        put_u64(&mut h, vorder_off);
+        put_u64(&mut h, torder_off);
+        put_u64(&mut h, pages_off);
+        put_u32(&mut h, self.vertex_order.len() as u32);
+        put_u32(&mut h, self.triangle_order.len() as u32);
+        debug_assert_eq!(h.len(), HEADER_BYTES);
+        // Page index.
+        let mut body = Vec::new();
+        let mut entries = Vec::new();
+        let mut at = pages_off;
+        for &(a, b) in &pages {
+            let start = body.len();
+            let mut max_d: f32 = 0.0;
+            let mut max_e: f32 = 0.0;
+            let n = (b - a) as f64;
+            let mut c = [0f64; 3];
+            for s in &self.splits[a..b] {
+                for k in 0..3 {
+                    c[k] += s.vertex_at[k] as f64 / n;
+                }
+            }
+            let mut r: f32 = 0.0;
+            for s in &self.splits[a..b] {
+                put_u32(&mut body, s.vertex);
+                body.extend_from_slice(&(s.moved.len() as u16).to_le_bytes());
+                body.extend_from_slice(&(s.new_triangles.len() as u16).to_le_bytes());
+                for v in s.vertex_at.iter().chain(s.new_at.iter()) {
+                    put_f32(&mut body, *v);
+                }
+                put_f32(&mut body, s.error);
+                put_f32(&mut body, s.split_distance);
+                put_f32(&mut body, s.radius);
+                for &m in &s.moved {
+                    put_u32(&mut body, m);
+                }
+                for t in &s.new_triangles {
+                    for &v in t {
+                        put_u32(&mut body, v);
+                    }
+                }
+                max_d = max_d.max(s.split_distance);
+                max_e = max_e.max(s.error);
+                let d = (0..3).map(|k| (s.vertex_at[k] as f64 - c[k]).powi(2)).sum::<f64>().sqrt() as f32;
+                r = r.max(d + s.radius);
+            }
+            let bytes = (body.len() - start) as u32;
+            entries.push(PageEntry { offset: at, bytes, first_split: a as u32, splits: (b - a) as u32, center: c.map(|v| v as f32), radius: r, max_split_distance: max_d, max_error: max_e });
+            at += bytes as u64;
+        }
+        let mut out = h;
+        for e in &entries {
+            put_u64(&mut out, e.offset);
+            put_u32(&mut out, e.bytes);
+            put_u32(&mut out, e.first_split);
+            put_u32(&mut out, e.splits);
+            for v in e.center {
+                put_f32(&mut out, v);
+            }
+            put_f32(&mut out, e.radius);
+            put_f32(&mut out, e.max_split_distance);
+            put_f32(&mut out, e.max_error);
+            put_u32(&mut out, 0);
+        }
+        out.extend_from_slice(bytemuck::cast_slice(&self.base_positions));
+        out.extend_from_slice(bytemuck::cast_slice(&self.base_triangles));
+        out.extend_from_slice(bytemuck::cast_slice(&self.vertex_order));
+        out.extend_from_slice(bytemuck::cast_slice(&self.triangle_order));
+        out.extend_from_slice(&body);
+        out
+    }
+
+    /// Write atomically: temporary name, fsync, rename, fsync the folder.
+    pub fn write(&self, path: &Path, page_bytes: usize) -> Result<(), StoreError> {
+        let dir = match path.parent() {
+            Some(p) if !p.as_os_str().is_empty() => p.to_path_buf(),
+            _ => std::path::PathBuf::from("."),
+        };
+        let tmp = dir.join(format!(".{}.tmp-{}", path.file_name().and_then(|n| n.to_str()).unwrap_or("pm"), std::process::id()));
+        let io = |e: std::io::Error| StoreError::io(path, e);
+        {
+            let mut w = BufWriter::new(File::create(&tmp).map_err(io)?);
+            w.write_all(&self.to_bytes(page_bytes)).map_err(io)?;
+            w.into_inner().map_err(|e| io(e.into_error()))?.sync_all().map_err(io)?;
+        }
+        std::fs::rename(&tmp, path).map_err(io)?;
+        crate::store::sync_dir(&dir)
+    }
+
+    /// The mesh after the first `k` splits: (positions, triangles).
+    pub fn refine(&self, k: usize) -> (Vec<[f32; 3]>, Vec<[u32; 3]>) {
+        let mut pos = self.base_positions.clone();
+        let mut tris = self.base_triangles.clone();
+        for s in &self.splits[..k.min(self.splits.len())] {
+            apply_split(&mut pos, &mut tris, s);
+        }
+        (pos, tris)
+    }
+}
+
+/// Apply one split (already validated by the reader) to a mesh.
+pub fn apply_split(pos: &mut Vec<[f32; 3]>, tris: &mut Vec<[u32; 3]>, s: &Split) {
+    let new = pos.len() as u32;
+    pos[s.vertex as usize] = s.vertex_at;
+    pos.push(s.new_at);
+    for &m in &s.moved {
+        for c in tris[m as usize].iter_mut() {
+            if *c == s.vertex {
+                *c = new;
+            }
+        }
+    }
+    tris.extend_from_slice(&s.new_triangles);
+}
+
+/// A checked view of a `.jpm` held in memory (or mapped).
+pub struct JpmReader<'a> {
+    data: &'a [u8],
+    pub base_vertices: u32,
+    pub base_triangles: u32,
+    pub splits: u32,
+    pub pages: Vec<PageEntry>,
+    pub bbox: [[f32; 3]; 2],
+    offsets: [u64; 5],
+    order_counts: [u32; 2],
+}
+
+fn u32_at(d: &[u8], o: usize) -> u32 {
+    u32::from_le_bytes([d[o], d[o + 1], d[o + 2], d[o + 3]])
+}
+fn u64_at(d: &[u8], o: usize) -> u64 {
+    u64::from_le_bytes(d[o..o + 8].try_into().expect("8 bytes"))
+}
+fn f32_at(d: &[u8], o: usize) -> f32 {
+    f32::from_bits(u32_at(d, o))
+}
+
+impl<'a> JpmReader<'a> {
+    /// Parse and check the header and page index. `data` may be just the
+    /// first `header_and_index_bytes()` bytes of the file as long as only
+    /// the index is used.
+    pub fn new(data: &'a [u8]) -> Result<JpmReader<'a>, JpmError> {
+        let file = data.len() as u64;
+        let need = |what, offset: u64, len: u64| {
+            if offset.checked_add(len).is_some_and(|e| e <= file) { Ok(()) } else { Err(JpmError::OutOfBounds { what, offset, len, file }) }
+        };
+        need("header", 0, HEADER_BYTES as u64)?;
+        if data[0..8] != MAGIC {
+            return Err(JpmError::Magic);
+        }
+        let version = u32_at(data, 8);
+        if version != VERSION {
+            return Err(JpmError::Version(version));
+        }
+        if u32_at(data, 12) as usize != HEADER_BYTES {
+            return Err(JpmError::Invalid(format!("header size {} (expected {HEADER_BYTES})", u32_at(data, 12))));
+        }
+        let base_vertices = u32_at(data, 16);
+        let base_triangles = u32_at(data, 20);
+        let splits = u32_at(data, 24);
+        let pages = u32_at(data, 28);
+        let bbox = [[f32_at(data, 32), f32_at(data, 36), f32_at(data, 40)], [f32_at(data, 44), f32_at(data, 48), f32_at(data, 52)]];
+        let offsets = [u64_at(data, 56), u64_at(data, 64), u64_at(data, 72), u64_at(data, 80), u64_at(data, 88)];
+        let order_counts = [u32_at(data, 96), u32_at(data, 100)];
+        // The page index sits right after the header.
+        need("page index", HEADER_BYTES as u64, pages as u64 * PAGE_ENTRY_BYTES as u64)?;
+        let mut entries = Vec::with_capacity(pages as usize);
+        let mut next_split = 0u64;
+        for i in 0..pages as usize {
+            let o = HEADER_BYTES + i * PAGE_ENTRY_BYTES;
+            let e = PageEntry {
+                offset: u64_at(data, o),
+                bytes: u32_at(data, o + 8),
+                first_split: u32_at(data, o + 12),
+                splits: u32_at(data, o + 16),
+                center: [f32_at(data, o + 20), f32_at(data, o + 24), f32_at(data, o + 28)],
+                radius: f32_at(data, o + 32),
+                max_split_distance: f32_at(data, o + 36),
+                max_error: f32_at(data, o + 40),
+            };
+            if e.first_split as u64 != next_split || e.splits == 0 {
+                return Err(JpmError::Invalid(format!("page {i} covers splits {}..+{}, expected to start at {next_split}", e.first_split, e.splits)));
+            }
+            next_split += e.splits as u64;
+            entries.push(e);
+        }
+        if next_split != splits as u64 {
+            return Err(JpmError::Invalid(format!("pages cover {next_split} splits, header says {splits}")));
+        }
+        Ok(JpmReader { data, base_vertices, base_triangles, splits, pages: entries, bbox, offsets, order_counts })
+    }
+
+    /// Vertices and triangles of the fully refined mesh, as the header says.
+    pub fn full_counts(&self) -> (u32, u32) {
+        (self.order_counts[0], self.order_counts[1])
+    }
+
+    /// Bytes a client needs to read the header and page index.
+    pub fn header_and_index_bytes(&self) -> u64 {
+        (HEADER_BYTES + self.pages.len() * PAGE_ENTRY_BYTES) as u64
+    }
+
+    fn slice(&self, what: &'static str, offset: u64, len: u64) -> Result<&'a [u8], JpmError> {
+        let file = self.data.len() as u64;
+        match offset.checked_add(len) {
+            Some(end) if end <= file => Ok(&self.data[offset as usize..end as usize]),
+            _ => Err(JpmError::OutOfBounds { what, offset, len, file }),
+        }
+    }
+
+    pub fn base_mesh(&self) -> Result<(Vec<[f32; 3]>, Vec<[u32; 3]>), JpmError> {
+        let p = self.slice("base positions", self.offsets[0], 12 * self.base_vertices as u64)?;
+        let t = self.slice("base triangles", self.offsets[1], 12 * self.base_triangles as u64)?;
+        let pos: Vec<[f32; 3]> = p.chunks_exact(12).map(|c| [f32_at(c, 0), f32_at(c, 4), f32_at(c, 8)]).collect();
+        let tris: Vec<[u32; 3]> = t.chunks_exact(12).map(|c| [u32_at(c, 0), u32_at(c, 4), u32_at(c, 8)]).collect();
+        if let Some(bad) = tris.iter().position(|t| t.iter().any(|&v| v >= self.base_vertices)) {
+            return Err(JpmError::Invalid(format!("base triangle {bad} names a vertex past the {} base vertices", self.base_vertices)));
+        }
+        Ok((pos, tris))
+    }
+
+    /// The input numbering of every vertex and triangle of the full mesh.
+    pub fn orders(&self) -> Result<(Vec<u32>, Vec<u32>), JpmError> {
+        let v = self.slice("vertex order", self.offsets[2], 4 * self.order_counts[0] as u64)?;
+        let t = self.slice("triangle order", self.offsets[3], 4 * self.order_counts[1] as u64)?;
+        Ok((v.chunks_exact(4).map(|c| u32_at(c, 0)).collect(), t.chunks_exact(4).map(|c| u32_at(c, 0)).collect()))
+    }
+
+    /// Decode page `i`'s splits, checking each against the mesh size it
+    /// applies to: `vertices`/`triangles` before the page's first split.
+    pub fn page(&self, i: usize, mut vertices: u64, mut triangles: u64) -> Result<Vec<Split>, JpmError> {
+        let e = self.pages.get(i).ok_or_else(|| JpmError::Invalid(format!("no page {i}")))?;
+        let d = self.slice("page", e.offset, e.bytes as u64)?;
+        let mut at = 0usize;
+        let mut out = Vec::with_capacity((e.bytes as usize / SPLIT_FIXED_BYTES).min(e.splits as usize));
+        for j in 0..e.splits as u64 {
+            let split = e.first_split as u64 + j;
+            let bad = |msg: String| JpmError::BadSplit { split, msg };
+            if at + SPLIT_FIXED_BYTES > d.len() {
+                return Err(bad(format!("record runs past its page ({} bytes)", d.len())));
+            }
+            let vertex = u32_at(d, at);
+            let nm = u16::from_le_bytes([d[at + 4], d[at + 5]]) as usize;
+            let nt = u16::from_le_bytes([d[at + 6], d[at + 7]]) as usize;
+            let f = |k: usize| f32_at(d, at + 8 + 4 * k);
+            let (vertex_at, new_at) = ([f(0), f(1), f(2)], [f(3), f(4), f(5)]);
+            let (error, split_distance, radius) = (f(6), f(7), f(8));
+            let body = at + SPLIT_FIXED_BYTES;
+            let end = body + 4 * nm + 12 * nt;
+            if end > d.len() {
+                return Err(bad(format!("{nm} moved and {nt} new triangles run past the page")));
+            }
+            if vertex as u64 >= vertices {
+                return Err(bad(format!("splits vertex {vertex} of {vertices}")));
+            }
+            let moved: Vec<u32> = (0..nm).map(|k| u32_at(d, body + 4 * k)).collect();
+            if let Some(m) = moved.iter().find(|&&m| m as u64 >= triangles) {
+                return Err(bad(format!("moves triangle {m} of {triangles}")));
+            }
+            let new_triangles: Vec<[u32; 3]> = (0..nt).map(|k| { let o = body + 4 * nm + 12 * k; [u32_at(d, o), u32_at(d, o + 4), u32_at(d, o + 8)] }).collect();
+            if let Some(t) = new_triangles.iter().find(|t| t.iter().any(|&v| v as u64 > vertices)) {
+                return Err(bad(format!("new triangle {t:?} names a vertex past {vertices}")));
+            }
+            if ![vertex_at, new_at].iter().flatten().all(|c| c.is_finite()) {
+                return Err(bad("non-finite position".into()));
+            }
+            vertices += 1;
+            triangles += nt as u64;
+            out.push(Split { vertex, vertex_at, new_at, moved, new_triangles, error, split_distance, radius });
+            at = end;
+        }
+        if at != d.len() {
+            return Err(JpmError::Invalid(format!("page {i} has {} bytes after its last split", d.len() - at)));
+        }
+        Ok(out)
+    }
+
+    /// Everything, checked: the whole progressive mesh.
+    pub fn read_all(&self) -> Result<ProgressiveMesh, JpmError> {
+        let (base_positions, base_triangles) = self.base_mesh()?;
+        let (mut v, mut t) = (self.base_vertices as u64, self.base_triangles as u64);
+        let mut splits = Vec::with_capacity(self.splits.min(1 << 20) as usize);
+        for i in 0..self.pages.len() {
+            let page = self.page(i, v, t)?;
+            for s in &page {
+                v += 1;
+                t += s.new_triangles.len() as u64;
+            }
+            splits.extend(page);
+        }
+        if (v, t) != (self.order_counts[0] as u64, self.order_counts[1] as u64) {
+            return Err(JpmError::Invalid(format!("splits give {v} vertices and {t} triangles, the header says {:?}", self.order_counts)));
+        }
+        let (vertex_order, triangle_order) = self.orders()?;
+        Ok(ProgressiveMesh { base_positions, base_triangles, splits, vertex_order, triangle_order, bbox: self.bbox })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A tetrahedron-free toy: one triangle, split twice into a fan of three.
+    fn toy() -> ProgressiveMesh {
+        ProgressiveMesh {
+            base_positions: vec![[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]],
+            base_triangles: vec![[0, 1, 2]],
+            splits: vec![
+                Split { vertex: 0, vertex_at: [0.0, 0.0, 0.0], new_at: [0.5, 0.5, 0.0], moved: vec![], new_triangles: vec![[1, 3, 2]], error: 0.5, split_distance: 800.0, radius: 1.0 },
+                Split { vertex: 3, vertex_at: [0.5, 0.5, 0.0], new_at: [1.0, 1.0, 0.0], moved: vec![1], new_triangles: vec![[1, 4, 3]], error: 0.2, split_distance: 300.0, radius: 0.7 },
+            ],
+            vertex_order: vec![0, 1, 2, 3, 4],
+            triangle_order: vec![0, 1, 2],
+            bbox: [[0.0; 3], [1.0, 1.0, 0.0]],
+        }
+    }
+
+    #[test]
+    fn bytes_round_trip_and_pages_respect_their_size() {
+        let pm = toy();
+        for page in [1, 60, 64 << 10] {
+            let bytes = pm.to_bytes(page);
+            let r = JpmReader::new(&bytes).unwrap();
+            assert_eq!(r.read_all().unwrap(), pm);
+            assert_eq!(r.pages.len(), if page < 120 { 2 } else { 1 });
+            assert_eq!(r.pages[0].max_split_distance, 800.0);
+        }
+        let (p, t) = pm.refine(2);
+        assert_eq!(p.len(), 5);
+        assert_eq!(t, vec![[0, 1, 2], [1, 4, 2], [1, 4, 3]]);
+    }
+
+    #[test]
+    fn every_truncation_and_corruption_is_an_error() {
+        let bytes = toy().to_bytes(60);
+        for len in 0..bytes.len() {
+            let cut = &bytes[..len];
+            let ok = JpmReader::new(cut).and_then(|r| r.read_all());
+            assert!(ok.is_err(), "a {len}-byte prefix of {} was accepted", bytes.len());
+        }
+        // Flip every byte once: an error or a different but checked mesh, never a panic.
+        for i in 0..bytes.len() {
+            let mut b = bytes.clone();
+            b[i] ^= 0xA5;
+            let _ = JpmReader::new(&b).and_then(|r| r.read_all());
+        }
+        let mut b = bytes.clone();
+        b[8] = 9;
+        assert!(matches!(JpmReader::new(&b), Err(JpmError::Version(9))));
+    }
+}
