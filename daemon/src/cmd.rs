@@ -101,6 +101,9 @@ pub fn open_or_import(input: &Path, budget_bytes: u64) -> Result<(MeshStore, Opt
 }
 
 pub fn stats(a: &StatsArgs, cfg: &Config) -> Result<Value> {
+    if a.input.extension().is_some_and(|e| e.eq_ignore_ascii_case("jpm")) {
+        return crate::cmd_pm::jpm_stats(&a.input);
+    }
     let (store, _tmp) = open_or_import(&a.input, budget(&a.memory_budget, cfg)?)?;
     let s = mesh_stats(store.positions(), store.triangles(), store.meta.bbox);
     let l = layout(store.positions().len(), store.triangles());
@@ -154,29 +157,36 @@ pub fn gen(a: &GenArgs) -> Result<Value> {
     if let Some(dir) = a.output.parent().filter(|p| !p.as_os_str().is_empty()) {
         std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
     }
-    let ext = a.output.extension().and_then(|e| e.to_str()).unwrap_or("").to_ascii_lowercase();
-    // Write to a temporary name and rename, so a reader never sees half a file.
-    let tmp = a.output.with_file_name(format!(".{}.tmp", a.output.file_name().and_then(|n| n.to_str()).unwrap_or("gen")));
+    write_mesh_file(&a.output, &m.positions, &m.triangles)?;
+    eprintln!("wrote {} ({} vertices, {} triangles)", a.output.display(), m.positions.len(), m.triangles.len());
+    Ok(json!({"kind": a.kind, "vertices": m.positions.len(), "triangles": m.triangles.len(), "output": a.output}))
+}
+
+/// Write positions and triangles as .ply (binary), .obj or .off, by way of
+/// a temporary name, so a reader never sees half a file.
+pub fn write_mesh_file(path: &Path, positions: &[[f32; 3]], triangles: &[[u32; 3]]) -> Result<()> {
+    if let Some(dir) = path.parent().filter(|p| !p.as_os_str().is_empty()) {
+        std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+    }
+    let ext = path.extension().and_then(|e| e.to_str()).unwrap_or("").to_ascii_lowercase();
+    let tmp = path.with_file_name(format!(".{}.tmp", path.file_name().and_then(|n| n.to_str()).unwrap_or("mesh")));
+    let arrays = jnd_storage::ply::PlyArrays { positions, normals: None, uvs: None, colors: None, triangles };
     match ext.as_str() {
-        "ply" => jnd_storage::ply::write_ply(
-            &tmp,
-            &jnd_storage::ply::PlyArrays { positions: &m.positions, normals: None, uvs: None, colors: None, triangles: &m.triangles },
-        )?,
+        "ply" => jnd_storage::ply::write_ply(&tmp, &arrays)?,
         "obj" | "off" => {
             // Through a store, so the text writers stay the only ones.
             let dir = tempfile::tempdir()?;
-            let ply = dir.path().join("g.ply");
-            jnd_storage::ply::write_ply(&ply, &jnd_storage::ply::PlyArrays { positions: &m.positions, normals: None, uvs: None, colors: None, triangles: &m.triangles })?;
+            let ply = dir.path().join("m.ply");
+            jnd_storage::ply::write_ply(&ply, &arrays)?;
             let store_dir = dir.path().join("s");
             jnd_storage::import_mesh(&ply, &store_dir, u64::MAX)?;
             jnd_storage::export_mesh(&MeshStore::open(&store_dir)?, &tmp.with_extension(&ext))?;
             std::fs::rename(tmp.with_extension(&ext), &tmp)?;
         }
-        _ => bail!("{}: use .ply, .obj or .off", a.output.display()),
+        _ => bail!("{}: use .ply, .obj or .off", path.display()),
     }
-    std::fs::rename(&tmp, &a.output).with_context(|| format!("writing {}", a.output.display()))?;
-    eprintln!("wrote {} ({} vertices, {} triangles)", a.output.display(), m.positions.len(), m.triangles.len());
-    Ok(json!({"kind": a.kind, "vertices": m.positions.len(), "triangles": m.triangles.len(), "output": a.output}))
+    std::fs::rename(&tmp, path).with_context(|| format!("writing {}", path.display()))?;
+    Ok(())
 }
 
 #[derive(Args)]

@@ -7,6 +7,7 @@
 
 mod bench;
 mod cmd;
+mod cmd_pm;
 mod config;
 mod pipeline;
 mod rss;
@@ -38,6 +39,10 @@ enum Command {
     Process(cmd::ProcessArgs),
     /// Export a store to PLY, OBJ or OFF.
     Export(cmd::ExportArgs),
+    /// Build a progressive mesh (.jpm) by edge collapse.
+    Simplify(cmd_pm::SimplifyArgs),
+    /// Write one level of a .jpm as a mesh file.
+    Extract(cmd_pm::ExtractArgs),
     /// Run-time-versus-quality tables for a stage.
     Bench(bench::BenchArgs),
 }
@@ -68,6 +73,8 @@ fn main() -> ExitCode {
         Command::Gen(a) => (a.json, cmd::gen(a)),
         Command::Process(a) => (a.json, cmd::process(a, &cfg)),
         Command::Export(a) => (a.json, cmd::export(a)),
+        Command::Simplify(a) => (a.json, cmd_pm::simplify(a, &cfg)),
+        Command::Extract(a) => (a.json, cmd_pm::extract(a)),
         Command::Bench(a) => (a.json, bench::run(a, &cfg)),
     };
     match result {

@@ -8,6 +8,7 @@
 
 pub mod generate;
 pub mod graph;
+pub mod hausdorff;
 pub mod layout;
 pub mod morton;
 pub mod order;

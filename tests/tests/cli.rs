@@ -119,3 +119,46 @@ fn process_reports_every_asset_and_fails_only_the_bad_one() {
     assert!(outbox.join("good/store/meta.json").is_file());
     assert!(!outbox.join("bad").exists(), "nothing written for the failed asset");
 }
+
+#[test]
+fn simplify_extract_and_jpm_stats() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = |n: &str| dir.path().join(n).to_str().unwrap().to_string();
+    assert!(jnd(&["gen", "noisy-scan", "--triangles", "5000", "-o", &d("scan.ply")], &[]).status.success());
+    let out = jnd(&["simplify", &d("scan.ply"), "-o", &d("scan.jpm"), "--triangles", "500", "--measure", "--json"], &[]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let j = json_of(&out);
+    for key in ["input_triangles", "output_triangles", "seconds", "peak_rss_bytes", "hausdorff_bound"] {
+        assert!(j.get(key).is_some(), "simplify --json lacks {key}: {j}");
+    }
+    assert_eq!(j["input_triangles"], 5120);
+    assert!(j["output_triangles"].as_u64().unwrap() <= 500);
+    let measured = j["hausdorff_measured"]["max_fraction_of_diagonal"].as_f64().unwrap();
+    assert!(measured > 0.0 && measured < 0.05, "{j}");
+    let s = json_of(&jnd(&["stats", &d("scan.jpm"), "--json"], &[]));
+    assert_eq!(s["triangles"], 5120);
+    assert_eq!(s["base_triangles"], j["output_triangles"]);
+    assert!(s["pages"].as_u64().unwrap() >= 1);
+    // Every level on request; the full level is the input again.
+    let e = json_of(&jnd(&["extract", &d("scan.jpm"), "-o", &d("mid.ply"), "--triangles", "2000", "--json"], &[]));
+    assert!(e["triangles"].as_u64().unwrap() >= 2000 && e["triangles"].as_u64().unwrap() < 2100);
+    let e = json_of(&jnd(&["extract", &d("scan.jpm"), "-o", &d("full.ply"), "--json"], &[]));
+    assert_eq!(e["triangles"], 5120);
+    let a = json_of(&jnd(&["stats", &d("scan.ply"), "--json"], &[]));
+    let b = json_of(&jnd(&["stats", &d("full.ply"), "--json"], &[]));
+    for key in ["vertices", "triangles", "edges", "bbox", "components"] {
+        assert_eq!(a[key], b[key], "{key}");
+    }
+    // A coarser error limit gives fewer triangles.
+    let e1 = json_of(&jnd(&["extract", &d("scan.jpm"), "-o", &d("e1.ply"), "--error", "0.001", "--json"], &[]));
+    let e2 = json_of(&jnd(&["extract", &d("scan.jpm"), "-o", &d("e2.ply"), "--error", "0.01", "--json"], &[]));
+    assert!(e2["triangles"].as_u64() < e1["triangles"].as_u64());
+    // A truncated .jpm is a clear error.
+    let bytes = std::fs::read(d("scan.jpm")).unwrap();
+    std::fs::write(d("cut.jpm"), &bytes[..bytes.len() / 2]).unwrap();
+    let out = jnd(&["extract", &d("cut.jpm"), "-o", &d("x.ply")], &[]);
+    assert_eq!(out.status.code(), Some(1));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("cut.jpm") && err.contains("outside"), "{err}");
+    assert!(!dir.path().join("x.ply").exists());
+}

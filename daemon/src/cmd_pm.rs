@@ -1,0 +1,181 @@
+//! Progressive meshes on the command line: `jnd simplify`, `jnd extract`,
+//! and the `.jpm` part of `jnd stats`.
+
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use anyhow::{bail, Context, Result};
+use clap::Args;
+use serde_json::{json, Value};
+
+use jnd_mesh::hausdorff;
+use jnd_mesh::simplify::{simplify as run_simplify, SimplifyOptions};
+use jnd_storage::jpm::{JpmReader, ProgressiveMesh, DEFAULT_PAGE_BYTES};
+
+use crate::cmd::{open_or_import, write_mesh_file};
+use crate::config::{parse_bytes, Config};
+use crate::rss::peak_rss_bytes;
+
+#[derive(Args)]
+pub struct SimplifyArgs {
+    /// Mesh file or store directory.
+    pub input: PathBuf,
+    /// Output .jpm.
+    #[arg(short, long)]
+    pub output: PathBuf,
+    /// Stop before the error estimate exceeds E × bounding-box diagonal.
+    #[arg(long)]
+    pub error: Option<f64>,
+    /// Stop at this many base triangles.
+    #[arg(long)]
+    pub triangles: Option<usize>,
+    /// Error measure deciding the order of collapses (only geometric for now).
+    #[arg(long, default_value = "geometric", value_parser = ["geometric"])]
+    pub metric: String,
+    /// Also measure the symmetric Hausdorff distance between input and base
+    /// mesh by dense sampling (slow on very large meshes).
+    #[arg(long)]
+    pub measure: bool,
+    #[arg(long)]
+    pub memory_budget: Option<String>,
+    #[arg(long)]
+    pub json: bool,
+}
+
+fn diagonal(bbox: [[f32; 3]; 2]) -> f64 {
+    (0..3).map(|k| (bbox[1][k] as f64 - bbox[0][k] as f64).powi(2)).sum::<f64>().sqrt()
+}
+
+pub fn simplify(a: &SimplifyArgs, cfg: &Config) -> Result<Value> {
+    if let Some(e) = a.error {
+        if !(e >= 0.0 && e.is_finite()) {
+            bail!("--error must be a non-negative fraction of the bounding-box diagonal, got {e}");
+        }
+    }
+    let budget = match &a.memory_budget {
+        Some(s) => parse_bytes(s)?,
+        None => cfg.memory_budget_bytes()?,
+    };
+    let t = Instant::now();
+    let (store, _tmp) = open_or_import(&a.input, budget)?;
+    let (pos, tris) = (store.positions(), store.triangles());
+    let diag = diagonal(store.meta.bbox);
+    let opts = SimplifyOptions {
+        target_triangles: a.triangles.unwrap_or(0),
+        max_error: a.error.map_or(f64::INFINITY, |e| e * diag),
+        ..SimplifyOptions::default()
+    };
+    let out_dir = match a.output.parent() {
+        Some(p) if !p.as_os_str().is_empty() => p.to_path_buf(),
+        _ => PathBuf::from("."),
+    };
+    std::fs::create_dir_all(&out_dir).with_context(|| format!("creating {}", out_dir.display()))?;
+    let scratch = tempfile::Builder::new().prefix(".jnd-simplify-").tempdir_in(&out_dir)?;
+    let r = run_simplify(pos, tris, store.meta.bbox, &opts, &scratch.path().join("collapse.queue"))?;
+    let pm = jnd_mesh::progressive::build(pos, tris, &r.collapses, store.meta.bbox);
+    pm.write(&a.output, DEFAULT_PAGE_BYTES)?;
+    let seconds = t.elapsed().as_secs_f64();
+    let error_bound = r.collapses.last().map_or(0.0, |c| c.error);
+    let measured = a.measure.then(|| {
+        let d = hausdorff::symmetric(pos, tris, &pm.base_positions, &pm.base_triangles);
+        json!({"max": d.max, "mean": d.mean, "rms": d.rms, "max_fraction_of_diagonal": d.max / diag, "samples": d.samples})
+    });
+    eprintln!(
+        "simplified {}: {} → {} base triangles, {} splits, error estimate {:.3e} ({:.4} % of the diagonal) in {:.2} s → {}",
+        a.input.display(), tris.len(), pm.base_triangles.len(), pm.splits.len(), error_bound, 100.0 * error_bound / diag.max(1e-300), seconds, a.output.display()
+    );
+    Ok(json!({
+        "input_triangles": tris.len(),
+        "output_triangles": pm.base_triangles.len(),
+        "splits": pm.splits.len(),
+        "seconds": seconds,
+        "peak_rss_bytes": peak_rss_bytes(),
+        // The guaranteed bound arrives with the Hausdorff tracking; until then
+        // the quadric-based estimate and (with --measure) a sampled measurement.
+        "hausdorff_bound": null,
+        "error_estimate": error_bound,
+        "hausdorff_measured": measured,
+        "metric": a.metric,
+        "output": a.output,
+    }))
+}
+
+#[derive(Args)]
+pub struct ExtractArgs {
+    /// A .jpm file.
+    pub input: PathBuf,
+    /// Output .ply, .obj or .off.
+    #[arg(short, long)]
+    pub output: PathBuf,
+    /// Refine until at least N triangles.
+    #[arg(long, conflicts_with_all = ["error", "distance"])]
+    pub triangles: Option<usize>,
+    /// Refine until the error is at most E × bounding-box diagonal.
+    #[arg(long, conflicts_with = "distance")]
+    pub error: Option<f64>,
+    /// Refine for a viewer at distance D (object units): every split whose
+    /// split distance is at least D.
+    #[arg(long)]
+    pub distance: Option<f64>,
+    #[arg(long)]
+    pub json: bool,
+}
+
+pub fn read_jpm(path: &Path) -> Result<ProgressiveMesh> {
+    let bytes = std::fs::read(path).with_context(|| format!("reading {}", path.display()))?;
+    let r = JpmReader::new(&bytes).with_context(|| format!("{}", path.display()))?;
+    r.read_all().with_context(|| format!("{}", path.display()))
+}
+
+pub fn extract(a: &ExtractArgs) -> Result<Value> {
+    let pm = read_jpm(&a.input)?;
+    let diag = diagonal(pm.bbox);
+    let k = if let Some(n) = a.triangles {
+        let mut tris = pm.base_triangles.len();
+        let mut k = 0;
+        while tris < n && k < pm.splits.len() {
+            tris += pm.splits[k].new_triangles.len();
+            k += 1;
+        }
+        k
+    } else if let Some(e) = a.error {
+        pm.splits.iter().take_while(|s| s.error as f64 > e * diag).count()
+    } else if let Some(d) = a.distance {
+        pm.splits.iter().take_while(|s| s.split_distance as f64 >= d).count()
+    } else {
+        pm.splits.len()
+    };
+    let (pos, tris) = pm.refine(k);
+    write_mesh_file(&a.output, &pos, &tris)?;
+    let error = pm.splits.get(k).map_or(0.0, |s| s.error);
+    let distance = pm.splits.get(k).map_or(0.0, |s| s.split_distance);
+    eprintln!("extracted {} splits of {}: {} vertices, {} triangles → {}", k, pm.splits.len(), pos.len(), tris.len(), a.output.display());
+    Ok(json!({"vertices": pos.len(), "triangles": tris.len(), "splits_applied": k, "error": error, "distance": distance, "output": a.output}))
+}
+
+/// `jnd stats FILE.jpm`.
+pub fn jpm_stats(path: &Path) -> Result<Value> {
+    let bytes = std::fs::read(path).with_context(|| format!("reading {}", path.display()))?;
+    let r = JpmReader::new(&bytes).with_context(|| format!("{}", path.display()))?;
+    let pm = r.read_all().with_context(|| format!("{}", path.display()))?;
+    let (v, t) = r.full_counts();
+    let diag = diagonal(pm.bbox);
+    // Error curve: triangles and error after 0, 1, 10, 50, 100 % of the splits.
+    let mut curve = Vec::new();
+    for pct in [0usize, 1, 10, 50, 100] {
+        let k = pm.splits.len() * pct / 100;
+        let tris = pm.base_triangles.len() + pm.splits[..k].iter().map(|s| s.new_triangles.len()).sum::<usize>();
+        let e = pm.splits.get(k).map_or(0.0, |s| s.error as f64);
+        curve.push(json!({"splits_percent": pct, "triangles": tris, "error": e, "error_fraction_of_diagonal": e / diag.max(1e-300)}));
+    }
+    eprintln!("{}: base {} vertices / {} triangles, {} splits in {} pages, full {} / {}", path.display(), pm.base_positions.len(), pm.base_triangles.len(), pm.splits.len(), r.pages.len(), v, t);
+    for c in &curve {
+        eprintln!("  {:>3} % of splits: {:>9} triangles, error {:.3e}", c["splits_percent"], c["triangles"], c["error"].as_f64().unwrap_or(0.0));
+    }
+    Ok(json!({
+        "vertices": v, "triangles": t, "bbox": pm.bbox,
+        "base_vertices": pm.base_positions.len(), "base_triangles": pm.base_triangles.len(),
+        "splits": pm.splits.len(), "pages": r.pages.len(), "file_bytes": bytes.len(),
+        "header_and_index_bytes": r.header_and_index_bytes(), "error_curve": curve,
+    }))
+}
