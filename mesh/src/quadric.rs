@@ -161,32 +161,6 @@ impl Quadric {
     }
 }
 
-impl Quadric {
-    /// The best point on the segment `a`–`b` (for boundary and seam edges,
-    /// which must stay on their line): the error along the segment is a
-    /// parabola in `t`, fitted from three samples and minimized on [0, 1].
-    pub fn placement_on_segment(&self, a: [f64; 3], b: [f64; 3]) -> ([f64; 3], f64) {
-        let at = |t: f64| [0, 1, 2].map(|k| a[k] + t * (b[k] - a[k]));
-        let (e0, eh, e1) = (self.error(a), self.error(at(0.5)), self.error(b));
-        // e(t) = e0 + βt + γt² through (0, e0), (½, eh), (1, e1).
-        let gamma = 2.0 * (e1 + e0 - 2.0 * eh);
-        let beta = e1 - e0 - gamma;
-        let mut best = if e0 <= e1 { (a, e0) } else { (b, e1) };
-        if eh < best.1 {
-            best = (at(0.5), eh);
-        }
-        if gamma > 0.0 {
-            let t = (-beta / (2.0 * gamma)).clamp(0.0, 1.0);
-            let p = at(t);
-            let e = self.error(p);
-            if e < best.1 {
-                best = (p, e);
-            }
-        }
-        best
-    }
-}
-
 /// Per-vertex quadrics of a triangle mesh in unit-cube coordinates: every
 /// face plane added to its three corners, boundary planes to both ends of
 /// each boundary edge (an edge used by exactly one triangle).

@@ -4,7 +4,8 @@
 //! Every edge gets one record `{priority, target, source, generation}`: the
 //! quadric error of merging `source` into `target` at the best placement
 //! (`quadric::Quadric::placement`; an interior vertex next to a boundary
-//! is merged onto the boundary vertex). Blocks of the lowest `block` records
+//! is merged onto the boundary vertex, and a boundary edge collapses onto
+//! one of its endpoints). Blocks of the lowest `block` records
 //! are taken from the queue, sorted by target vertex (cache-local after
 //! spectral sequencing), tested in parallel against the current mesh (the
 //! test only reads), and applied in priority order unless an earlier
@@ -27,8 +28,8 @@ use rayon::prelude::*;
 use crate::quadric::{vertex_quadrics, Normalizer, Quadric};
 use jnd_storage::collapse_queue::{CollapseQueue, CollapseRecord};
 
-/// Normals may turn by at most ~78° (cos = 0.2) in one collapse.
-pub const MAX_NORMAL_TURN_COS: f64 = 0.2;
+/// Normals may turn by at most ~45° (cos = 0.7) in one collapse.
+pub const MAX_NORMAL_TURN_COS: f64 = 0.7;
 /// Triangle quality `4√3·A / Σl²` (1 for equilateral) below which a new
 /// triangle counts as a sliver.
 pub const MIN_QUALITY: f64 = 0.02;
@@ -90,6 +91,9 @@ struct Mesh {
     /// turning quadric error into a distance.
     area: Vec<f64>,
     generation: Vec<u32>,
+    /// Vertices on a boundary edge. Valid collapses never change it: a
+    /// boundary vertex only merges along a boundary edge into another.
+    boundary: Vec<bool>,
     norm: Normalizer,
 }
 
@@ -136,7 +140,7 @@ impl Mesh {
     }
 
     fn is_boundary_vertex(&self, v: u32) -> bool {
-        self.neighbors(v).into_iter().any(|u| self.is_boundary_edge(v, u))
+        self.boundary[v as usize]
     }
 
     /// The best collapse of edge `a`–`b` and its error, without validity checks.
@@ -149,7 +153,15 @@ impl Mesh {
         } else if bb && !ba {
             (a, b, pb)
         } else {
-            let (p, _) = if ba && bb && self.is_boundary_edge(a, b) { q.placement_on_segment(pa, pb) } else { q.placement(pa, pb) };
+            // Along a boundary the survivor takes one endpoint's place, so
+            // boundary vertices never leave the original boundary polyline
+            // and corners (zero error for their own two planes) stay put.
+            let (p, _) = if ba && bb && self.is_boundary_edge(a, b) {
+                let (ea, eb) = (q.error(pa), q.error(pb));
+                if ea <= eb { (pa, ea) } else { (pb, eb) }
+            } else {
+                q.placement(pa, pb)
+            };
             // The higher index goes away; ties cannot happen (a ≠ b).
             if a > b { (a, b, p) } else { (b, a, p) }
         };
@@ -310,8 +322,10 @@ pub fn simplify(
         quadric,
         area,
         generation: vec![0; n],
+        boundary: vec![false; n],
         norm,
     };
+    m.boundary = (0..n as u32).into_par_iter().map(|v| m.neighbors(v).into_iter().any(|u| m.is_boundary_edge(v, u))).collect();
     // One record per edge.
     let mut edges: Vec<(u32, u32)> = tris.iter().flat_map(|t| (0..3).map(move |k| (t[k].min(t[(k + 1) % 3]), t[k].max(t[(k + 1) % 3])))).collect();
     edges.par_sort_unstable();
