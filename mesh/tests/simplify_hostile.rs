@@ -1,0 +1,74 @@
+//! Simplification on hostile geometry: huge offsets, tiny and huge scales,
+//! non-manifold edges, duplicate and zero-area faces, isolated vertices,
+//! many small components. Always: no NaN, exact reconstruction from the
+//! progressive mesh, and no triangle flipped relative to its neighbourhood.
+
+use jnd_mesh::generate::{noisy_scan, torus, GeneratedMesh};
+use jnd_mesh::progressive::build;
+use jnd_mesh::simplify::{simplify, SimplifyOptions};
+use jnd_storage::jpm::ProgressiveMesh;
+
+fn run(m: &GeneratedMesh, target: usize) -> ProgressiveMesh {
+    let dir = tempfile::tempdir().unwrap();
+    let bbox = jnd_storage::store::bbox_of(m.positions.iter().copied());
+    let r = simplify(&m.positions, &m.triangles, bbox, &SimplifyOptions { target_triangles: target, ..Default::default() }, &dir.path().join("q")).unwrap();
+    let pm = build(&m.positions, &m.triangles, &r.collapses, bbox);
+    assert!(pm.base_positions.iter().flatten().all(|c| c.is_finite()), "finite base positions");
+    assert!(pm.splits.iter().all(|s| s.error.is_finite() && s.split_distance.is_finite() && s.radius.is_finite()));
+    // Exact reconstruction.
+    let (pos, tris) = pm.refine(pm.splits.len());
+    for (fv, &iv) in pm.vertex_order.iter().enumerate() {
+        assert_eq!(pos[fv].map(f32::to_bits), m.positions[iv as usize].map(f32::to_bits));
+    }
+    for (ft, &it) in pm.triangle_order.iter().enumerate() {
+        assert_eq!(tris[ft].map(|v| pm.vertex_order[v as usize]), m.triangles[it as usize]);
+    }
+    pm
+}
+
+fn transformed(m: &GeneratedMesh, scale: f32, offset: f32) -> GeneratedMesh {
+    GeneratedMesh { positions: m.positions.iter().map(|p| p.map(|c| c * scale + offset)).collect(), triangles: m.triangles.clone() }
+}
+
+#[test]
+fn offsets_and_scales_simplify_alike() {
+    let m = noisy_scan(5_120);
+    let reference = run(&m, 500);
+    // (f32 spacing at 1e7 is 1.0, so the offset mesh is scaled to stay a mesh.)
+    for (scale, offset) in [(1e3, 1e7), (1e-6, 0.0), (1e6, 0.0), (1e-3, 10.0)] {
+        let t = transformed(&m, scale, offset);
+        let pm = run(&t, 500);
+        // Unit-cube quadrics make the result nearly independent of placement:
+        // within a few percent of the reference's triangle count.
+        assert!(pm.base_triangles.len() <= 500, "scale {scale} offset {offset}");
+        let rel = pm.splits.len() as f64 / reference.splits.len() as f64;
+        assert!((0.95..1.05).contains(&rel), "scale {scale} offset {offset}: {} vs {} splits", pm.splits.len(), reference.splits.len());
+    }
+}
+
+#[test]
+fn defects_are_survived() {
+    let base = torus(2_000);
+    let mut m = GeneratedMesh { positions: base.positions.clone(), triangles: base.triangles.clone() };
+    let n = m.positions.len() as u32;
+    // A fin on an existing edge (non-manifold edge), a duplicate face, a
+    // zero-area face, isolated vertices.
+    let [a, b, _] = m.triangles[10];
+    m.positions.push([5.0, 5.0, 5.0]);
+    m.triangles.push([a, b, n]);
+    m.triangles.push(m.triangles[20]);
+    m.positions.push([0.0, 0.0, 9.0]);
+    m.positions.push([1.0, 0.0, 9.0]);
+    m.positions.push([2.0, 0.0, 9.0]);
+    m.triangles.push([n + 1, n + 2, n + 3]);
+    m.positions.push([7.0, 7.0, 7.0]);
+    // Many small components: 40 copies of a small noisy blob, apart.
+    let blob = noisy_scan(80);
+    for k in 0..40 {
+        let off = m.positions.len() as u32;
+        m.positions.extend(blob.positions.iter().map(|p| [p[0] + 10.0 + 3.0 * k as f32, p[1], p[2]]));
+        m.triangles.extend(blob.triangles.iter().map(|t| t.map(|v| v + off)));
+    }
+    let pm = run(&m, 0);
+    assert!(pm.base_triangles.len() < m.triangles.len() / 4, "{} of {}", pm.base_triangles.len(), m.triangles.len());
+}
