@@ -338,6 +338,9 @@ pub fn simplify(
     let mut live_tris = tris.len();
     let mut collapses = Vec::new();
     let mut error_so_far: f64 = 0.0;
+    // Vertices whose 1-ring changed in block `stamp[v]`.
+    let mut stamp = vec![0u32; n];
+    let mut block_no = 0u32;
     'outer: while !queue.is_empty() && live_tris > opts.target_triangles {
         let mut block = queue.pop_block(opts.block)?;
         // Test against the mesh as it is now, in parallel, in target order.
@@ -353,14 +356,18 @@ pub fn simplify(
         // Apply accepted ones by priority.
         tested.sort_by(|a, b| a.0.priority.total_cmp(&b.0.priority).then(a.0.target.cmp(&b.0.target)).then(a.0.source.cmp(&b.0.source)));
         let mut requeue: Vec<CollapseRecord> = Vec::new();
-        let mut touched: Vec<u32> = Vec::new();
+        block_no += 1;
         for (r, c) in tested {
             let Some(c) = c else { continue };
             if live_tris <= opts.target_triangles {
                 break 'outer;
             }
-            // An earlier collapse of this block may have changed the neighbourhood.
-            let c = if m.generation_of(r.source, r.target) == r.generation && touched.iter().all(|&v| !m.vtris[c.target as usize].iter().chain(m.vtris[c.source as usize].iter()).any(|&f| m.tris[f as usize].contains(&v))) {
+            // An earlier collapse of this block may have changed the
+            // neighbourhood: then one of the endpoints is in its 1-ring.
+            let unchanged = m.generation_of(r.source, r.target) == r.generation
+                && stamp[c.source as usize] != block_no
+                && stamp[c.target as usize] != block_no;
+            let c = if unchanged {
                 c
             } else {
                 let again = m.price(c.source, c.target);
@@ -378,7 +385,13 @@ pub fn simplify(
             error_so_far = error_so_far.max(bound);
             let col = m.apply(&c, error_so_far);
             live_tris -= col.removed.len();
-            touched.push(col.target);
+            stamp[col.source as usize] = block_no;
+            stamp[col.target as usize] = block_no;
+            for &f in &m.vtris[col.target as usize] {
+                for &v in &m.tris[f as usize] {
+                    stamp[v as usize] = block_no;
+                }
+            }
             // New records for the edges around the moved vertex.
             for u in m.neighbors(col.target) {
                 requeue.push(m.record(&m.price(col.target, u)));
