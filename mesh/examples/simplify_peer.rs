@@ -43,7 +43,6 @@ fn main() {
     let mut rows = Vec::new();
     for (name, pos, tris) in &inputs {
         let bbox = jnd_storage::store::bbox_of(pos.iter().copied());
-        let diag = (0..3).map(|k| (bbox[1][k] as f64 - bbox[0][k] as f64).powi(2)).sum::<f64>().sqrt();
         for ratio in [0.5, 0.1, 0.02] {
             let target = ((tris.len() as f64 * ratio) as usize).max(4);
             // jnd: simplify, build the progressive mesh, serialize it.
@@ -64,7 +63,6 @@ fn main() {
             let mt: Vec<[u32; 3]> = out.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect();
             let d = symmetric(pos, tris, pos, &mt);
             rows.push(Row { name: name.clone(), ratio, tool: "meshopt", seconds, triangles: mt.len(), d });
-            let _ = diag;
         }
     }
     println!("simplification side by side — symmetric Hausdorff by jnd's sampler, % of bbox diagonal");
