@@ -23,7 +23,8 @@ pub struct SimplifyArgs {
     /// Output .jpm.
     #[arg(short, long)]
     pub output: PathBuf,
-    /// Stop before the error estimate exceeds E × bounding-box diagonal.
+    /// Keep the symmetric Hausdorff distance within E × bounding-box
+    /// diagonal (tracked over dense samples; see docs/simplification.md).
     #[arg(long)]
     pub error: Option<f64>,
     /// Stop at this many base triangles.
@@ -81,8 +82,10 @@ pub fn simplify(a: &SimplifyArgs, cfg: &Config) -> Result<Value> {
         json!({"max": d.max, "mean": d.mean, "rms": d.rms, "max_fraction_of_diagonal": d.max / diag, "samples": d.samples})
     });
     eprintln!(
-        "simplified {}: {} → {} base triangles, {} splits, error estimate {:.3e} ({:.4} % of the diagonal) in {:.2} s → {}",
-        a.input.display(), tris.len(), pm.base_triangles.len(), pm.splits.len(), error_bound, 100.0 * error_bound / diag.max(1e-300), seconds, a.output.display()
+        "simplified {}: {} → {} base triangles, {} splits, {} {:.3e} ({:.4} % of the diagonal) in {:.2} s → {}",
+        a.input.display(), tris.len(), pm.base_triangles.len(), pm.splits.len(),
+        if a.error.is_some() { "Hausdorff bound" } else { "error estimate" },
+        error_bound, 100.0 * error_bound / diag.max(1e-300), seconds, a.output.display()
     );
     Ok(json!({
         "input_triangles": tris.len(),
@@ -90,10 +93,10 @@ pub fn simplify(a: &SimplifyArgs, cfg: &Config) -> Result<Value> {
         "splits": pm.splits.len(),
         "seconds": seconds,
         "peak_rss_bytes": peak_rss_bytes(),
-        // The guaranteed bound arrives with the Hausdorff tracking; until then
-        // the quadric-based estimate and (with --measure) a sampled measurement.
-        "hausdorff_bound": null,
-        "error_estimate": error_bound,
+        // With --error the tracked bound (docs/simplification.md) holds over
+        // the samples; without it only the quadric estimate exists.
+        "hausdorff_bound": if a.error.is_some() { json!(error_bound) } else { Value::Null },
+        "error_estimate": if a.error.is_some() { Value::Null } else { json!(error_bound) },
         "hausdorff_measured": measured,
         "metric": a.metric,
         "output": a.output,

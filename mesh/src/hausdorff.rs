@@ -3,8 +3,8 @@
 //!
 //! `A → B`: the largest distance from a sample of A to the closest point of
 //! B's triangles. Samples of A: every vertex, and every triangle's
-//! barycentric grid of `SAMPLES_PER_EDGE` points per edge (so a triangle
-//! contributes about `SAMPLES_PER_EDGE²/2` points). The symmetric distance is
+//! barycentric grid of `SAMPLES_PER_EDGE` steps per edge, edges included,
+//! corners excluded ((n+1)(n+2)/2 − 3 = 25 points per triangle for n = 6). The symmetric distance is
 //! the larger of both directions; mean and RMS are over the samples of both.
 //! Closest points are found through a uniform grid over B's triangle
 //! bounding boxes, searched in growing shells until the best distance found
@@ -79,7 +79,7 @@ pub fn point_triangle_sq(p: [f64; 3], t: [[f64; 3]; 3]) -> f64 {
 }
 
 /// Triangles of one mesh in a uniform grid of their bounding boxes.
-struct Grid {
+pub struct Grid {
     lo: [f64; 3],
     cell: f64,
     dims: [usize; 3],
@@ -89,8 +89,11 @@ struct Grid {
 }
 
 impl Grid {
-    fn new(pos: &[[f32; 3]], tris: &[[u32; 3]]) -> Grid {
-        let tris: Vec<[[f64; 3]; 3]> = tris.iter().map(|t| t.map(|v| pos[v as usize].map(|c| c as f64))).collect();
+    pub fn new(pos: &[[f32; 3]], tris: &[[u32; 3]]) -> Grid {
+        Grid::from_triangles(tris.iter().map(|t| t.map(|v| pos[v as usize].map(|c| c as f64))).collect())
+    }
+
+    pub fn from_triangles(tris: Vec<[[f64; 3]; 3]>) -> Grid {
         let mut lo = [f64::INFINITY; 3];
         let mut hi = [f64::NEG_INFINITY; 3];
         for t in &tris {
@@ -147,15 +150,21 @@ impl Grid {
     }
 
     /// Distance from `p` to the closest triangle.
-    fn closest(&self, p: [f64; 3]) -> f64 {
+    pub fn closest(&self, p: [f64; 3]) -> f64 {
         let c = [0, 1, 2].map(|k| ((p[k] - self.lo[k]) / self.cell).floor() as i64);
         let mut best = f64::INFINITY;
         let max_r = self.dims.iter().copied().max().unwrap_or(1) as i64 + 1;
+        // Distance from p to the nearest wall of its own cell.
+        let wall = (0..3)
+            .map(|k| {
+                let lo = self.lo[k] + c[k] as f64 * self.cell;
+                (p[k] - lo).min(lo + self.cell - p[k]).max(0.0)
+            })
+            .fold(f64::INFINITY, f64::min);
         for r in 0..=max_r {
-            // Every point outside shell r is at least (r - 1) cells away... beyond the
-            // cell p lies in; stop once the best found is closer than that.
-            let reach = ((r - 1).max(0) as f64) * self.cell;
-            if best.sqrt() <= reach {
+            // Cells not searched yet lie beyond shell r − 1: at least
+            // `wall + (r − 1)·cell` away. Stop once the best is closer.
+            if r > 0 && best.sqrt() <= wall + (r - 1) as f64 * self.cell {
                 break;
             }
             for z in c[2] - r..=c[2] + r {
@@ -181,18 +190,29 @@ impl Grid {
     }
 }
 
+/// The interior samples of one triangle: its barycentric grid of
+/// `SAMPLES_PER_EDGE` steps per edge, corners excluded (they are vertex
+/// samples). The same pattern serves measurement and tracking, so a bound
+/// tracked on it holds for the measurement.
+pub fn triangle_samples(p: [[f64; 3]; 3], out: &mut Vec<[f64; 3]>) {
+    let n = SAMPLES_PER_EDGE;
+    for i in 0..n {
+        for j in 0..=n - i {
+            let k = n - i - j;
+            if (i == n) as u8 + (j == n) as u8 + (k == n) as u8 == 1 {
+                continue; // a corner
+            }
+            let (u, v) = (i as f64 / n as f64, j as f64 / n as f64);
+            let w = 1.0 - u - v;
+            out.push([0, 1, 2].map(|c| w * p[0][c] + u * p[1][c] + v * p[2][c]));
+        }
+    }
+}
+
 fn samples(pos: &[[f32; 3]], tris: &[[u32; 3]]) -> Vec<[f64; 3]> {
     let mut s: Vec<[f64; 3]> = pos.iter().map(|p| p.map(|c| c as f64)).collect();
-    let n = SAMPLES_PER_EDGE;
     for t in tris {
-        let p = t.map(|v| pos[v as usize].map(|c| c as f64));
-        for i in 1..n {
-            for j in 1..n - i {
-                let (u, v) = (i as f64 / n as f64, j as f64 / n as f64);
-                let w = 1.0 - u - v;
-                s.push([0, 1, 2].map(|k| w * p[0][k] + u * p[1][k] + v * p[2][k]));
-            }
-        }
+        triangle_samples(t.map(|v| pos[v as usize].map(|c| c as f64)), &mut s);
     }
     s
 }

@@ -25,6 +25,7 @@
 
 use rayon::prelude::*;
 
+use crate::error_bound::ErrorBound;
 use crate::quadric::{vertex_quadrics, Normalizer, Quadric};
 use jnd_storage::collapse_queue::{CollapseQueue, CollapseRecord};
 
@@ -38,8 +39,9 @@ pub const MIN_QUALITY: f64 = 0.02;
 pub struct SimplifyOptions {
     /// Stop when this many triangles remain (0: as far as topology allows).
     pub target_triangles: usize,
-    /// Stop before a collapse whose error bound exceeds this, in object
-    /// units (`f64::INFINITY`: no limit).
+    /// Symmetric Hausdorff limit in object units, enforced over the samples
+    /// of `error_bound` (`f64::INFINITY`: no limit, and the error recorded
+    /// per collapse is the quadric estimate).
     pub max_error: f64,
     /// Records taken from the queue per block.
     pub block: usize,
@@ -65,8 +67,9 @@ pub struct Collapse {
     /// Corners of the removed triangles at the time of the collapse.
     pub removed_tris: Vec<[u32; 3]>,
     pub moved: Vec<u32>,
-    /// Upper estimate of the surface deviation so far, object units
-    /// (running maximum of `sqrt(quadric error / area)`).
+    /// Surface deviation so far, object units: with an error limit the
+    /// tracked Hausdorff bound (running maximum), else the running maximum
+    /// of the estimate `sqrt(quadric error / area)`.
     pub error: f64,
     /// Largest distance from `target_to` to a vertex of the changed triangles.
     pub radius: f64,
@@ -229,6 +232,36 @@ impl Mesh {
         true
     }
 
+    /// The triangles around the edge, the survivors, and the survivors'
+    /// geometry once the collapse has moved its vertex to `c.place`.
+    fn star(&self, c: &Candidate) -> (Vec<u32>, Vec<u32>, Vec<[[f64; 3]; 3]>) {
+        let (s, t) = (c.source, c.target);
+        let mut all: Vec<u32> = self.vtris[s as usize].iter().chain(self.vtris[t as usize].iter()).copied().collect();
+        all.sort_unstable();
+        all.dedup();
+        let survivors: Vec<u32> = all.iter().copied().filter(|&f| { let tri = self.tris[f as usize]; !(tri.contains(&s) && tri.contains(&t)) }).collect();
+        let geom = survivors
+            .iter()
+            .map(|&f| self.tris[f as usize].map(|u| if u == s || u == t { c.place } else { self.unit[u as usize] }))
+            .collect();
+        (all, survivors, geom)
+    }
+
+    /// Valid, and within the tracked bound when there is one: the bound's
+    /// distance for this collapse (0 without a bound).
+    fn acceptable(&self, c: &Candidate, bound: Option<&ErrorBound>) -> Option<f64> {
+        if !self.valid(c) {
+            return None;
+        }
+        match bound {
+            None => Some(0.0),
+            Some(b) => {
+                let (all, _, geom) = self.star(c);
+                b.check(&all, &geom)
+            }
+        }
+    }
+
     fn generation_of(&self, s: u32, t: u32) -> u32 {
         self.generation[s as usize].wrapping_add(self.generation[t as usize])
     }
@@ -338,6 +371,8 @@ pub fn simplify(
     let mut live_tris = tris.len();
     let mut collapses = Vec::new();
     let mut error_so_far: f64 = 0.0;
+    // With an error limit, the tracked Hausdorff bound decides what may collapse.
+    let mut bound = opts.max_error.is_finite().then(|| ErrorBound::new(&m.unit, tris, opts.max_error * m.norm.scale));
     // Vertices whose 1-ring changed in block `stamp[v]`.
     let mut stamp = vec![0u32; n];
     let mut block_no = 0u32;
@@ -345,11 +380,11 @@ pub fn simplify(
         let mut block = queue.pop_block(opts.block)?;
         // Test against the mesh as it is now, in parallel, in target order.
         block.sort_by_key(|r| (r.target, r.source));
-        let mut tested: Vec<(CollapseRecord, Option<Candidate>)> = block
+        let mut tested: Vec<(CollapseRecord, Option<(Candidate, f64)>)> = block
             .par_iter()
             .map(|r| {
                 let fresh = m.alive[r.source as usize] && m.alive[r.target as usize] && m.generation_of(r.source, r.target) == r.generation;
-                let c = fresh.then(|| m.price(r.source, r.target)).filter(|c| m.valid(c));
+                let c = fresh.then(|| m.price(r.source, r.target)).and_then(|c| m.acceptable(&c, bound.as_ref()).map(|d| (c, d)));
                 (*r, c)
             })
             .collect();
@@ -358,7 +393,7 @@ pub fn simplify(
         let mut requeue: Vec<CollapseRecord> = Vec::new();
         block_no += 1;
         for (r, c) in tested {
-            let Some(c) = c else { continue };
+            let Some((c, d)) = c else { continue };
             if live_tris <= opts.target_triangles {
                 break 'outer;
             }
@@ -367,22 +402,34 @@ pub fn simplify(
             let unchanged = m.generation_of(r.source, r.target) == r.generation
                 && stamp[c.source as usize] != block_no
                 && stamp[c.target as usize] != block_no;
-            let c = if unchanged {
-                c
+            let (c, d) = if unchanged {
+                (c, d)
             } else {
                 let again = m.price(c.source, c.target);
-                if !m.alive[again.source as usize] || !m.alive[again.target as usize] || !m.valid(&again) {
+                if !m.alive[again.source as usize] || !m.alive[again.target as usize] {
                     continue;
                 }
-                again
+                match m.acceptable(&again, bound.as_ref()) {
+                    Some(d) => (again, d),
+                    None => continue,
+                }
             };
-            let bound = m.distance_bound(&c);
-            if bound.max(error_so_far) > opts.max_error {
-                // Put it back: a later run with a larger limit continues from here.
-                requeue.push(m.record(&c));
-                break 'outer;
-            }
-            error_so_far = error_so_far.max(bound);
+            let step = match &mut bound {
+                // The tracked bound decides; the collapse is within it.
+                Some(b) => {
+                    let (all, survivors, geom) = m.star(&c);
+                    b.commit(&all, &survivors, &geom);
+                    d / m.norm.scale
+                }
+                None => {
+                    let estimate = m.distance_bound(&c);
+                    if estimate.max(error_so_far) > opts.max_error {
+                        break 'outer;
+                    }
+                    estimate
+                }
+            };
+            error_so_far = error_so_far.max(step);
             let col = m.apply(&c, error_so_far);
             live_tris -= col.removed.len();
             stamp[col.source as usize] = block_no;

@@ -72,3 +72,39 @@ fn defects_are_survived() {
     let pm = run(&m, 0);
     assert!(pm.base_triangles.len() < m.triangles.len() / 4, "{} of {}", pm.base_triangles.len(), m.triangles.len());
 }
+
+/// `--error E`: the symmetric Hausdorff distance measured independently by
+/// `hausdorff::symmetric` (same sample pattern, exact closest points, on the
+/// final f32 mesh) stays within the limit.
+#[test]
+fn error_limit_holds_under_independent_measurement() {
+    let mut cases: Vec<(String, GeneratedMesh)> = vec![
+        ("noisy-scan".into(), noisy_scan(5_120)),
+        ("terrain".into(), jnd_mesh::generate::terrain(4_000)),
+        ("torus".into(), torus(3_000)),
+    ];
+    let data = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../shared/data/meshes/fandisk.off");
+    if data.is_file() {
+        let dir = tempfile::tempdir().unwrap();
+        jnd_storage::import_mesh(&data, &dir.path().join("s"), 1 << 30).unwrap();
+        let s = jnd_storage::MeshStore::open(dir.path().join("s")).unwrap();
+        cases.push(("fandisk".into(), GeneratedMesh { positions: s.positions().to_vec(), triangles: s.triangles().to_vec() }));
+    } else {
+        eprintln!("fandisk case SKIPPED: {} not present", data.display());
+    }
+    for (name, m) in cases {
+        let bbox = jnd_storage::store::bbox_of(m.positions.iter().copied());
+        let diag = (0..3).map(|k| (bbox[1][k] as f64 - bbox[0][k] as f64).powi(2)).sum::<f64>().sqrt();
+        for e in [0.002, 0.01] {
+            let limit = e * diag;
+            let dir = tempfile::tempdir().unwrap();
+            let r = simplify(&m.positions, &m.triangles, bbox, &SimplifyOptions { max_error: limit, ..Default::default() }, &dir.path().join("q")).unwrap();
+            let pm = build(&m.positions, &m.triangles, &r.collapses, bbox);
+            let d = jnd_mesh::hausdorff::symmetric(&m.positions, &m.triangles, &pm.base_positions, &pm.base_triangles);
+            eprintln!("{name} E={e}: {} → {} triangles, measured {:.5} of limit {:.5}", m.triangles.len(), pm.base_triangles.len(), d.max, limit);
+            assert!(d.max <= limit * (1.0 + 1e-4) + 1e-6 * diag, "{name}, E = {e}: measured {} > limit {limit}", d.max);
+            assert!(pm.base_triangles.len() * 10 < m.triangles.len() * 9, "{name}, E = {e}: it simplified ({} left)", pm.base_triangles.len());
+            assert!(pm.splits.iter().all(|s| s.error as f64 <= limit * (1.0 + 1e-6)));
+        }
+    }
+}

@@ -149,6 +149,13 @@ fn simplify_extract_and_jpm_stats() {
     for key in ["vertices", "triangles", "edges", "bbox", "components"] {
         assert_eq!(a[key], b[key], "{key}");
     }
+    // With --error the bound is reported and holds under measurement.
+    let out = jnd(&["simplify", &d("scan.ply"), "-o", &d("scan_e.jpm"), "--error", "0.005", "--measure", "--json"], &[]);
+    let j = json_of(&out);
+    let bound = j["hausdorff_bound"].as_f64().expect("a bound with --error");
+    let diag = j["hausdorff_measured"]["max"].as_f64().unwrap() / j["hausdorff_measured"]["max_fraction_of_diagonal"].as_f64().unwrap();
+    assert!(bound <= 0.005 * diag * (1.0 + 1e-6), "{j}");
+    assert!(j["hausdorff_measured"]["max"].as_f64().unwrap() <= 0.005 * diag * (1.0 + 1e-4), "{j}");
     // A coarser error limit gives fewer triangles.
     let e1 = json_of(&jnd(&["extract", &d("scan.jpm"), "-o", &d("e1.ply"), "--error", "0.001", "--json"], &[]));
     let e2 = json_of(&jnd(&["extract", &d("scan.jpm"), "-o", &d("e2.ply"), "--error", "0.01", "--json"], &[]));
