@@ -162,7 +162,7 @@ pub fn gen(a: &GenArgs) -> Result<Value> {
     Ok(json!({"kind": a.kind, "vertices": m.positions.len(), "triangles": m.triangles.len(), "output": a.output}))
 }
 
-/// Write positions and triangles as .ply (binary), .obj or .off, by way of
+/// Write positions and triangles as .ply (binary), .obj, .off or .glb, by way of
 /// a temporary name, so a reader never sees half a file.
 pub fn write_mesh_file(path: &Path, positions: &[[f32; 3]], triangles: &[[u32; 3]]) -> Result<()> {
     if let Some(dir) = path.parent().filter(|p| !p.as_os_str().is_empty()) {
@@ -173,6 +173,7 @@ pub fn write_mesh_file(path: &Path, positions: &[[f32; 3]], triangles: &[[u32; 3
     let arrays = jnd_storage::ply::PlyArrays { positions, normals: None, uvs: None, colors: None, triangles };
     match ext.as_str() {
         "ply" => jnd_storage::ply::write_ply(&tmp, &arrays)?,
+        "glb" => jnd_storage::glb_export::write_glb(&tmp, positions, None, triangles)?,
         "obj" | "off" => {
             // Through a store, so the text writers stay the only ones.
             let dir = tempfile::tempdir()?;
@@ -183,7 +184,7 @@ pub fn write_mesh_file(path: &Path, positions: &[[f32; 3]], triangles: &[[u32; 3
             jnd_storage::export_mesh(&MeshStore::open(&store_dir)?, &tmp.with_extension(&ext))?;
             std::fs::rename(tmp.with_extension(&ext), &tmp)?;
         }
-        _ => bail!("{}: use .ply, .obj or .off", path.display()),
+        _ => bail!("{}: use .ply, .obj, .off or .glb", path.display()),
     }
     std::fs::rename(&tmp, path).with_context(|| format!("writing {}", path.display()))?;
     Ok(())
@@ -193,7 +194,7 @@ pub fn write_mesh_file(path: &Path, positions: &[[f32; 3]], triangles: &[[u32; 3
 pub struct ExportArgs {
     /// Store directory or mesh file.
     pub input: PathBuf,
-    /// Output .ply, .obj or .off.
+    /// Output .ply, .obj, .off or .glb.
     #[arg(short, long)]
     pub output: PathBuf,
     #[arg(long)]

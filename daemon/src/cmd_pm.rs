@@ -107,7 +107,7 @@ pub fn simplify(a: &SimplifyArgs, cfg: &Config) -> Result<Value> {
 pub struct ExtractArgs {
     /// A .jpm file.
     pub input: PathBuf,
-    /// Output .ply, .obj or .off.
+    /// Output .ply, .obj, .off or .glb.
     #[arg(short, long)]
     pub output: PathBuf,
     /// Refine until at least N triangles.

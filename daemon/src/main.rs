@@ -37,7 +37,7 @@ enum Command {
     Gen(cmd::GenArgs),
     /// Run the pipeline once on files, writing results to the outbox.
     Process(cmd::ProcessArgs),
-    /// Export a store to PLY, OBJ or OFF.
+    /// Export a store to PLY, OBJ, OFF or GLB.
     Export(cmd::ExportArgs),
     /// Build a progressive mesh (.jpm) by edge collapse.
     Simplify(cmd_pm::SimplifyArgs),

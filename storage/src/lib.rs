@@ -13,6 +13,7 @@ pub mod builder;
 pub mod collapse_queue;
 pub mod byte_stream;
 pub mod error;
+pub mod glb_export;
 pub mod gltf_import;
 pub mod import;
 pub mod jpm;
@@ -26,12 +27,13 @@ pub use error::{ImportError, ImportErrorKind, Location, StoreError};
 pub use import::{import_mesh, MeshFormat, DEFAULT_MEMORY_BUDGET_BYTES};
 pub use store::{AttributeKind, MeshStore, StoreMeta};
 
-/// Export a store to `path`; the format follows the extension (ply, obj, off).
+/// Export a store to `path`; the format follows the extension (ply, obj, off, glb).
 pub fn export_mesh(store: &MeshStore, path: &std::path::Path) -> Result<(), StoreError> {
     match path.extension().and_then(|e| e.to_str()).map(|e| e.to_ascii_lowercase()).as_deref() {
         Some("ply") => ply::export_ply(store, path),
         Some("obj") => obj::export_obj(store, path),
         Some("off") => off::export_off(store, path),
-        _ => Err(StoreError::invalid(path, "unknown export format (use .ply, .obj or .off)")),
+        Some("glb") => glb_export::export_glb(store, path),
+        _ => Err(StoreError::invalid(path, "unknown export format (use .ply, .obj, .off or .glb)")),
     }
 }

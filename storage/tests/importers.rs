@@ -309,7 +309,7 @@ fn round_trips_are_exact() {
     text += "3 0 1 2\n3 0 2 3\n";
     let p = write(dir.path(), "r.ply", text.as_bytes());
     let (_, a) = import(&p, dir.path());
-    for ext in ["ply", "obj", "off"] {
+    for ext in ["ply", "obj", "off", "glb"] {
         let out = dir.path().join(format!("out.{ext}"));
         export_mesh(&a, &out).unwrap();
         let (_, b) = import(&out, dir.path());

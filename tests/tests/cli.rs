@@ -156,6 +156,10 @@ fn simplify_extract_and_jpm_stats() {
     let diag = j["hausdorff_measured"]["max"].as_f64().unwrap() / j["hausdorff_measured"]["max_fraction_of_diagonal"].as_f64().unwrap();
     assert!(bound <= 0.005 * diag * (1.0 + 1e-6), "{j}");
     assert!(j["hausdorff_measured"]["max"].as_f64().unwrap() <= 0.005 * diag * (1.0 + 1e-4), "{j}");
+    // GLB out, read back by the glTF importer.
+    let e = json_of(&jnd(&["extract", &d("scan.jpm"), "-o", &d("mid.glb"), "--triangles", "1000", "--json"], &[]));
+    let g = json_of(&jnd(&["stats", &d("mid.glb"), "--json"], &[]));
+    assert_eq!(g["triangles"], e["triangles"]);
     // A coarser error limit gives fewer triangles.
     let e1 = json_of(&jnd(&["extract", &d("scan.jpm"), "-o", &d("e1.ply"), "--error", "0.001", "--json"], &[]));
     let e2 = json_of(&jnd(&["extract", &d("scan.jpm"), "-o", &d("e2.ply"), "--error", "0.01", "--json"], &[]));
