@@ -12,6 +12,7 @@
 //! * reverse: every sample of every new triangle (same pattern, corners
 //!   included) is within the limit of the original surface (exact
 //!   closest-point query through a grid).
+//!
 //! Triangles outside the star do not change, so by induction every
 //! original sample is within the limit of the simplified surface and every
 //! sample of the simplified surface is within the limit of the original:
