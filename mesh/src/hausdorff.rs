@@ -12,6 +12,7 @@
 //! samples taken. Guarantee: a deviation narrower than the sample spacing
 //! (edge length / `SAMPLES_PER_EDGE`) can be missed.
 
+use crate::vec3::{dot, sub};
 use rayon::prelude::*;
 
 pub const SAMPLES_PER_EDGE: usize = 6;
@@ -24,12 +25,6 @@ pub struct Distance {
     pub samples: u64,
 }
 
-fn sub(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
-    [a[0] - b[0], a[1] - b[1], a[2] - b[2]]
-}
-fn dot(a: [f64; 3], b: [f64; 3]) -> f64 {
-    a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
-}
 
 /// Squared distance from `p` to triangle `t` (Ericson, Real-Time Collision
 /// Detection, §5.1.5).

@@ -18,5 +18,6 @@ pub mod quadric;
 pub mod simplify;
 pub mod spectral;
 pub mod stats;
+pub mod vec3;
 
 pub use order::{compute_order, order_memory_estimate_bytes, OrderKind, Ordering};

@@ -15,6 +15,8 @@
 //! through the edge, perpendicular to its face, weighted by
 //! `BOUNDARY_WEIGHT × |edge|²`, so collapses keep boundaries in place.
 
+use crate::vec3::{cross, dot, norm, sub};
+
 /// Weight of boundary constraint planes relative to face planes.
 pub const BOUNDARY_WEIGHT: f64 = 100.0;
 
@@ -44,19 +46,6 @@ impl Normalizer {
 pub struct Quadric {
     // Upper triangle of the symmetric matrix, row by row.
     a: [f64; 10],
-}
-
-fn sub(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
-    [a[0] - b[0], a[1] - b[1], a[2] - b[2]]
-}
-fn cross(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
-    [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
-}
-fn dot(a: [f64; 3], b: [f64; 3]) -> f64 {
-    a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
-}
-fn norm(a: [f64; 3]) -> f64 {
-    dot(a, a).sqrt()
 }
 
 impl Quadric {

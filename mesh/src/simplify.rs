@@ -26,6 +26,7 @@
 use rayon::prelude::*;
 
 use crate::error_bound::ErrorBound;
+use crate::vec3::{cross, dot, sub};
 use crate::quadric::{vertex_quadrics, Normalizer, Quadric};
 use jnd_storage::collapse_queue::{CollapseQueue, CollapseRecord};
 
@@ -100,15 +101,6 @@ struct Mesh {
     norm: Normalizer,
 }
 
-fn sub(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
-    [a[0] - b[0], a[1] - b[1], a[2] - b[2]]
-}
-fn cross(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
-    [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
-}
-fn dot(a: [f64; 3], b: [f64; 3]) -> f64 {
-    a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
-}
 fn quality(p: [[f64; 3]; 3]) -> f64 {
     let a = cross(sub(p[1], p[0]), sub(p[2], p[0]));
     let area2 = dot(a, a).sqrt();
