@@ -160,9 +160,36 @@ impl Graph {
     }
 }
 
+/// Group items by key (a counting sort): `(start, members)` where the items
+/// with key `k` are `members[start[k]..start[k + 1]]`, ascending.
+/// Every key must be below `keys_count`.
+pub fn group_by_key(keys: &[u32], keys_count: usize) -> (Vec<usize>, Vec<u32>) {
+    let mut start = vec![0usize; keys_count + 1];
+    for &k in keys {
+        start[k as usize + 1] += 1;
+    }
+    for k in 0..keys_count {
+        start[k + 1] += start[k];
+    }
+    let mut members = vec![0u32; keys.len()];
+    let mut fill = start.clone();
+    for (i, &k) in keys.iter().enumerate() {
+        members[fill[k as usize]] = i as u32;
+        fill[k as usize] += 1;
+    }
+    (start, members)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn grouping_by_key_keeps_items_ascending() {
+        let (start, members) = group_by_key(&[2, 0, 2, 1, 0], 3);
+        assert_eq!(start, vec![0, 2, 3, 5]);
+        assert_eq!(members, vec![1, 4, 3, 0, 2]);
+    }
 
     #[test]
     fn csr_of_two_triangles() {

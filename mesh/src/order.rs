@@ -9,7 +9,7 @@
 
 use rayon::prelude::*;
 
-use crate::graph::Graph;
+use crate::graph::{group_by_key, Graph};
 use crate::morton::morton_order;
 use crate::spectral::{fiedler_vector, SpectralOptions, SpectralReport};
 
@@ -77,20 +77,7 @@ pub fn spectral_vertex_order(n: usize, tris: &[[u32; 3]], opts: &SpectralOptions
     let (comp, ncomp) = g.components();
     let mut reports = Vec::new();
     // Vertices of each component, ascending.
-    let mut start = vec![0usize; ncomp + 1];
-    for &c in &comp {
-        start[c as usize + 1] += 1;
-    }
-    for c in 0..ncomp {
-        start[c + 1] += start[c];
-    }
-    let mut members = vec![0u32; n];
-    let mut fill = start.clone();
-    for (v, &c) in comp.iter().enumerate() {
-        members[fill[c as usize]] = v as u32;
-        fill[c as usize] += 1;
-    }
-    drop(fill);
+    let (start, members) = group_by_key(&comp, ncomp);
     let mut order = Vec::with_capacity(n);
     let mut local = if ncomp > 1 { vec![0u32; n] } else { Vec::new() };
     for c in 0..ncomp {

@@ -27,7 +27,7 @@
 use faer::{Mat, Side};
 use rayon::prelude::*;
 
-use crate::graph::Graph;
+use crate::graph::{group_by_key, Graph};
 
 /// Parallel reductions split vectors into chunks of this many entries.
 const REDUCE_CHUNK: usize = 1 << 14;
@@ -317,21 +317,7 @@ fn match_heavy_edges(g: &Graph) -> (Vec<u32>, usize) {
 
 /// The coarse graph `Pᵀ L P` for a fine → coarse map.
 fn contract(g: &Graph, map: &[u32], nc: usize) -> Graph {
-    let n = g.len();
-    // Members of each coarse vertex (counting sort).
-    let mut start = vec![0usize; nc + 1];
-    for &c in map {
-        start[c as usize + 1] += 1;
-    }
-    for c in 0..nc {
-        start[c + 1] += start[c];
-    }
-    let mut members = vec![0u32; n];
-    let mut fill = start.clone();
-    for (v, &c) in map.iter().enumerate() {
-        members[fill[c as usize]] = v as u32;
-        fill[c as usize] += 1;
-    }
+    let (start, members) = group_by_key(map, nc);
     let mut offsets = Vec::with_capacity(nc + 1);
     offsets.push(0usize);
     let mut adj = Vec::with_capacity(g.adj.len() / 2);
