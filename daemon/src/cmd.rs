@@ -142,7 +142,7 @@ pub struct GenArgs {
     /// Triangles wanted (the generator's grid rounds it).
     #[arg(long, default_value_t = 100_000)]
     pub triangles: usize,
-    /// Output file: .ply (binary), .obj or .off.
+    /// Output file: .ply (binary), .obj, .off or .glb.
     #[arg(short, long)]
     pub output: PathBuf,
     #[arg(long)]
