@@ -386,14 +386,7 @@ pub fn import_ply(path: &Path, b: &mut MeshBuilder) -> Result<(), ImportError> {
                         let here = Location::Byte(s.offset());
                         let n = s.take(1, "a face's vertex count").map_err(|k| ImportError::new(path, here, k))?[0] as usize;
                         let list = s.take(n * sz, "a face's vertex indices").map_err(|k| ImportError::new(path, here, k))?;
-                        poly.clear();
-                        for c in list.chunks_exact(sz) {
-                            let v = p0.ty.decode_index(c, enc);
-                            if v < 0 || v as u64 >= nverts {
-                                return Err(ImportError::new(path, here, ImportErrorKind::IndexOutOfRange { index: v, vertices: nverts }));
-                            }
-                            poly.push(remap[v as usize]);
-                        }
+                        binary_corners(list, p0.ty, enc, &remap, &mut poly).map_err(|k| ImportError::new(path, here, k))?;
                         add_polygon(b, &poly, 0).map_err(|k| ImportError::new(path, here, k))?;
                     }
                     continue;
@@ -424,15 +417,8 @@ pub fn import_ply(path: &Path, b: &mut MeshBuilder) -> Result<(), ImportError> {
                             }
                         } else {
                             // The whole index list in one read.
-                            let sz = p.ty.size();
-                            let list = s.take(n as usize * sz, "a face's vertex indices").map_err(|k| ImportError::new(path, here, k))?;
-                            for c in list.chunks_exact(sz) {
-                                let v = p.ty.decode_index(c, enc);
-                                if v < 0 || v as u64 >= nverts {
-                                    return Err(ImportError::new(path, here, ImportErrorKind::IndexOutOfRange { index: v, vertices: nverts }));
-                                }
-                                poly.push(remap[v as usize]);
-                            }
+                            let list = s.take(n as usize * p.ty.size(), "a face's vertex indices").map_err(|k| ImportError::new(path, here, k))?;
+                            binary_corners(list, p.ty, enc, &remap, &mut poly).map_err(|k| ImportError::new(path, here, k))?;
                         }
                     }
                     add_polygon(b, &poly, 0).map_err(|k| ImportError::new(path, here, k))?;
@@ -455,6 +441,20 @@ pub fn import_ply(path: &Path, b: &mut MeshBuilder) -> Result<(), ImportError> {
                 }
             }
         }
+    }
+    Ok(())
+}
+
+/// Decode a binary vertex-index list into `poly` (cleared first), checking
+/// every index against the vertices read.
+fn binary_corners(list: &[u8], ty: Scalar, enc: Encoding, remap: &[Corner], poly: &mut Vec<Corner>) -> Result<(), ImportErrorKind> {
+    poly.clear();
+    for c in list.chunks_exact(ty.size()) {
+        let v = ty.decode_index(c, enc);
+        if v < 0 || v as u64 >= remap.len() as u64 {
+            return Err(ImportErrorKind::IndexOutOfRange { index: v, vertices: remap.len() as u64 });
+        }
+        poly.push(remap[v as usize]);
     }
     Ok(())
 }
