@@ -93,14 +93,7 @@ fn measure(path: &Path, name: &str, cfg: &Config, work: &Path) -> Result<Row> {
     let spectral = compute_order(OrderKind::Spectral, pos, tris, meta.bbox, &opts);
     let spectral_s = t.elapsed().as_secs_f64();
     let spectral_rss = peak_rss_bytes().saturating_sub(base);
-    let apply = |o: &jnd_mesh::Ordering| -> Vec<[u32; 3]> {
-        let mut rank = vec![0u32; pos.len()];
-        for (new, &old) in o.vertex_order.iter().enumerate() {
-            rank[old as usize] = new as u32;
-        }
-        o.triangle_order.iter().map(|&t| tris[t as usize].map(|v| rank[v as usize])).collect()
-    };
-    let layouts = [layout(pos.len(), tris), layout(pos.len(), &apply(&morton)), layout(pos.len(), &apply(&spectral))];
+    let layouts = [layout(pos.len(), tris), layout(pos.len(), &morton.reorder_triangles(tris)), layout(pos.len(), &spectral.reorder_triangles(tris))];
     let lambda = spectral.spectral.iter().map(|r| r.eigenvalue).next().unwrap_or(0.0);
     drop(store);
     let _ = std::fs::remove_dir_all(&store_dir);

@@ -47,6 +47,14 @@ pub struct Ordering {
     pub spectral: Vec<SpectralReport>,
 }
 
+impl Ordering {
+    /// `tris` in this order, with vertices renamed to their new indices.
+    pub fn reorder_triangles(&self, tris: &[[u32; 3]]) -> Vec<[u32; 3]> {
+        let rank = inverse(&self.vertex_order);
+        self.triangle_order.iter().map(|&t| tris[t as usize].map(|v| rank[v as usize])).collect()
+    }
+}
+
 /// Triangles sorted by (max rank, min rank, input index).
 pub fn triangle_order_by_rank(tris: &[[u32; 3]], rank: &[u32]) -> Vec<u32> {
     let mut keyed: Vec<(u64, u32)> = tris

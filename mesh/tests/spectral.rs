@@ -74,11 +74,7 @@ fn check_permutation(o: &Ordering, n: usize, t: usize) {
 }
 
 fn reordered(m: &GeneratedMesh, o: &Ordering) -> Vec<[u32; 3]> {
-    let mut rank = vec![0u32; m.positions.len()];
-    for (new, &old) in o.vertex_order.iter().enumerate() {
-        rank[old as usize] = new as u32;
-    }
-    o.triangle_order.iter().map(|&t| m.triangles[t as usize].map(|v| rank[v as usize])).collect()
+    o.reorder_triangles(&m.triangles)
 }
 
 #[test]
