@@ -11,6 +11,7 @@ use serde_json::{json, Value};
 use jnd_mesh::hausdorff;
 use jnd_mesh::simplify::{simplify as run_simplify, SimplifyOptions};
 use jnd_storage::jpm::{JpmReader, ProgressiveMesh, DEFAULT_PAGE_BYTES};
+use jnd_storage::store::bbox_diagonal;
 
 use crate::cmd::{open_or_import, write_mesh_file};
 use crate::config::{parse_bytes, Config};
@@ -43,10 +44,6 @@ pub struct SimplifyArgs {
     pub json: bool,
 }
 
-fn diagonal(bbox: [[f32; 3]; 2]) -> f64 {
-    (0..3).map(|k| (bbox[1][k] as f64 - bbox[0][k] as f64).powi(2)).sum::<f64>().sqrt()
-}
-
 pub fn simplify(a: &SimplifyArgs, cfg: &Config) -> Result<Value> {
     if let Some(e) = a.error {
         if !(e >= 0.0 && e.is_finite()) {
@@ -60,7 +57,7 @@ pub fn simplify(a: &SimplifyArgs, cfg: &Config) -> Result<Value> {
     let t = Instant::now();
     let (store, _tmp) = open_or_import(&a.input, budget)?;
     let (pos, tris) = (store.positions(), store.triangles());
-    let diag = diagonal(store.meta.bbox);
+    let diag = bbox_diagonal(store.meta.bbox);
     let opts = SimplifyOptions {
         target_triangles: a.triangles.unwrap_or(0),
         max_error: a.error.map_or(f64::INFINITY, |e| e * diag),
@@ -132,7 +129,7 @@ pub fn read_jpm(path: &Path) -> Result<ProgressiveMesh> {
 
 pub fn extract(a: &ExtractArgs) -> Result<Value> {
     let pm = read_jpm(&a.input)?;
-    let diag = diagonal(pm.bbox);
+    let diag = bbox_diagonal(pm.bbox);
     let k = if let Some(n) = a.triangles {
         let mut tris = pm.base_triangles.len();
         let mut k = 0;
@@ -162,7 +159,7 @@ pub fn jpm_stats(path: &Path) -> Result<Value> {
     let r = JpmReader::new(&bytes).with_context(|| format!("{}", path.display()))?;
     let pm = r.read_all().with_context(|| format!("{}", path.display()))?;
     let (v, t) = r.full_counts();
-    let diag = diagonal(pm.bbox);
+    let diag = bbox_diagonal(pm.bbox);
     // Error curve: triangles and error after 0, 1, 10, 50, 100 % of the splits.
     let mut curve = Vec::new();
     for pct in [0usize, 1, 10, 50, 100] {

@@ -70,7 +70,7 @@ fn main() {
     for r in &rows {
         let (_, pos, tris) = inputs.iter().find(|x| x.0 == r.name).expect("input");
         let bbox = jnd_storage::store::bbox_of(pos.iter().copied());
-        let diag = (0..3).map(|k| (bbox[1][k] as f64 - bbox[0][k] as f64).powi(2)).sum::<f64>().sqrt();
+        let diag = jnd_storage::store::bbox_diagonal(bbox);
         println!(
             "{:<28} {:>5.0}% {:<8} {:>10} {:>10.3} {:>12.2} {:>9.4} {:>9.4} {:>9.4}",
             r.name, r.ratio * 100.0, r.tool, r.triangles, r.seconds, tris.len() as f64 / 1e6 / r.seconds,

@@ -32,8 +32,8 @@ pub struct MeshStats {
 
 pub fn mesh_stats(positions: &[[f32; 3]], tris: &[[u32; 3]], bbox: [[f32; 3]; 2]) -> MeshStats {
     let n = positions.len();
-    let d2: f64 = (0..3).map(|k| (bbox[1][k] as f64 - bbox[0][k] as f64).powi(2)).sum();
-    let eps = 1e-12 * d2;
+    let diagonal = jnd_storage::store::bbox_diagonal(bbox);
+    let eps = 1e-12 * diagonal * diagonal;
     let degenerate = tris
         .par_iter()
         .filter(|t| {
@@ -94,7 +94,7 @@ pub fn mesh_stats(positions: &[[f32; 3]], tris: &[[u32; 3]], bbox: [[f32; 3]; 2]
         // Isolated vertices are not components of the surface.
         components: components as u64 - isolated,
         bbox,
-        diagonal: d2.sqrt(),
+        diagonal,
         edges,
         boundary_edges: boundary,
         non_manifold_edges: nonmanifold,

@@ -94,7 +94,7 @@ fn error_limit_holds_under_independent_measurement() {
     }
     for (name, m) in cases {
         let bbox = jnd_storage::store::bbox_of(m.positions.iter().copied());
-        let diag = (0..3).map(|k| (bbox[1][k] as f64 - bbox[0][k] as f64).powi(2)).sum::<f64>().sqrt();
+        let diag = jnd_storage::store::bbox_diagonal(bbox);
         for e in [0.002, 0.01] {
             let limit = e * diag;
             let dir = tempfile::tempdir().unwrap();

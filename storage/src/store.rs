@@ -414,6 +414,11 @@ pub fn write_meta(dir: &Path, meta: &StoreMeta) -> Result<(), StoreError> {
     f.write_all(text.as_bytes()).and_then(|_| f.sync_all()).map_err(|e| StoreError::io(&p, e))
 }
 
+/// Length of a bounding box's diagonal, object units (f64).
+pub fn bbox_diagonal(bbox: [[f32; 3]; 2]) -> f64 {
+    (0..3).map(|k| (bbox[1][k] as f64 - bbox[0][k] as f64).powi(2)).sum::<f64>().sqrt()
+}
+
 /// Bounding box of a set of points; `[[0;3];2]` when empty.
 pub fn bbox_of(points: impl Iterator<Item = [f32; 3]>) -> [[f32; 3]; 2] {
     let mut lo = [f32::INFINITY; 3];
