@@ -192,10 +192,6 @@ impl MeshBuilder {
         self.staged.path(name)
     }
 
-    pub fn vertex_count(&self) -> u32 {
-        self.positions.count() as u32
-    }
-
     fn push_new_position(&mut self, p: [f32; 3]) -> Result<(), ImportErrorKind> {
         self.budget.charge(12 + 4 + MAP_ENTRY_OVERHEAD)?;
         self.positions.push(&p).map_err(|e| ImportErrorKind::Io(e.to_string()))?;
@@ -320,9 +316,6 @@ impl MeshBuilder {
     /// Register the materials that `add_triangle`'s `material` indexes.
     pub fn set_materials(&mut self, materials: Vec<MaterialRef>) {
         self.materials = materials;
-    }
-    pub fn materials_len(&self) -> usize {
-        self.materials.len()
     }
     pub fn push_material(&mut self, m: MaterialRef) -> u32 {
         self.materials.push(m);
