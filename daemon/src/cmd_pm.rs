@@ -70,7 +70,7 @@ pub fn simplify(a: &SimplifyArgs, cfg: &Config) -> Result<Value> {
     std::fs::create_dir_all(&out_dir).with_context(|| format!("creating {}", out_dir.display()))?;
     let scratch = tempfile::Builder::new().prefix(".jnd-simplify-").tempdir_in(&out_dir)?;
     let r = run_simplify(pos, tris, store.meta.bbox, &opts, &scratch.path().join("collapse.queue"))?;
-    let pm = jnd_mesh::progressive::build(pos, tris, &r.collapses, store.meta.bbox);
+    let pm = jnd_mesh::progressive::build(pos, tris, &r, store.meta.bbox);
     pm.write(&a.output, DEFAULT_PAGE_BYTES)?;
     let seconds = t.elapsed().as_secs_f64();
     let error_bound = r.collapses.last().map_or(0.0, |c| c.error);

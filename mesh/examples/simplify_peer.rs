@@ -48,7 +48,7 @@ fn main() {
             // jnd: simplify, build the progressive mesh, serialize it.
             let t = Instant::now();
             let r = simplify(pos, tris, bbox, &SimplifyOptions { target_triangles: target, ..Default::default() }, &dir.path().join("q")).expect("simplify");
-            let pm = jnd_mesh::progressive::build(pos, tris, &r.collapses, bbox);
+            let pm = jnd_mesh::progressive::build(pos, tris, &r, bbox);
             let bytes = pm.to_bytes(jnd_storage::jpm::DEFAULT_PAGE_BYTES);
             let seconds = t.elapsed().as_secs_f64();
             std::hint::black_box(bytes);

@@ -14,7 +14,7 @@
 
 use jnd_storage::jpm::{ProgressiveMesh, Split};
 
-use crate::simplify::Collapse;
+use crate::simplify::SimplifyResult;
 
 /// Visual angle of one just-noticeable geometric step: 1/30 degree.
 pub const JND_ANGLE_DEG: f64 = 1.0 / 30.0;
@@ -25,7 +25,8 @@ pub fn geometric_split_distance(error: f64) -> f64 {
     error / JND_ANGLE_DEG.to_radians().tan()
 }
 
-pub fn build(positions: &[[f32; 3]], tris: &[[u32; 3]], collapses: &[Collapse], bbox: [[f32; 3]; 2]) -> ProgressiveMesh {
+pub fn build(positions: &[[f32; 3]], tris: &[[u32; 3]], result: &SimplifyResult, bbox: [[f32; 3]; 2]) -> ProgressiveMesh {
+    let collapses = &result.collapses;
     let n = positions.len();
     let mut pos = positions.to_vec();
     let mut removed_vertex = vec![false; n];
@@ -33,7 +34,7 @@ pub fn build(positions: &[[f32; 3]], tris: &[[u32; 3]], collapses: &[Collapse], 
     for c in collapses {
         removed_vertex[c.source as usize] = true;
         pos[c.target as usize] = c.target_to;
-        for &f in &c.removed {
+        for &f in c.removed() {
             removed_tri[f as usize] = true;
         }
     }
@@ -62,7 +63,7 @@ pub fn build(positions: &[[f32; 3]], tris: &[[u32; 3]], collapses: &[Collapse], 
     }
     let base_tri_count = triangle_order.len();
     for c in collapses.iter().rev() {
-        for &f in &c.removed {
+        for &f in c.removed() {
             tid[f as usize] = triangle_order.len() as u32;
             triangle_order.push(f);
         }
@@ -70,7 +71,7 @@ pub fn build(positions: &[[f32; 3]], tris: &[[u32; 3]], collapses: &[Collapse], 
     // Base triangles as they are after all collapses: replay the renames.
     let mut cur = tris.to_vec();
     for c in collapses {
-        for &f in &c.moved {
+        for &f in result.moved(c) {
             for k in 0..3 {
                 if cur[f as usize][k] == c.source {
                     cur[f as usize][k] = c.target;
@@ -87,8 +88,8 @@ pub fn build(positions: &[[f32; 3]], tris: &[[u32; 3]], collapses: &[Collapse], 
             vertex: vid[c.target as usize],
             vertex_at: c.target_from,
             new_at: c.source_at,
-            moved: c.moved.iter().map(|&f| tid[f as usize]).collect(),
-            new_triangles: c.removed_tris.iter().map(|t| t.map(|v| vid[v as usize])).collect(),
+            moved: result.moved(c).iter().map(|&f| tid[f as usize]).collect(),
+            new_triangles: c.removed_tris().iter().map(|t| t.map(|v| vid[v as usize])).collect(),
             error: c.error as f32,
             split_distance: geometric_split_distance(c.error) as f32,
             radius: c.radius as f32,
@@ -107,7 +108,7 @@ mod tests {
         let dir = tempfile::tempdir().unwrap();
         let bbox = jnd_storage::store::bbox_of(m.positions.iter().copied());
         let r = simplify(&m.positions, &m.triangles, bbox, &opts, &dir.path().join("q")).unwrap();
-        build(&m.positions, &m.triangles, &r.collapses, bbox)
+        build(&m.positions, &m.triangles, &r, bbox)
     }
 
     /// All splits applied reproduce the input exactly.

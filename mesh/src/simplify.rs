@@ -5,13 +5,18 @@
 //! quadric error of merging `source` into `target` at the best placement
 //! (`quadric::Quadric::placement`; an interior vertex next to a boundary
 //! is merged onto the boundary vertex, and a boundary edge collapses onto
-//! one of its endpoints). Blocks of the lowest `block` records
-//! are taken from the queue, sorted by target vertex (cache-local after
-//! spectral sequencing), tested in parallel against the current mesh (the
-//! test only reads), and applied in priority order unless an earlier
-//! collapse of the same block changed their neighbourhood (then they are
-//! tested again when their edge is re-queued). Applying is sequential, so the
-//! same input and settings give the same collapses.
+//! one of its endpoints). Blocks of the lowest `block` records are taken
+//! from the queue, sorted by target vertex (cache-local after spectral
+//! sequencing) and tested in parallel against the current mesh (the test
+//! only reads). Records are re-priced lazily, as the thesis postpones: a
+//! record whose edge changed since it was written goes back with its actual
+//! error unless that still falls within the block. The accepted collapses
+//! are applied in priority order; one whose neighbourhood an earlier
+//! collapse of the block changed is postponed (its edge is priced again and
+//! goes back). A collapse adds records only for the edges its target gains;
+//! an edge found invalid for now is queued again when its 1-ring changes.
+//! Applying is sequential and every order total, so the same input and
+//! settings give the same collapses.
 //!
 //! A collapse is valid when it keeps the mesh manifold where it was
 //! (link condition: the endpoints share exactly the one or two vertices
@@ -21,9 +26,11 @@
 //!
 //! Output: the sequence of [`Collapse`]es, from which `progressive` builds
 //! the base mesh and vertex splits. Memory today: the whole mesh in memory
-//! (about 100 bytes per vertex); the queue itself is on disk.
+//! (about 180 bytes per vertex plus 16 per triangle, and about 100 bytes
+//! per collapse for the log); the queue itself is on disk.
 
 use rayon::prelude::*;
+use smallvec::SmallVec;
 
 use crate::error_bound::ErrorBound;
 use crate::vec3::{cross, dot, sub};
@@ -50,13 +57,14 @@ pub struct SimplifyOptions {
 
 impl Default for SimplifyOptions {
     fn default() -> Self {
-        SimplifyOptions { target_triangles: 0, max_error: f64::INFINITY, block: 4096 }
+        SimplifyOptions { target_triangles: 0, max_error: f64::INFINITY, block: 16384 }
     }
 }
 
 /// One applied collapse: `source` merged into `target`, which moved from
-/// `target_from` to `target_to`. `removed` are the triangles that contained
-/// both, `moved` the triangles whose `source` corner became `target`.
+/// `target_from` to `target_to`. The triangles that contained both are
+/// removed ([`Collapse::removed`]); those whose `source` corner became
+/// `target` are listed by [`SimplifyResult::moved`].
 #[derive(Debug, Clone, PartialEq)]
 pub struct Collapse {
     pub source: u32,
@@ -64,10 +72,12 @@ pub struct Collapse {
     pub source_at: [f32; 3],
     pub target_from: [f32; 3],
     pub target_to: [f32; 3],
-    pub removed: Vec<u32>,
+    removed: [u32; 2],
     /// Corners of the removed triangles at the time of the collapse.
-    pub removed_tris: Vec<[u32; 3]>,
-    pub moved: Vec<u32>,
+    removed_tris: [[u32; 3]; 2],
+    removed_len: u8,
+    moved_start: u64,
+    moved_len: u32,
     /// Surface deviation so far, object units: with an error limit the
     /// tracked Hausdorff bound (running maximum), else the running maximum
     /// of the estimate `sqrt(quadric error / area)`.
@@ -76,19 +86,49 @@ pub struct Collapse {
     pub radius: f64,
 }
 
+impl Collapse {
+    /// The triangles that contained both endpoints (one on a boundary, else two).
+    pub fn removed(&self) -> &[u32] {
+        &self.removed[..self.removed_len as usize]
+    }
+    /// Their corners when the collapse happened.
+    pub fn removed_tris(&self) -> &[[u32; 3]] {
+        &self.removed_tris[..self.removed_len as usize]
+    }
+}
+
+/// The collapses in the order they were applied; the moved-triangle lists
+/// share one pool so a collapse costs no allocation of its own.
+#[derive(Debug, PartialEq)]
 pub struct SimplifyResult {
     pub collapses: Vec<Collapse>,
+    moved: Vec<u32>,
     /// Triangles alive at the end (input indices).
     pub remaining_triangles: usize,
 }
 
+impl SimplifyResult {
+    /// Triangles whose `source` corner `c` renamed to its `target`, ascending.
+    pub fn moved(&self, c: &Collapse) -> &[u32] {
+        &self.moved[c.moved_start as usize..c.moved_start as usize + c.moved_len as usize]
+    }
+}
+
+/// End of a corner list.
+const NONE: u32 = u32::MAX;
+/// Vertex rings on the stack up to this valence.
+type Ring = SmallVec<[u32; 32]>;
+
+/// The mesh while it is being simplified. Triangles around a vertex are a
+/// linked list of corners (`c = 3 t + k`, `head[v]`, `next[c]`), 4 bytes per
+/// corner; `apply` keeps every list to live triangles only.
 struct Mesh {
     unit: Vec<[f64; 3]>,
     pos: Vec<[f32; 3]>,
     tris: Vec<[u32; 3]>,
     tri_alive: Vec<bool>,
-    /// Live triangles around each vertex.
-    vtris: Vec<Vec<u32>>,
+    head: Vec<u32>,
+    next: Vec<u32>,
     alive: Vec<bool>,
     quadric: Vec<Quadric>,
     /// Total face area each vertex's quadric stands for (unit space), for
@@ -117,17 +157,73 @@ struct Candidate {
     error: f64,
 }
 
+/// The verdict on a collapse.
+#[derive(Clone, Copy, PartialEq, Debug)]
+enum Check {
+    Valid,
+    /// Invalid now; a collapse nearby may change that.
+    Retry,
+    /// Invalid for good (a boundary rule, a closed piece at its minimum).
+    Never,
+}
+
+/// What a popped record turned into.
+enum Popped {
+    /// An endpoint is gone: the edge no longer exists (or has a newer record).
+    Gone,
+    /// Its edge changed since and now costs more than this block covers:
+    /// back into the queue with its actual priority.
+    Back(CollapseRecord),
+    /// Tested now: the current record, the candidate, and the verdict.
+    Tested(CollapseRecord, Candidate, Result<f64, Check>),
+}
+
+/// The corners of one vertex's list.
+struct Corners<'a> {
+    next: &'a [u32],
+    at: u32,
+}
+
+impl Iterator for Corners<'_> {
+    type Item = u32;
+    fn next(&mut self) -> Option<u32> {
+        (self.at != NONE).then(|| {
+            let c = self.at;
+            self.at = self.next[c as usize];
+            c
+        })
+    }
+}
+
 impl Mesh {
-    fn neighbors(&self, v: u32) -> Vec<u32> {
-        let mut n: Vec<u32> = self.vtris[v as usize].iter().flat_map(|&t| self.tris[t as usize]).filter(|&u| u != v).collect();
+    fn corners(&self, v: u32) -> Corners<'_> {
+        Corners { next: &self.next, at: self.head[v as usize] }
+    }
+
+    /// Live triangles around `v`.
+    fn tris_around(&self, v: u32) -> impl Iterator<Item = u32> + '_ {
+        self.corners(v).map(|c| c / 3)
+    }
+
+    /// Vertices sharing a triangle with `v`, ascending.
+    fn neighbors(&self, v: u32) -> Ring {
+        let mut n = Ring::new();
+        for c in self.corners(v) {
+            let (tri, k) = (self.tris[(c / 3) as usize], (c % 3) as usize);
+            // Rings are small: a linear scan beats sorting duplicates away.
+            for u in [tri[(k + 1) % 3], tri[(k + 2) % 3]] {
+                if !n.contains(&u) {
+                    n.push(u);
+                }
+            }
+        }
         n.sort_unstable();
-        n.dedup();
         n
     }
 
     /// Triangles around `v` that use edge `v`–`u`.
     fn edge_tris(&self, v: u32, u: u32) -> impl Iterator<Item = u32> + '_ {
-        self.vtris[v as usize].iter().copied().filter(move |&t| self.tris[t as usize].contains(&u))
+        self.tris_around(v).filter(move |&t| self.tris[t as usize].contains(&u))
     }
 
     fn is_boundary_edge(&self, a: u32, b: u32) -> bool {
@@ -163,43 +259,49 @@ impl Mesh {
         Candidate { source, target, place, error: q.error(place) }
     }
 
-    /// Whether `c` may be applied to the current mesh.
-    fn valid(&self, c: &Candidate) -> bool {
+    /// Whether `c` may be applied to the current mesh, and if not, whether
+    /// a change nearby could make it valid later.
+    fn check(&self, c: &Candidate) -> Check {
         let (s, t) = (c.source, c.target);
         if !self.alive[s as usize] || !self.alive[t as usize] {
-            return false;
+            return Check::Never;
         }
-        let shared: Vec<u32> = self.edge_tris(s, t).collect();
+        let shared: SmallVec<[u32; 4]> = self.edge_tris(s, t).take(3).collect();
         if shared.is_empty() || shared.len() > 2 {
-            return false;
+            return Check::Retry;
         }
-        // Link condition.
-        let opposite: Vec<u32> = {
-            let mut o: Vec<u32> = shared.iter().flat_map(|&f| self.tris[f as usize]).filter(|&v| v != s && v != t).collect();
-            o.sort_unstable();
-            o
-        };
+        // Link condition: the endpoints' only common neighbours are the
+        // vertices opposite their edge.
         let ns = self.neighbors(s);
         let nt = self.neighbors(t);
-        let common = ns.iter().filter(|v| nt.binary_search(v).is_ok()).count();
-        if common != opposite.len() {
-            return false;
+        let (mut i, mut j, mut common) = (0, 0, 0);
+        while i < ns.len() && j < nt.len() {
+            match ns[i].cmp(&nt[j]) {
+                std::cmp::Ordering::Less => i += 1,
+                std::cmp::Ordering::Greater => j += 1,
+                std::cmp::Ordering::Equal => {
+                    common += 1;
+                    i += 1;
+                    j += 1;
+                }
+            }
+        }
+        if common != shared.len() {
+            return Check::Retry;
         }
         // Boundaries only along themselves.
         let boundary_edge = shared.len() == 1;
-        if !boundary_edge && (self.is_boundary_vertex(s) && self.is_boundary_vertex(t)) {
-            return false;
-        }
+        // (Boundary flags never change, so neither does this verdict.)
         if !boundary_edge && self.is_boundary_vertex(s) {
-            return false;
+            return Check::Never;
         }
         // A tetrahedron or smaller closed piece must not collapse further.
         if ns.len() <= 2 || nt.len() <= 2 || (ns.len() == 3 && nt.len() == 3 && !boundary_edge) {
-            return false;
+            return Check::Never;
         }
         // No flips, no new slivers.
         for v in [s, t] {
-            for &f in &self.vtris[v as usize] {
+            for f in self.tris_around(v) {
                 if shared.contains(&f) {
                     continue;
                 }
@@ -210,25 +312,25 @@ impl Mesh {
                 let n1 = cross(sub(after[1], after[0]), sub(after[2], after[0]));
                 let (l0, l1) = (dot(n0, n0).sqrt(), dot(n1, n1).sqrt());
                 if l1 <= 1e-14 * (1.0 + l0) {
-                    return false;
+                    return Check::Retry;
                 }
                 if l0 > 0.0 && dot(n0, n1) < MAX_NORMAL_TURN_COS * l0 * l1 {
-                    return false;
+                    return Check::Retry;
                 }
                 let (q0, q1) = (quality(before), quality(after));
                 if q1 < MIN_QUALITY && q1 < q0 {
-                    return false;
+                    return Check::Retry;
                 }
             }
         }
-        true
+        Check::Valid
     }
 
     /// The triangles around the edge, the survivors, and the survivors'
     /// geometry once the collapse has moved its vertex to `c.place`.
     fn star(&self, c: &Candidate) -> (Vec<u32>, Vec<u32>, Vec<[[f64; 3]; 3]>) {
         let (s, t) = (c.source, c.target);
-        let mut all: Vec<u32> = self.vtris[s as usize].iter().chain(self.vtris[t as usize].iter()).copied().collect();
+        let mut all: Vec<u32> = self.tris_around(s).chain(self.tris_around(t)).collect();
         all.sort_unstable();
         all.dedup();
         let survivors: Vec<u32> = all.iter().copied().filter(|&f| { let tri = self.tris[f as usize]; !(tri.contains(&s) && tri.contains(&t)) }).collect();
@@ -241,15 +343,16 @@ impl Mesh {
 
     /// Valid, and within the tracked bound when there is one: the bound's
     /// distance for this collapse (0 without a bound).
-    fn acceptable(&self, c: &Candidate, bound: Option<&ErrorBound>) -> Option<f64> {
-        if !self.valid(c) {
-            return None;
+    fn acceptable(&self, c: &Candidate, bound: Option<&ErrorBound>) -> Result<f64, Check> {
+        match self.check(c) {
+            Check::Valid => {}
+            no => return Err(no),
         }
         match bound {
-            None => Some(0.0),
+            None => Ok(0.0),
             Some(b) => {
                 let (all, _, geom) = self.star(c);
-                b.check(&all, &geom)
+                b.check(&all, &geom).ok_or(Check::Retry)
             }
         }
     }
@@ -268,29 +371,65 @@ impl Mesh {
         unit / self.norm.scale
     }
 
-    fn apply(&mut self, c: &Candidate, error: f64) -> Collapse {
-        let (s, t) = (c.source, c.target);
-        let removed: Vec<u32> = self.edge_tris(s, t).collect();
-        let removed_tris: Vec<[u32; 3]> = removed.iter().map(|&f| self.tris[f as usize]).collect();
-        let mut moved = Vec::new();
-        for f in std::mem::take(&mut self.vtris[s as usize]) {
-            if removed.contains(&f) {
-                continue;
-            }
-            for k in 0..3 {
-                if self.tris[f as usize][k] == s {
-                    self.tris[f as usize][k] = t;
+    /// Drop the corners of dead triangles from `v`'s list.
+    fn prune(&mut self, v: u32) {
+        let mut prev = NONE;
+        let mut c = self.head[v as usize];
+        while c != NONE {
+            let n = self.next[c as usize];
+            if self.tri_alive[(c / 3) as usize] {
+                if prev == NONE {
+                    self.head[v as usize] = c;
+                } else {
+                    self.next[prev as usize] = c;
                 }
+                prev = c;
             }
-            moved.push(f);
-            self.vtris[t as usize].push(f);
+            c = n;
         }
-        for &f in &removed {
+        if prev == NONE {
+            self.head[v as usize] = NONE;
+        } else {
+            self.next[prev as usize] = NONE;
+        }
+    }
+
+    /// Apply `c`; its moved triangles are appended to `moved_pool`.
+    fn apply(&mut self, c: &Candidate, error: f64, moved_pool: &mut Vec<u32>) -> Collapse {
+        let (s, t) = (c.source, c.target);
+        let mut removed = [NONE; 2];
+        let mut removed_tris = [[NONE; 3]; 2];
+        let mut removed_len = 0u8;
+        for f in self.edge_tris(s, t).take(2) {
+            removed[removed_len as usize] = f;
+            removed_tris[removed_len as usize] = self.tris[f as usize];
+            removed_len += 1;
+        }
+        for &f in &removed[..removed_len as usize] {
             self.tri_alive[f as usize] = false;
-            for &v in &self.tris[f as usize] {
-                self.vtris[v as usize].retain(|&x| x != f);
+        }
+        for k in 0..removed_len as usize {
+            for v in removed_tris[k] {
+                self.prune(v);
             }
         }
+        // Rename the source's corners and splice its list onto the target's.
+        let moved_start = moved_pool.len();
+        let mut c_at = self.head[s as usize];
+        let mut tail = NONE;
+        while c_at != NONE {
+            let f = c_at / 3;
+            self.tris[f as usize][(c_at % 3) as usize] = t;
+            moved_pool.push(f);
+            tail = c_at;
+            c_at = self.next[c_at as usize];
+        }
+        if tail != NONE {
+            self.next[tail as usize] = self.head[t as usize];
+            self.head[t as usize] = self.head[s as usize];
+        }
+        self.head[s as usize] = NONE;
+        moved_pool[moved_start..].sort_unstable();
         let target_from = self.pos[t as usize];
         let target_to = self.norm.from_unit(c.place);
         let source_at = self.pos[s as usize];
@@ -303,14 +442,27 @@ impl Mesh {
         self.generation[s as usize] = self.generation[s as usize].wrapping_add(1);
         self.generation[t as usize] = self.generation[t as usize].wrapping_add(1);
         let mut radius: f64 = 0.0;
-        for &f in self.vtris[t as usize].iter().chain(removed.iter()) {
-            for &v in &self.tris[f as usize] {
+        let around = self.tris_around(t).map(|f| self.tris[f as usize]);
+        for tri in around.chain(removed_tris[..removed_len as usize].iter().copied()) {
+            for v in tri {
                 let d = sub(self.unit[v as usize], c.place);
-                radius = radius.max(dot(d, d).sqrt() / self.norm.scale);
+                radius = radius.max(dot(d, d));
             }
         }
-        moved.sort_unstable();
-        Collapse { source: s, target: t, source_at, target_from, target_to, removed, removed_tris, moved, error, radius }
+        Collapse {
+            source: s,
+            target: t,
+            source_at,
+            target_from,
+            target_to,
+            removed,
+            removed_tris,
+            removed_len,
+            moved_start: moved_start as u64,
+            moved_len: (moved_pool.len() - moved_start) as u32,
+            error,
+            radius: radius.sqrt() / self.norm.scale,
+        }
     }
 }
 
@@ -325,15 +477,19 @@ pub fn simplify(
 ) -> Result<SimplifyResult, jnd_storage::StoreError> {
     let norm = Normalizer::new(bbox);
     let n = positions.len();
-    let unit: Vec<[f64; 3]> = positions.iter().map(|&p| norm.to_unit(p)).collect();
+    let unit: Vec<[f64; 3]> = positions.par_iter().map(|&p| norm.to_unit(p)).collect();
     let quadric = vertex_quadrics(positions, tris, &norm);
     let mut area = vec![0.0; n];
-    let mut vtris = vec![Vec::new(); n];
-    for (i, t) in tris.iter().enumerate() {
+    let mut head = vec![NONE; n];
+    let mut next = vec![NONE; 3 * tris.len()];
+    for (i, t) in tris.iter().enumerate().rev() {
         let p = t.map(|v| unit[v as usize]);
-        let a = dot(cross(sub(p[1], p[0]), sub(p[2], p[0])), cross(sub(p[1], p[0]), sub(p[2], p[0]))).sqrt() / 2.0;
-        for &v in t {
-            vtris[v as usize].push(i as u32);
+        let e = cross(sub(p[1], p[0]), sub(p[2], p[0]));
+        let a = dot(e, e).sqrt() / 2.0;
+        for (k, &v) in t.iter().enumerate() {
+            let c = 3 * i as u32 + k as u32;
+            next[c as usize] = head[v as usize];
+            head[v as usize] = c;
             area[v as usize] += a / 3.0;
         }
     }
@@ -342,8 +498,9 @@ pub fn simplify(
         pos: positions.to_vec(),
         tris: tris.to_vec(),
         tri_alive: vec![true; tris.len()],
-        vtris,
-        alive: (0..n).map(|_| true).collect(),
+        head,
+        next,
+        alive: vec![true; n],
         quadric,
         area,
         generation: vec![0; n],
@@ -351,41 +508,75 @@ pub fn simplify(
         norm,
     };
     m.boundary = (0..n as u32).into_par_iter().map(|v| m.neighbors(v).into_iter().any(|u| m.is_boundary_edge(v, u))).collect();
-    // One record per edge.
-    let mut edges: Vec<(u32, u32)> = tris.iter().flat_map(|t| (0..3).map(move |k| (t[k].min(t[(k + 1) % 3]), t[k].max(t[(k + 1) % 3])))).collect();
-    edges.par_sort_unstable();
-    edges.dedup();
+    // One record per edge: the edges each vertex has to higher neighbours.
     let mut queue = CollapseQueue::create(queue_path, 1 << 20)?;
-    let mut initial: Vec<CollapseRecord> = edges.par_iter().map(|&(a, b)| m.record(&m.price(a, b))).collect();
-    drop(edges);
+    let mut initial: Vec<CollapseRecord> = (0..n as u32)
+        .into_par_iter()
+        .flat_map_iter(|a| {
+            let m = &m;
+            m.neighbors(a).into_iter().filter(move |&b| b > a).map(move |b| m.record(&m.price(a, b)))
+        })
+        .collect();
     queue.push(&mut initial)?;
     drop(initial);
     let mut live_tris = tris.len();
     let mut collapses = Vec::new();
+    let mut moved_pool = Vec::new();
     let mut error_so_far: f64 = 0.0;
     // With an error limit, the tracked Hausdorff bound decides what may collapse.
     let mut bound = opts.max_error.is_finite().then(|| ErrorBound::new(&m.unit, tris, opts.max_error * m.norm.scale));
     // Vertices whose 1-ring changed in block `stamp[v]`.
     let mut stamp = vec![0u32; n];
     let mut block_no = 0u32;
+    // Vertices with an edge found invalid that a change nearby may revive:
+    // their edges are queued again when their 1-ring changes.
+    let mut parked = vec![false; n];
+    let mut requeue: Vec<CollapseRecord> = Vec::new();
+    // Edges to price at the end of the block.
+    let mut pairs: Vec<(u32, u32)> = Vec::new();
+    let mut touched: Vec<u32> = Vec::new();
+    // Scratch marks for the target's ring (`mark[v] == mark_no`).
+    let mut mark = vec![0u32; n];
+    let mut mark_no = 0u32;
     'outer: while !queue.is_empty() && live_tris > opts.target_triangles {
         let mut block = queue.pop_block(opts.block)?;
-        // Test against the mesh as it is now, in parallel, in target order.
-        block.sort_by_key(|r| (r.target, r.source));
-        let mut tested: Vec<(CollapseRecord, Option<(Candidate, f64)>)> = block
+        let threshold = block.last().map_or(f32::INFINITY, |r| r.priority);
+        // Records are re-priced lazily (thesis ch. 10 §3.1): one whose edge
+        // changed since goes back with its actual error unless that still
+        // falls within this block. Tested in parallel, in target order.
+        block.sort_unstable_by_key(|r| (r.target, r.source));
+        let popped: Vec<Popped> = block
             .par_iter()
             .map(|r| {
-                let fresh = m.alive[r.source as usize] && m.alive[r.target as usize] && m.generation_of(r.source, r.target) == r.generation;
-                let c = fresh.then(|| m.price(r.source, r.target)).and_then(|c| m.acceptable(&c, bound.as_ref()).map(|d| (c, d)));
-                (*r, c)
+                if !m.alive[r.source as usize] || !m.alive[r.target as usize] {
+                    return Popped::Gone;
+                }
+                let c = m.price(r.source, r.target);
+                let now = m.record(&c);
+                if now.generation != r.generation && now.priority > threshold {
+                    return Popped::Back(now);
+                }
+                Popped::Tested(now, c, m.acceptable(&c, bound.as_ref()))
             })
             .collect();
+        requeue.clear();
+        let mut tested: Vec<(CollapseRecord, Candidate, f64)> = Vec::with_capacity(popped.len());
+        for p in popped {
+            match p {
+                Popped::Gone => {}
+                Popped::Back(r) => requeue.push(r),
+                Popped::Tested(r, c, Ok(d)) => tested.push((r, c, d)),
+                Popped::Tested(r, _, Err(Check::Retry)) => {
+                    parked[r.source as usize] = true;
+                    parked[r.target as usize] = true;
+                }
+                Popped::Tested(_, _, Err(_)) => {}
+            }
+        }
         // Apply accepted ones by priority.
-        tested.sort_by(|a, b| a.0.priority.total_cmp(&b.0.priority).then(a.0.target.cmp(&b.0.target)).then(a.0.source.cmp(&b.0.source)));
-        let mut requeue: Vec<CollapseRecord> = Vec::new();
+        tested.sort_unstable_by(|a, b| a.0.priority.total_cmp(&b.0.priority).then(a.0.target.cmp(&b.0.target)).then(a.0.source.cmp(&b.0.source)));
         block_no += 1;
-        for (r, c) in tested {
-            let Some((c, d)) = c else { continue };
+        for (r, c, d) in tested {
             if live_tris <= opts.target_triangles {
                 break 'outer;
             }
@@ -394,18 +585,12 @@ pub fn simplify(
             let unchanged = m.generation_of(r.source, r.target) == r.generation
                 && stamp[c.source as usize] != block_no
                 && stamp[c.target as usize] != block_no;
-            let (c, d) = if unchanged {
-                (c, d)
-            } else {
-                let again = m.price(c.source, c.target);
-                if !m.alive[again.source as usize] || !m.alive[again.target as usize] {
-                    continue;
-                }
-                match m.acceptable(&again, bound.as_ref()) {
-                    Some(d) => (again, d),
-                    None => continue,
-                }
-            };
+            // Such a collapse is postponed: its edge goes back into the
+            // queue, priced again once the block is done.
+            if !unchanged {
+                pairs.push((c.source, c.target));
+                continue;
+            }
             let step = match &mut bound {
                 // The tracked bound decides; the collapse is within it.
                 Some(b) => {
@@ -422,24 +607,57 @@ pub fn simplify(
                 }
             };
             error_so_far = error_so_far.max(step);
-            let col = m.apply(&c, error_so_far);
-            live_tris -= col.removed.len();
-            stamp[col.source as usize] = block_no;
-            stamp[col.target as usize] = block_no;
-            for &f in &m.vtris[col.target as usize] {
-                for &v in &m.tris[f as usize] {
-                    stamp[v as usize] = block_no;
+            // Edges the target gains from the source need records of their
+            // own; the target's other edges keep theirs (re-priced lazily).
+            mark_no += 1;
+            mark[c.target as usize] = mark_no;
+            for f in m.tris_around(c.target) {
+                for v in m.tris[f as usize] {
+                    mark[v as usize] = mark_no;
                 }
             }
-            // New records for the edges around the moved vertex.
-            for u in m.neighbors(col.target) {
-                requeue.push(m.record(&m.price(col.target, u)));
+            for f in m.tris_around(c.source) {
+                for v in m.tris[f as usize] {
+                    if mark[v as usize] != mark_no {
+                        mark[v as usize] = mark_no;
+                        pairs.push((c.target, v));
+                    }
+                }
+            }
+            let col = m.apply(&c, error_so_far, &mut moved_pool);
+            live_tris -= col.removed_len as usize;
+            stamp[col.source as usize] = block_no;
+            for c in m.corners(col.target) {
+                for v in m.tris[(c / 3) as usize] {
+                    if stamp[v as usize] != block_no {
+                        stamp[v as usize] = block_no;
+                        touched.push(v);
+                    }
+                }
             }
             collapses.push(col);
         }
+        // Parked vertices whose 1-ring changed get their edges back.
+        for &v in &touched {
+            if parked[v as usize] && m.alive[v as usize] {
+                parked[v as usize] = false;
+                for u in m.neighbors(v) {
+                    pairs.push((v, u));
+                }
+            }
+        }
+        touched.clear();
+        for p in pairs.iter_mut() {
+            *p = (p.0.min(p.1), p.0.max(p.1));
+        }
+        pairs.sort_unstable();
+        pairs.dedup();
+        pairs.retain(|&(a, b)| m.alive[a as usize] && m.alive[b as usize]);
+        requeue.par_extend(pairs.par_iter().map(|&(a, b)| m.record(&m.price(a, b))));
+        pairs.clear();
         queue.push(&mut requeue)?;
     }
-    Ok(SimplifyResult { collapses, remaining_triangles: live_tris })
+    Ok(SimplifyResult { collapses, moved: moved_pool, remaining_triangles: live_tris })
 }
 
 #[cfg(test)]
@@ -459,7 +677,7 @@ mod tests {
         let r = run(&m.positions, &m.triangles, SimplifyOptions { target_triangles: 500, ..Default::default() });
         assert!(r.remaining_triangles <= 500 && r.remaining_triangles > 400, "{}", r.remaining_triangles);
         // A closed genus-0 surface loses two triangles per collapse.
-        assert!(r.collapses.iter().all(|c| c.removed.len() == 2));
+        assert!(r.collapses.iter().all(|c| c.removed().len() == 2));
         let errors: Vec<f64> = r.collapses.iter().map(|c| c.error).collect();
         assert!(errors.windows(2).all(|w| w[0] <= w[1]), "error bound is a running maximum");
     }
@@ -485,6 +703,7 @@ mod tests {
         assert!(a.collapses.iter().all(|c| c.error <= 0.01));
         assert!(a.remaining_triangles > 100 && a.remaining_triangles < 5_120);
         let b = run(&m.positions, &m.triangles, SimplifyOptions { max_error: 0.01, ..Default::default() });
-        assert_eq!(a.collapses, b.collapses, "deterministic");
+        assert_eq!(a, b, "deterministic");
     }
 }
+

@@ -41,12 +41,16 @@ pub struct CollapseRecord {
 }
 
 impl CollapseRecord {
+    /// The order as two integers: `priority` mapped to order-preserving
+    /// bits (IEEE total order) then `target`; then `source`, `generation`.
+    fn key(&self) -> (u64, u64) {
+        let b = self.priority.to_bits();
+        let ordered = if b >> 31 == 1 { !b } else { b | 1 << 31 };
+        ((ordered as u64) << 32 | self.target as u64, (self.source as u64) << 32 | self.generation as u64)
+    }
+
     fn key_cmp(&self, o: &Self) -> Ordering {
-        self.priority
-            .total_cmp(&o.priority)
-            .then(self.target.cmp(&o.target))
-            .then(self.source.cmp(&o.source))
-            .then(self.generation.cmp(&o.generation))
+        self.key().cmp(&o.key())
     }
 }
 
@@ -62,10 +66,17 @@ struct Run {
     end: u64,
 }
 
-/// Heap entry: a run's current head.
+/// Heap entry: a run's current head, with its key cached.
 struct Head {
+    key: (u64, u64),
     rec: CollapseRecord,
     run: usize,
+}
+
+impl Head {
+    fn new(rec: CollapseRecord, run: usize) -> Head {
+        Head { key: rec.key(), rec, run }
+    }
 }
 
 impl PartialEq for Head {
@@ -82,7 +93,7 @@ impl PartialOrd for Head {
 impl Ord for Head {
     // Reversed: BinaryHeap is a max-heap; the lowest record must come out first.
     fn cmp(&self, o: &Self) -> Ordering {
-        o.rec.key_cmp(&self.rec).then(o.run.cmp(&self.run))
+        o.key.cmp(&self.key).then(o.run.cmp(&self.run))
     }
 }
 
@@ -144,13 +155,18 @@ impl CollapseQueue {
     pub fn pop_block(&mut self, n: usize) -> Result<Vec<CollapseRecord>, StoreError> {
         let mut out = Vec::with_capacity(n.min(self.live as usize));
         while out.len() < n {
-            let Some(Head { rec, run }) = self.heap.pop() else { break };
-            out.push(rec);
+            // Replace the top in place when its run goes on: one sift, not two.
+            let Some(top) = self.heap.peek() else { break };
+            let run = top.run;
+            out.push(top.rec);
             self.live -= 1;
             self.runs[run].next += 1;
             if self.runs[run].next < self.runs[run].end {
                 let next = self.record(self.runs[run].next)?;
-                self.heap.push(Head { rec: next, run });
+                let mut top = self.heap.peek_mut().expect("the heap has a top");
+                *top = Head::new(next, run);
+            } else {
+                self.heap.pop();
             }
         }
         Ok(out)
@@ -172,7 +188,7 @@ impl CollapseQueue {
             let idx = self.runs.len();
             self.runs.push(run);
             let head = self.record(run.next)?;
-            self.heap.push(Head { rec: head, run: idx });
+            self.heap.push(Head::new(head, idx));
         }
         Ok(())
     }
@@ -198,13 +214,13 @@ impl CollapseQueue {
             let tmp = File::create(&tmp_path).map_err(|e| StoreError::io(&tmp_path, e))?;
             let mut w = BufWriter::with_capacity(1 << 20, tmp);
             let mut n = 0u64;
-            while let Some(Head { rec, run }) = self.heap.pop() {
+            while let Some(Head { rec, run, .. }) = self.heap.pop() {
                 w.write_all(bytemuck::bytes_of(&rec)).map_err(|e| StoreError::io(&tmp_path, e))?;
                 n += 1;
                 self.runs[run].next += 1;
                 if self.runs[run].next < self.runs[run].end {
                     let next = self.record(self.runs[run].next)?;
-                    self.heap.push(Head { rec: next, run });
+                    self.heap.push(Head::new(next, run));
                 }
             }
             w.flush().map_err(|e| StoreError::io(&tmp_path, e))?;
