@@ -6,7 +6,8 @@
 //! per second; the best of three imports) and peak RSS; Morton and spectral sequencing time and peak
 //! RSS; and the stream-layout figures of input, Morton and spectral order.
 //! Peak RSS is reset before each measured step (Linux `clear_refs`). The
-//! peer comparison for PLY reading is `storage/examples/ply_peer.rs`.
+//! peer comparison for PLY reading is `storage/examples/ply_peer.rs`;
+//! `jnd bench simplify` is `bench_simplify.rs`.
 
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -24,12 +25,13 @@ use crate::rss::{peak_rss_bytes, reset_peak_rss};
 
 #[derive(Args)]
 pub struct BenchArgs {
-    /// Stage to measure: import.
-    #[arg(value_parser = ["import"])]
+    /// Stage to measure: import, or simplify (side by side with meshopt).
+    #[arg(value_parser = ["import", "simplify"])]
     pub stage: String,
-    /// Generated terrain sizes in triangles, comma-separated.
-    #[arg(long, value_delimiter = ',', default_value = "1000000")]
-    pub sizes: Vec<usize>,
+    /// Generated terrain sizes in triangles, comma-separated [default:
+    /// 1000000 for import; 1000000,4000000,16000000 for simplify].
+    #[arg(long, value_delimiter = ',')]
+    pub sizes: Option<Vec<usize>>,
     /// Folder of real scans [default: ../shared/data/meshes when present].
     #[arg(long)]
     pub data: Option<PathBuf>,
@@ -101,9 +103,6 @@ fn measure(path: &Path, name: &str, cfg: &Config, work: &Path) -> Result<Row> {
 }
 
 pub fn run(a: &BenchArgs, cfg: &Config) -> Result<Value> {
-    if a.stage != "import" {
-        bail!("unknown bench stage {}", a.stage);
-    }
     let work = tempfile::Builder::new().prefix("jnd-bench-").tempdir().context("temporary directory")?;
     let mut inputs: Vec<(PathBuf, String)> = Vec::new();
     if !a.no_scans {
@@ -119,7 +118,13 @@ pub fn run(a: &BenchArgs, cfg: &Config) -> Result<Value> {
             eprintln!("bench: {} not found; real scans skipped", dir.display());
         }
     }
-    for &n in &a.sizes {
+    if a.stage == "simplify" {
+        return crate::bench_simplify::run(a, &inputs, work.path(), cfg.memory_budget_bytes()?);
+    }
+    if a.stage != "import" {
+        bail!("unknown bench stage {}", a.stage);
+    }
+    for &n in a.sizes.as_deref().unwrap_or(&[1_000_000]) {
         let m = jnd_mesh::generate::terrain(n);
         let p = work.path().join(format!("terrain-{n}.ply"));
         jnd_storage::ply::write_ply(&p, &jnd_storage::ply::PlyArrays { positions: &m.positions, normals: None, uvs: None, colors: None, triangles: &m.triangles })?;
@@ -162,7 +167,7 @@ pub fn run(a: &BenchArgs, cfg: &Config) -> Result<Value> {
             format!("{:.2}/{:.2}/{:.2}", r.layouts[0].acmr, r.layouts[1].acmr, r.layouts[2].acmr)
         );
     }
-    let gpu = gpu_row(cfg, a.sizes.iter().copied().max().unwrap_or(100_000));
+    let gpu = gpu_row(cfg, a.sizes.as_deref().and_then(|s| s.iter().copied().max()).unwrap_or(1_000_000));
     table += &format!("\n{}\n", gpu.0);
     if a.json {
         eprint!("{table}");

@@ -9,7 +9,7 @@ use clap::Args;
 use serde_json::{json, Value};
 
 use jnd_mesh::hausdorff;
-use jnd_mesh::simplify::{simplify as run_simplify, SimplifyOptions};
+use jnd_mesh::simplify::{simplify as run_simplify, SimplifyOptions, SimplifyResult};
 use jnd_storage::jpm::{JpmReader, ProgressiveMesh, DEFAULT_PAGE_BYTES};
 use jnd_storage::store::bbox_diagonal;
 
@@ -63,15 +63,7 @@ pub fn simplify(a: &SimplifyArgs, cfg: &Config) -> Result<Value> {
         max_error: a.error.map_or(f64::INFINITY, |e| e * diag),
         ..SimplifyOptions::default()
     };
-    let out_dir = match a.output.parent() {
-        Some(p) if !p.as_os_str().is_empty() => p.to_path_buf(),
-        _ => PathBuf::from("."),
-    };
-    std::fs::create_dir_all(&out_dir).with_context(|| format!("creating {}", out_dir.display()))?;
-    let scratch = tempfile::Builder::new().prefix(".jnd-simplify-").tempdir_in(&out_dir)?;
-    let r = run_simplify(pos, tris, store.meta.bbox, &opts, &scratch.path().join("collapse.queue"))?;
-    let pm = jnd_mesh::progressive::build(pos, tris, &r, store.meta.bbox);
-    pm.write(&a.output, DEFAULT_PAGE_BYTES)?;
+    let (r, pm) = simplify_to_jpm(pos, tris, store.meta.bbox, &opts, &a.output)?;
     let seconds = t.elapsed().as_secs_f64();
     let error_bound = r.collapses.last().map_or(0.0, |c| c.error);
     let measured = a.measure.then(|| {
@@ -98,6 +90,21 @@ pub fn simplify(a: &SimplifyArgs, cfg: &Config) -> Result<Value> {
         "metric": a.metric,
         "output": a.output,
     }))
+}
+
+/// Simplify, build the progressive mesh and write it to `output` (the
+/// collapse queue lives beside it while this runs).
+pub fn simplify_to_jpm(pos: &[[f32; 3]], tris: &[[u32; 3]], bbox: [[f32; 3]; 2], opts: &SimplifyOptions, output: &Path) -> Result<(SimplifyResult, ProgressiveMesh)> {
+    let out_dir = match output.parent() {
+        Some(p) if !p.as_os_str().is_empty() => p.to_path_buf(),
+        _ => PathBuf::from("."),
+    };
+    std::fs::create_dir_all(&out_dir).with_context(|| format!("creating {}", out_dir.display()))?;
+    let scratch = tempfile::Builder::new().prefix(".jnd-simplify-").tempdir_in(&out_dir)?;
+    let r = run_simplify(pos, tris, bbox, opts, &scratch.path().join("collapse.queue"))?;
+    let pm = jnd_mesh::progressive::build(pos, tris, &r, bbox);
+    pm.write(output, DEFAULT_PAGE_BYTES)?;
+    Ok((r, pm))
 }
 
 #[derive(Args)]
@@ -146,11 +153,18 @@ pub fn extract(a: &ExtractArgs) -> Result<Value> {
         pm.splits.len()
     };
     let (pos, tris) = pm.refine(k);
-    write_mesh_file(&a.output, &pos, &tris)?;
+    let o = crate::vertex_cache::optimize(&pos, &tris);
+    write_mesh_file(&a.output, &o.positions, &o.triangles)?;
     let error = pm.splits.get(k).map_or(0.0, |s| s.error);
     let distance = pm.splits.get(k).map_or(0.0, |s| s.split_distance);
-    eprintln!("extracted {} splits of {}: {} vertices, {} triangles → {}", k, pm.splits.len(), pos.len(), tris.len(), a.output.display());
-    Ok(json!({"vertices": pos.len(), "triangles": tris.len(), "splits_applied": k, "error": error, "distance": distance, "output": a.output}))
+    eprintln!(
+        "extracted {} splits of {}: {} vertices, {} triangles, ACMR {:.3} → {:.3} (vertex-cache order) → {}",
+        k, pm.splits.len(), o.positions.len(), o.triangles.len(), o.acmr_before, o.acmr_after, a.output.display()
+    );
+    Ok(json!({
+        "vertices": o.positions.len(), "triangles": o.triangles.len(), "splits_applied": k, "error": error, "distance": distance,
+        "acmr_before": o.acmr_before, "acmr": o.acmr_after, "output": a.output,
+    }))
 }
 
 /// `jnd stats FILE.jpm`.

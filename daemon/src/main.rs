@@ -6,11 +6,13 @@
 //! configuration; the work itself lives in the library crates.
 
 mod bench;
+mod bench_simplify;
 mod cmd;
 mod cmd_pm;
 mod config;
 mod pipeline;
 mod rss;
+mod vertex_cache;
 
 use std::path::PathBuf;
 use std::process::ExitCode;

@@ -190,7 +190,11 @@ impl Grid {
 /// samples). The same pattern serves measurement and tracking, so a bound
 /// tracked on it holds for the measurement.
 pub fn triangle_samples(p: [[f64; 3]; 3], out: &mut Vec<[f64; 3]>) {
-    let n = SAMPLES_PER_EDGE;
+    triangle_samples_with(p, SAMPLES_PER_EDGE, out)
+}
+
+/// The same grid with `n` steps per edge.
+pub fn triangle_samples_with(p: [[f64; 3]; 3], n: usize, out: &mut Vec<[f64; 3]>) {
     for i in 0..n {
         for j in 0..=n - i {
             let k = n - i - j;
@@ -204,17 +208,50 @@ pub fn triangle_samples(p: [[f64; 3]; 3], out: &mut Vec<[f64; 3]>) {
     }
 }
 
-fn samples(pos: &[[f32; 3]], tris: &[[u32; 3]]) -> Vec<[f64; 3]> {
-    let mut s: Vec<[f64; 3]> = pos.iter().map(|p| p.map(|c| c as f64)).collect();
-    for t in tris {
-        triangle_samples(t.map(|v| pos[v as usize].map(|c| c as f64)), &mut s);
-    }
-    s
+/// Triangles per chunk of samples: the samples of one chunk are all that is
+/// held at a time.
+const CHUNK_TRIANGLES: usize = 1 << 16;
+
+/// Running max / sum / sum of squares over distances.
+#[derive(Default)]
+struct Accumulator {
+    max: f64,
+    sum: f64,
+    sum_sq: f64,
+    n: u64,
 }
 
-/// One-sided distance from samples of (pa, ta) to the surface (pb, tb).
+impl Accumulator {
+    fn add_all(&mut self, grid: &Grid, pts: &[[f64; 3]]) {
+        let (max, sum, sum_sq) = pts
+            .par_iter()
+            .map(|&p| { let d = grid.closest(p); (d, d, d * d) })
+            .reduce(|| (0.0, 0.0, 0.0), |a, b| (a.0.max(b.0), a.1 + b.1, a.2 + b.2));
+        self.max = self.max.max(max);
+        self.sum += sum;
+        self.sum_sq += sum_sq;
+        self.n += pts.len() as u64;
+    }
+
+    fn distance(&self) -> Distance {
+        let n = self.n.max(1) as f64;
+        Distance { max: self.max, mean: self.sum / n, rms: (self.sum_sq / n).sqrt(), samples: self.n }
+    }
+}
+
+/// One-sided distance from samples of (pa, ta) to the surface (pb, tb):
+/// every vertex a triangle uses, and the barycentric grid of
+/// `SAMPLES_PER_EDGE` steps on every triangle.
 pub fn one_sided(pa: &[[f32; 3]], ta: &[[u32; 3]], pb: &[[f32; 3]], tb: &[[u32; 3]]) -> Distance {
+    one_sided_with(pa, ta, pb, tb, SAMPLES_PER_EDGE)
+}
+
+/// [`one_sided`] with `per_edge` grid steps per triangle edge (≥ 1; 1
+/// samples the vertices only). Samples are made and measured a chunk of
+/// triangles at a time, so memory stays bounded on any mesh.
+pub fn one_sided_with(pa: &[[f32; 3]], ta: &[[u32; 3]], pb: &[[f32; 3]], tb: &[[u32; 3]], per_edge: usize) -> Distance {
     let grid = Grid::new(pb, tb);
+    let mut acc = Accumulator::default();
     // Only vertices that a triangle uses are samples.
     let mut used = vec![false; pa.len()];
     for t in ta {
@@ -222,21 +259,29 @@ pub fn one_sided(pa: &[[f32; 3]], ta: &[[u32; 3]], pb: &[[f32; 3]], tb: &[[u32; 
             used[v as usize] = true;
         }
     }
-    let pts: Vec<[f64; 3]> = samples(pa, ta).into_iter().enumerate().filter(|(i, _)| *i >= pa.len() || used[*i]).map(|(_, p)| p).collect();
-    let d: Vec<f64> = pts.par_iter().map(|&p| grid.closest(p)).collect();
-    let n = d.len().max(1) as f64;
-    Distance {
-        max: d.iter().copied().fold(0.0, f64::max),
-        mean: d.iter().sum::<f64>() / n,
-        rms: (d.iter().map(|x| x * x).sum::<f64>() / n).sqrt(),
-        samples: d.len() as u64,
+    let verts: Vec<[f64; 3]> = pa.iter().zip(&used).filter(|(_, &u)| u).map(|(p, _)| p.map(|c| c as f64)).collect();
+    acc.add_all(&grid, &verts);
+    drop(verts);
+    let mut pts = Vec::new();
+    for chunk in ta.chunks(CHUNK_TRIANGLES) {
+        pts.clear();
+        for t in chunk {
+            triangle_samples_with(t.map(|v| pa[v as usize].map(|c| c as f64)), per_edge.max(1), &mut pts);
+        }
+        acc.add_all(&grid, &pts);
     }
+    acc.distance()
 }
 
 /// Symmetric distance: the larger maximum, and mean / RMS over both sample sets.
 pub fn symmetric(pa: &[[f32; 3]], ta: &[[u32; 3]], pb: &[[f32; 3]], tb: &[[u32; 3]]) -> Distance {
-    let ab = one_sided(pa, ta, pb, tb);
-    let ba = one_sided(pb, tb, pa, ta);
+    symmetric_with(pa, ta, pb, tb, SAMPLES_PER_EDGE)
+}
+
+/// [`symmetric`] with `per_edge` grid steps per triangle edge.
+pub fn symmetric_with(pa: &[[f32; 3]], ta: &[[u32; 3]], pb: &[[f32; 3]], tb: &[[u32; 3]], per_edge: usize) -> Distance {
+    let ab = one_sided_with(pa, ta, pb, tb, per_edge);
+    let ba = one_sided_with(pb, tb, pa, ta, per_edge);
     let n = (ab.samples + ba.samples).max(1) as f64;
     Distance {
         max: ab.max.max(ba.max),

@@ -142,6 +142,8 @@ fn simplify_extract_and_jpm_stats() {
     // Every level on request; the full level is the input again.
     let e = json_of(&jnd(&["extract", &d("scan.jpm"), "-o", &d("mid.ply"), "--triangles", "2000", "--json"], &[]));
     assert!(e["triangles"].as_u64().unwrap() >= 2000 && e["triangles"].as_u64().unwrap() < 2100);
+    // Index buffers come out in vertex-cache order.
+    assert!(e["acmr"].as_f64().unwrap() < 0.8 && e["acmr"].as_f64() < e["acmr_before"].as_f64(), "{e}");
     let e = json_of(&jnd(&["extract", &d("scan.jpm"), "-o", &d("full.ply"), "--json"], &[]));
     assert_eq!(e["triangles"], 5120);
     let a = json_of(&jnd(&["stats", &d("scan.ply"), "--json"], &[]));
