@@ -46,13 +46,16 @@ impl Normalizer {
 pub struct Quadric {
     // Upper triangle of the symmetric matrix, row by row.
     a: [f64; 10],
+    /// Sum of the plane weights: `error / weight` is the weighted mean
+    /// squared distance to the planes.
+    w: f64,
 }
 
 impl Quadric {
     /// `w (n·p + d)²` for a unit normal `n`.
     pub fn plane(n: [f64; 3], d: f64, w: f64) -> Quadric {
         let [x, y, z] = n;
-        Quadric { a: [x * x, x * y, x * z, x * d, y * y, y * z, y * d, z * z, z * d, d * d].map(|v| v * w) }
+        Quadric { a: [x * x, x * y, x * z, x * d, y * y, y * z, y * d, z * z, z * d, d * d].map(|v| v * w), w }
     }
 
     /// The area-weighted plane of triangle `p` (zero for a degenerate one).
@@ -83,6 +86,19 @@ impl Quadric {
         for k in 0..10 {
             self.a[k] += o.a[k];
         }
+        self.w += o.w;
+    }
+
+    /// Sum of the plane weights (area for face planes, `BOUNDARY_WEIGHT ×
+    /// length²` for boundary planes), unit-cube units squared.
+    pub fn weight(&self) -> f64 {
+        self.w
+    }
+
+    /// `error(p) / weight`: the weighted mean squared distance from `p` to
+    /// the planes (0 for an empty quadric).
+    pub fn mean_error(&self, p: [f64; 3]) -> f64 {
+        if self.w > 0.0 { self.error(p) / self.w } else { 0.0 }
     }
 
     pub fn sum(&self, o: &Quadric) -> Quadric {

@@ -2,7 +2,7 @@
 //! (thesis ch. 10 §3.1; Garland & Heckbert 1997; Hoppe 1996).
 //!
 //! Every edge gets one record `{priority, target, source, generation}`: the
-//! quadric error of merging `source` into `target` at the best placement
+//! quadric error over its weight (a mean squared distance) of merging `source` into `target` at the best placement
 //! (`quadric::Quadric::placement`; an interior vertex next to a boundary
 //! is merged onto the boundary vertex, and a boundary edge collapses onto
 //! one of its endpoints). Blocks of the lowest `block` records are taken
@@ -80,7 +80,7 @@ pub struct Collapse {
     moved_len: u32,
     /// Surface deviation so far, object units: with an error limit the
     /// tracked Hausdorff bound (running maximum), else the running maximum
-    /// of the estimate `sqrt(quadric error / area)`.
+    /// of the estimate `sqrt(quadric error / weight)`.
     pub error: f64,
     /// Largest distance from `target_to` to a vertex of the changed triangles.
     pub radius: f64,
@@ -131,9 +131,6 @@ struct Mesh {
     next: Vec<u32>,
     alive: Vec<bool>,
     quadric: Vec<Quadric>,
-    /// Total face area each vertex's quadric stands for (unit space), for
-    /// turning quadric error into a distance.
-    area: Vec<f64>,
     generation: Vec<u32>,
     /// Vertices on a boundary edge. Valid collapses never change it: a
     /// boundary vertex only merges along a boundary edge into another.
@@ -256,7 +253,9 @@ impl Mesh {
             // The higher index goes away; ties cannot happen (a ≠ b).
             if a > b { (a, b, p) } else { (b, a, p) }
         };
-        Candidate { source, target, place, error: q.error(place) }
+        // A mean squared distance (quadric error over its weight), so
+        // small and large triangles compete on distance.
+        Candidate { source, target, place, error: q.mean_error(place) }
     }
 
     /// Whether `c` may be applied to the current mesh, and if not, whether
@@ -365,10 +364,9 @@ impl Mesh {
         CollapseRecord { priority: c.error as f32, target: c.target, source: c.source, generation: self.generation_of(c.source, c.target) }
     }
 
+    /// The RMS distance the candidate's error stands for, object units.
     fn distance_bound(&self, c: &Candidate) -> f64 {
-        let area = self.area[c.source as usize] + self.area[c.target as usize];
-        let unit = if area > 0.0 { (c.error / area).sqrt() } else { 0.0 };
-        unit / self.norm.scale
+        c.error.sqrt() / self.norm.scale
     }
 
     /// Drop the corners of dead triangles from `v`'s list.
@@ -438,7 +436,6 @@ impl Mesh {
         self.alive[s as usize] = false;
         let qs = self.quadric[s as usize];
         self.quadric[t as usize].add(&qs);
-        self.area[t as usize] += self.area[s as usize];
         self.generation[s as usize] = self.generation[s as usize].wrapping_add(1);
         self.generation[t as usize] = self.generation[t as usize].wrapping_add(1);
         let mut radius: f64 = 0.0;
@@ -479,18 +476,13 @@ pub fn simplify(
     let n = positions.len();
     let unit: Vec<[f64; 3]> = positions.par_iter().map(|&p| norm.to_unit(p)).collect();
     let quadric = vertex_quadrics(positions, tris, &norm);
-    let mut area = vec![0.0; n];
     let mut head = vec![NONE; n];
     let mut next = vec![NONE; 3 * tris.len()];
     for (i, t) in tris.iter().enumerate().rev() {
-        let p = t.map(|v| unit[v as usize]);
-        let e = cross(sub(p[1], p[0]), sub(p[2], p[0]));
-        let a = dot(e, e).sqrt() / 2.0;
         for (k, &v) in t.iter().enumerate() {
             let c = 3 * i as u32 + k as u32;
             next[c as usize] = head[v as usize];
             head[v as usize] = c;
-            area[v as usize] += a / 3.0;
         }
     }
     let mut m = Mesh {
@@ -502,7 +494,6 @@ pub fn simplify(
         next,
         alive: vec![true; n],
         quadric,
-        area,
         generation: vec![0; n],
         boundary: vec![false; n],
         norm,
