@@ -146,17 +146,22 @@ pub fn extract(a: &ExtractArgs) -> Result<Value> {
         }
         k
     } else if let Some(e) = a.error {
-        pm.splits.iter().take_while(|s| s.error as f64 > e * diag).count()
+        // Splits are spatially sorted inside bands, so errors are not
+        // monotone in file order: refine through the last split that is
+        // still needed (every split before it comes along; that prefix
+        // holds all its dependencies).
+        pm.splits.iter().rposition(|s| s.error as f64 > e * diag).map_or(0, |i| i + 1)
     } else if let Some(d) = a.distance {
-        pm.splits.iter().take_while(|s| s.split_distance as f64 >= d).count()
+        pm.splits.iter().rposition(|s| s.split_distance as f64 >= d).map_or(0, |i| i + 1)
     } else {
         pm.splits.len()
     };
     let (pos, tris) = pm.refine(k);
     let o = crate::vertex_cache::optimize(&pos, &tris);
     write_mesh_file(&a.output, &o.positions, &o.triangles)?;
-    let error = pm.splits.get(k).map_or(0.0, |s| s.error);
-    let distance = pm.splits.get(k).map_or(0.0, |s| s.split_distance);
+    // The level's error and distance: the largest over the splits left out.
+    let error = pm.splits[k..].iter().map(|s| s.error).fold(0.0f32, f32::max);
+    let distance = pm.splits[k..].iter().map(|s| s.split_distance).fold(0.0f32, f32::max);
     eprintln!(
         "extracted {} splits of {}: {} vertices, {} triangles, ACMR {:.3} → {:.3} (vertex-cache order) → {}",
         k, pm.splits.len(), o.positions.len(), o.triangles.len(), o.acmr_before, o.acmr_after, a.output.display()
@@ -179,10 +184,19 @@ pub fn jpm_stats(path: &Path) -> Result<Value> {
     for pct in [0usize, 1, 10, 50, 100] {
         let k = pm.splits.len() * pct / 100;
         let tris = pm.base_triangles.len() + pm.splits[..k].iter().map(|s| s.new_triangles.len()).sum::<usize>();
-        let e = pm.splits.get(k).map_or(0.0, |s| s.error as f64);
+        let e = pm.splits[k..].iter().map(|s| s.error as f64).fold(0.0, f64::max);
         curve.push(json!({"splits_percent": pct, "triangles": tris, "error": e, "error_fraction_of_diagonal": e / diag.max(1e-300)}));
     }
-    eprintln!("{}: base {} vertices / {} triangles, {} splits in {} pages, full {} / {}", path.display(), pm.base_positions.len(), pm.base_triangles.len(), pm.splits.len(), r.pages.len(), v, t);
+    // Spatial coherence: page bounding radii over half the bbox diagonal
+    // (1 = a page spans the object; smaller = a view fetches less).
+    let mut radii: Vec<f64> = r.pages.iter().map(|p| 2.0 * p.radius as f64 / diag.max(1e-300)).collect();
+    radii.sort_unstable_by(f64::total_cmp);
+    let median_radius = radii.get(radii.len() / 2).copied().unwrap_or(0.0);
+    let mean_radius = radii.iter().sum::<f64>() / radii.len().max(1) as f64;
+    eprintln!(
+        "{}: base {} vertices / {} triangles, {} splits in {} pages (page radius / half diagonal: median {:.3}, mean {:.3}), full {} / {}",
+        path.display(), pm.base_positions.len(), pm.base_triangles.len(), pm.splits.len(), r.pages.len(), median_radius, mean_radius, v, t
+    );
     for c in &curve {
         eprintln!("  {:>3} % of splits: {:>9} triangles, error {:.3e}", c["splits_percent"], c["triangles"], c["error"].as_f64().unwrap_or(0.0));
     }
@@ -191,5 +205,6 @@ pub fn jpm_stats(path: &Path) -> Result<Value> {
         "base_vertices": pm.base_positions.len(), "base_triangles": pm.base_triangles.len(),
         "splits": pm.splits.len(), "pages": r.pages.len(), "file_bytes": bytes.len(),
         "header_and_index_bytes": r.header_and_index_bytes(), "error_curve": curve,
+        "page_radius_median_fraction": median_radius, "page_radius_mean_fraction": mean_radius,
     }))
 }

@@ -78,6 +78,7 @@ pub struct Collapse {
     removed_len: u8,
     moved_start: u64,
     moved_len: u32,
+    ring_len: u32,
     /// Surface deviation so far, object units: with an error limit the
     /// tracked Hausdorff bound (running maximum), else the running maximum
     /// of the estimate `sqrt(quadric error / weight)`.
@@ -97,8 +98,8 @@ impl Collapse {
     }
 }
 
-/// The collapses in the order they were applied; the moved-triangle lists
-/// share one pool so a collapse costs no allocation of its own.
+/// The collapses in the order they were applied; the moved-triangle and
+/// ring lists share one pool so a collapse costs no allocation of its own.
 #[derive(Debug, PartialEq)]
 pub struct SimplifyResult {
     pub collapses: Vec<Collapse>,
@@ -110,7 +111,15 @@ pub struct SimplifyResult {
 impl SimplifyResult {
     /// Triangles whose `source` corner `c` renamed to its `target`, ascending.
     pub fn moved(&self, c: &Collapse) -> &[u32] {
-        &self.moved[c.moved_start as usize..c.moved_start as usize + c.moved_len as usize]
+        let a = c.moved_start as usize;
+        &self.moved[a..a + c.moved_len as usize]
+    }
+
+    /// The target's other triangles after `c`: with [`Self::moved`], its
+    /// whole ring (what a vertex split needs present to be applied).
+    pub fn ring(&self, c: &Collapse) -> &[u32] {
+        let a = c.moved_start as usize + c.moved_len as usize;
+        &self.moved[a..a + c.ring_len as usize]
     }
 }
 
@@ -392,7 +401,8 @@ impl Mesh {
         }
     }
 
-    /// Apply `c`; its moved triangles are appended to `moved_pool`.
+    /// Apply `c`; its moved triangles, then the rest of the target's ring,
+    /// are appended to `moved_pool`.
     fn apply(&mut self, c: &Candidate, error: f64, moved_pool: &mut Vec<u32>) -> Collapse {
         let (s, t) = (c.source, c.target);
         let mut removed = [NONE; 2];
@@ -422,12 +432,17 @@ impl Mesh {
             tail = c_at;
             c_at = self.next[c_at as usize];
         }
+        moved_pool[moved_start..].sort_unstable();
+        let moved_len = moved_pool.len() - moved_start;
+        // The target's own triangles that stay: the rest of its ring.
+        let ring_start = moved_pool.len();
+        moved_pool.extend(self.tris_around(t));
+        let ring_len = moved_pool.len() - ring_start;
         if tail != NONE {
             self.next[tail as usize] = self.head[t as usize];
             self.head[t as usize] = self.head[s as usize];
         }
         self.head[s as usize] = NONE;
-        moved_pool[moved_start..].sort_unstable();
         let target_from = self.pos[t as usize];
         let target_to = self.norm.from_unit(c.place);
         let source_at = self.pos[s as usize];
@@ -456,7 +471,8 @@ impl Mesh {
             removed_tris,
             removed_len,
             moved_start: moved_start as u64,
-            moved_len: (moved_pool.len() - moved_start) as u32,
+            moved_len: moved_len as u32,
+            ring_len: ring_len as u32,
             error,
             radius: radius.sqrt() / self.norm.scale,
         }
