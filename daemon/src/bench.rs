@@ -38,6 +38,10 @@ pub struct BenchArgs {
     /// Skip the real scans.
     #[arg(long)]
     pub no_scans: bool,
+    /// simplify: run jnd under this resident-set budget (e.g. 1GiB), the
+    /// mesh state in scratch files released when over it.
+    #[arg(long)]
+    pub memory_budget: Option<String>,
     #[arg(long)]
     pub json: bool,
 }

@@ -46,7 +46,7 @@ fn sampling_for(triangles: usize) -> usize {
     if triangles <= 2_000_000 { SAMPLES_PER_EDGE } else { 2 }
 }
 
-fn measure(name: &str, pos: &[[f32; 3]], tris: &[[u32; 3]], work: &Path, rows: &mut Vec<Row>) -> Result<()> {
+fn measure(name: &str, pos: &[[f32; 3]], tris: &[[u32; 3]], work: &Path, memory_budget: Option<u64>, rows: &mut Vec<Row>) -> Result<()> {
     let bbox = jnd_storage::store::bbox_of(pos.iter().copied());
     let diag = jnd_storage::store::bbox_diagonal(bbox);
     let per_edge = sampling_for(tris.len());
@@ -59,11 +59,10 @@ fn measure(name: &str, pos: &[[f32; 3]], tris: &[[u32; 3]], work: &Path, rows: &
         let base = peak_rss_bytes();
         let t = Instant::now();
         let out = work.join("bench.jpm");
-        let (_, pm) = simplify_to_jpm(pos, tris, bbox, &SimplifyOptions { target_triangles: target, ..Default::default() }, &out)?;
+        let pm = simplify_to_jpm(pos, tris, bbox, &SimplifyOptions { target_triangles: target, memory_budget, ..Default::default() }, &out, None)?;
         let seconds = t.elapsed().as_secs_f64();
         let rss = peak_rss_bytes().saturating_sub(base);
         let (bp, bt) = (pm.base_positions, pm.base_triangles);
-        drop(pm.splits);
         let _ = std::fs::remove_file(&out);
         let d = symmetric_with(pos, tris, &bp, &bt, per_edge);
         let row = |tool, triangles, seconds, rss, d| Row { input: name.into(), input_triangles: tris.len(), ratio, tool, triangles, seconds, rss, d, per_edge, diag };
@@ -83,12 +82,13 @@ fn measure(name: &str, pos: &[[f32; 3]], tris: &[[u32; 3]], work: &Path, rows: &
 }
 
 pub fn run(a: &BenchArgs, inputs: &[(std::path::PathBuf, String)], work: &Path, budget: u64) -> Result<Value> {
+    let memory_budget = a.memory_budget.as_deref().map(crate::config::parse_bytes).transpose()?;
     let mut rows = Vec::new();
     for (path, name) in inputs {
         let store_dir = work.join("input.store");
         let result = jnd_storage::import_mesh(path, &store_dir, budget).map_err(anyhow::Error::from).and_then(|_| {
             let s = jnd_storage::MeshStore::open(&store_dir)?;
-            measure(name, s.positions(), s.triangles(), work, &mut rows)
+            measure(name, s.positions(), s.triangles(), work, memory_budget, &mut rows)
         });
         if let Err(e) = result {
             eprintln!("bench: {name}: {e:#}");
@@ -97,10 +97,13 @@ pub fn run(a: &BenchArgs, inputs: &[(std::path::PathBuf, String)], work: &Path, 
     }
     for &n in a.sizes.as_deref().unwrap_or(&[1_000_000, 4_000_000, 16_000_000]) {
         let m = jnd_mesh::generate::terrain(n);
-        measure(&format!("terrain {}", m.triangles.len()), &m.positions, &m.triangles, work, &mut rows)?;
+        measure(&format!("terrain {}", m.triangles.len()), &m.positions, &m.triangles, work, memory_budget, &mut rows)?;
     }
     let mib = |b: u64| b as f64 / (1 << 20) as f64;
-    let mut table = format!("jnd bench simplify — {} — symmetric Hausdorff by jnd's sampler, % of bbox diagonal\n\n", machine());
+    let mut table = format!(
+        "jnd bench simplify — {} — jnd memory budget {} — symmetric Hausdorff by jnd's sampler, % of bbox diagonal\n\n",
+        machine(), a.memory_budget.as_deref().unwrap_or("none")
+    );
     table += &format!(
         "{:<30} {:>6} {:<8} {:>10} {:>9} {:>10} {:>9} {:>9} {:>9} {:>9} {:>5}\n",
         "input", "target", "tool", "triangles", "seconds", "Mtri/s in", "RSS MiB", "max %", "mean %", "RMS %", "grid"

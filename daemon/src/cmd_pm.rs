@@ -9,7 +9,7 @@ use clap::Args;
 use serde_json::{json, Value};
 
 use jnd_mesh::hausdorff;
-use jnd_mesh::simplify::{simplify as run_simplify, SimplifyOptions, SimplifyResult};
+use jnd_mesh::simplify::{simplify as run_simplify, SimplifyOptions};
 use jnd_storage::jpm::{JpmReader, ProgressiveMesh, DEFAULT_PAGE_BYTES};
 use jnd_storage::store::bbox_diagonal;
 
@@ -61,25 +61,26 @@ pub fn simplify(a: &SimplifyArgs, cfg: &Config) -> Result<Value> {
     let opts = SimplifyOptions {
         target_triangles: a.triangles.unwrap_or(0),
         max_error: a.error.map_or(f64::INFINITY, |e| e * diag),
+        memory_budget: Some(budget),
         ..SimplifyOptions::default()
     };
-    let (r, pm) = simplify_to_jpm(pos, tris, store.meta.bbox, &opts, &a.output)?;
+    let pm = simplify_to_jpm(pos, tris, store.meta.bbox, &opts, &a.output, Some(&|| store.release()))?;
     let seconds = t.elapsed().as_secs_f64();
-    let error_bound = r.collapses.last().map_or(0.0, |c| c.error);
+    let error_bound = pm.error;
     let measured = a.measure.then(|| {
         let d = hausdorff::symmetric(pos, tris, &pm.base_positions, &pm.base_triangles);
         json!({"max": d.max, "mean": d.mean, "rms": d.rms, "max_fraction_of_diagonal": d.max / diag, "samples": d.samples})
     });
     eprintln!(
         "simplified {}: {} → {} base triangles, {} splits, {} {:.3e} ({:.4} % of the diagonal) in {:.2} s → {}",
-        a.input.display(), tris.len(), pm.base_triangles.len(), pm.splits.len(),
+        a.input.display(), tris.len(), pm.base_triangles.len(), pm.collapses,
         if a.error.is_some() { "Hausdorff bound" } else { "error estimate" },
         error_bound, 100.0 * error_bound / diag.max(1e-300), seconds, a.output.display()
     );
     Ok(json!({
         "input_triangles": tris.len(),
         "output_triangles": pm.base_triangles.len(),
-        "splits": pm.splits.len(),
+        "splits": pm.collapses,
         "seconds": seconds,
         "peak_rss_bytes": peak_rss_bytes(),
         // With --error the tracked bound (docs/simplification.md) holds over
@@ -92,19 +93,42 @@ pub fn simplify(a: &SimplifyArgs, cfg: &Config) -> Result<Value> {
     }))
 }
 
-/// Simplify, build the progressive mesh and write it to `output` (the
-/// collapse queue lives beside it while this runs).
-pub fn simplify_to_jpm(pos: &[[f32; 3]], tris: &[[u32; 3]], bbox: [[f32; 3]; 2], opts: &SimplifyOptions, output: &Path) -> Result<(SimplifyResult, ProgressiveMesh)> {
+/// What `simplify_to_jpm` made.
+pub struct Simplified {
+    pub collapses: usize,
+    /// The running error bound of the last collapse (0 without collapses).
+    pub error: f64,
+    pub base_positions: Vec<[f32; 3]>,
+    pub base_triangles: Vec<[u32; 3]>,
+}
+
+/// Simplify, number the progressive mesh and write it to `output`,
+/// streaming; the scratch state (collapse queue, mesh, log) lives in a
+/// folder beside the output while this runs.
+/// `release_input` drops the input's mapped pages (under a memory budget).
+pub fn simplify_to_jpm(pos: &[[f32; 3]], tris: &[[u32; 3]], bbox: [[f32; 3]; 2], opts: &SimplifyOptions, output: &Path, release_input: Option<&dyn Fn()>) -> Result<Simplified> {
     let out_dir = match output.parent() {
         Some(p) if !p.as_os_str().is_empty() => p.to_path_buf(),
         _ => PathBuf::from("."),
     };
     std::fs::create_dir_all(&out_dir).with_context(|| format!("creating {}", out_dir.display()))?;
     let scratch = tempfile::Builder::new().prefix(".jnd-simplify-").tempdir_in(&out_dir)?;
-    let r = run_simplify(pos, tris, bbox, opts, &scratch.path().join("collapse.queue"))?;
-    let pm = jnd_mesh::progressive::build(pos, tris, &r, bbox);
-    pm.write(output, DEFAULT_PAGE_BYTES)?;
-    Ok((r, pm))
+    let r = run_simplify(pos, tris, bbox, opts, scratch.path())?;
+    if opts.memory_budget.is_some() {
+        r.release();
+        release_input.inspect(|f| f());
+    }
+    let numbered = jnd_mesh::progressive::number(pos, tris, &r, bbox, scratch.path())?;
+    if opts.memory_budget.is_some() {
+        numbered.release();
+    }
+    numbered.write(output, DEFAULT_PAGE_BYTES)?;
+    Ok(Simplified {
+        collapses: r.collapses.len(),
+        error: r.collapses.last().map_or(0.0, |c| c.error),
+        base_positions: numbered.base_positions.clone(),
+        base_triangles: numbered.base_triangles.clone(),
+    })
 }
 
 #[derive(Args)]

@@ -14,7 +14,11 @@
 //! the split's geometric error subtends 1/30° of visual angle,
 //! `error / tan(1/30°)` (a split of zero error is never noticeable: 0).
 
-use jnd_storage::jpm::{ProgressiveMesh, Split};
+use std::path::Path;
+
+use jnd_storage::jpm::{write_jpm_file, JpmParts, ProgressiveMesh, Split, SplitSource};
+use jnd_storage::scratch::ScratchVec;
+use jnd_storage::StoreError;
 
 use crate::simplify::SimplifyResult;
 
@@ -48,12 +52,12 @@ pub const BAND_GROWTH: usize = 4;
 /// triangles, and on the earlier splits of its vertex. With those first,
 /// its vertex has the same ring as in the coarse-to-fine sequence, so
 /// every prefix of the file is a mesh the sequence could reach locally.
-pub fn split_order(result: &SimplifyResult, n_vertices: usize, n_tris: usize, base_tris: usize, bbox: [[f32; 3]; 2]) -> Vec<u32> {
+pub fn split_order(result: &SimplifyResult, n_vertices: usize, n_tris: usize, base_tris: usize, bbox: [[f32; 3]; 2], scratch: &Path) -> Result<ScratchVec<u32>, StoreError> {
     let cs = &result.collapses;
     let count = cs.len();
     let col = |j: usize| &cs[count - 1 - j];
-    let mut vertex_creator = vec![NONE; n_vertices];
-    let mut tri_creator = vec![NONE; n_tris];
+    let mut vertex_creator = ScratchVec::filled(scratch, "order.vertex_creator", n_vertices, NONE)?;
+    let mut tri_creator = ScratchVec::filled(scratch, "order.tri_creator", n_tris, NONE)?;
     for j in 0..count {
         let c = col(j);
         vertex_creator[c.source as usize] = j as u32;
@@ -62,44 +66,44 @@ pub fn split_order(result: &SimplifyResult, n_vertices: usize, n_tris: usize, ba
         }
     }
     // Dependencies, CSR by split (all point to earlier splits).
-    let mut dep_start = Vec::with_capacity(count + 1);
-    let mut deps: Vec<u32> = Vec::new();
-    let mut last_split = vec![NONE; n_vertices];
-    dep_start.push(0u32);
+    let mut dep_start: ScratchVec<u64> = ScratchVec::new(scratch, "order.dep_start")?;
+    let mut deps: ScratchVec<u32> = ScratchVec::new(scratch, "order.deps")?;
+    let mut last_split = ScratchVec::filled(scratch, "order.last_split", n_vertices, NONE)?;
+    dep_start.push(0)?;
+    let mut mine: Vec<u32> = Vec::new();
     for j in 0..count {
         let c = col(j);
-        let from = deps.len();
-        deps.push(vertex_creator[c.target as usize]);
-        deps.push(last_split[c.target as usize]);
+        mine.clear();
+        mine.push(vertex_creator[c.target as usize]);
+        mine.push(last_split[c.target as usize]);
         last_split[c.target as usize] = j as u32;
         for &f in result.moved(c).iter().chain(result.ring(c)) {
-            deps.push(tri_creator[f as usize]);
+            mine.push(tri_creator[f as usize]);
         }
         for t in c.removed_tris() {
             for &v in t {
                 if v != c.source && v != c.target {
-                    deps.push(vertex_creator[v as usize]);
+                    mine.push(vertex_creator[v as usize]);
                 }
             }
         }
-        let mine = &mut deps[from..];
         mine.sort_unstable();
-        let mut k = from;
-        for i in from..deps.len() {
-            if deps[i] != NONE && (k == from || deps[k - 1] != deps[i]) {
-                deps[k] = deps[i];
-                k += 1;
-            }
-        }
-        deps.truncate(k);
-        dep_start.push(deps.len() as u32);
+        mine.dedup();
+        mine.retain(|&d| d != NONE);
+        deps.extend_from_slice(&mine)?;
+        dep_start.push(deps.len() as u64)?;
     }
+    drop((vertex_creator, tri_creator, last_split));
     let extent = (0..3).map(|k| bbox[1][k] as f64 - bbox[0][k] as f64).fold(0.0, f64::max);
     let inv = if extent > 0.0 { 1.0 / extent } else { 0.0 };
     let key = |j: usize| crate::morton::morton_key(col(j).source_at, bbox[0], inv);
-    let mut order = Vec::with_capacity(count);
-    let mut indegree = vec![0u32; count];
-    let mut dependents: Vec<Vec<u32>> = Vec::new();
+    let mut order: ScratchVec<u32> = ScratchVec::new(scratch, "order.u32")?;
+    order.reserve(count)?;
+    let mut indegree = ScratchVec::filled(scratch, "order.indegree", count, 0u32)?;
+    // Dependents inside the band, CSR: `dep_of[first[j]..first[j + 1]]`.
+    let mut first = ScratchVec::filled(scratch, "order.first", count + 1, 0u64)?;
+    let mut dep_of = ScratchVec::filled(scratch, "order.dependents", deps.len(), 0u32)?;
+    let deps_of = |j: usize| &deps[dep_start[j] as usize..dep_start[j + 1] as usize];
     let mut start = 0;
     let mut tris = base_tris.max(1);
     while start < count {
@@ -110,107 +114,191 @@ pub fn split_order(result: &SimplifyResult, n_vertices: usize, n_tris: usize, ba
             tris += col(end).removed().len();
             end += 1;
         }
-        dependents.clear();
-        dependents.resize(end - start, Vec::new());
+        for j in start..end {
+            for &d in deps_of(j).iter().filter(|&&d| d as usize >= start) {
+                first[d as usize + 1] += 1;
+                indegree[j] += 1;
+            }
+        }
+        first[start] = dep_start[start];
+        for j in start..end {
+            first[j + 1] += first[j];
+        }
+        let mut fill: Vec<u64> = first[start..end].to_vec();
+        for j in start..end {
+            for &d in deps_of(j).iter().filter(|&&d| d as usize >= start) {
+                let at = &mut fill[d as usize - start];
+                dep_of[*at as usize] = j as u32;
+                *at += 1;
+            }
+        }
         let mut ready = std::collections::BinaryHeap::new();
         for j in start..end {
-            let inside = deps[dep_start[j] as usize..dep_start[j + 1] as usize].iter().filter(|&&d| d as usize >= start);
-            let mut k = 0;
-            for &d in inside {
-                dependents[d as usize - start].push(j as u32);
-                k += 1;
-            }
-            indegree[j] = k;
-            if k == 0 {
+            if indegree[j] == 0 {
                 ready.push(std::cmp::Reverse((key(j), j as u32)));
             }
         }
         while let Some(std::cmp::Reverse((_, j))) = ready.pop() {
-            order.push(j);
-            for &d in &dependents[j as usize - start] {
-                indegree[d as usize] -= 1;
-                if indegree[d as usize] == 0 {
-                    ready.push(std::cmp::Reverse((key(d as usize), d)));
+            order.push(j)?;
+            for i in first[j as usize]..first[j as usize + 1] {
+                let d = dep_of[i as usize] as usize;
+                indegree[d] -= 1;
+                if indegree[d] == 0 {
+                    ready.push(std::cmp::Reverse((key(d), d as u32)));
                 }
             }
         }
         start = end;
     }
     debug_assert_eq!(order.len(), count);
-    order
+    Ok(order)
 }
 
-pub fn build(positions: &[[f32; 3]], tris: &[[u32; 3]], result: &SimplifyResult, bbox: [[f32; 3]; 2]) -> ProgressiveMesh {
+/// A progressive mesh in file numbering, its splits made on demand from the
+/// collapse log (so writing one holds no split list in memory).
+pub struct Numbered<'a> {
+    result: &'a SimplifyResult,
+    order: ScratchVec<u32>,
+    vid: ScratchVec<u32>,
+    tid: ScratchVec<u32>,
+    pub base_positions: Vec<[f32; 3]>,
+    pub base_triangles: Vec<[u32; 3]>,
+    pub vertex_order: ScratchVec<u32>,
+    pub triangle_order: ScratchVec<u32>,
+    pub bbox: [[f32; 3]; 2],
+}
+
+/// Number the result of `simplify` for the file: base vertices and
+/// triangles in input order, then splits in [`split_order`]. Scratch
+/// arrays live in `scratch`.
+pub fn number<'a>(positions: &[[f32; 3]], tris: &[[u32; 3]], result: &'a SimplifyResult, bbox: [[f32; 3]; 2], scratch: &Path) -> Result<Numbered<'a>, StoreError> {
     let collapses = &result.collapses;
     let n = positions.len();
-    let mut pos = positions.to_vec();
-    let mut removed_vertex = vec![false; n];
-    let mut removed_tri = vec![false; tris.len()];
-    for c in collapses {
-        removed_vertex[c.source as usize] = true;
+    // parent[v]: the vertex v merged into (NONE for survivors); position
+    // of each survivor after every collapse.
+    let mut parent = ScratchVec::filled(scratch, "number.parent", n, NONE)?;
+    let mut removed_tri = ScratchVec::filled(scratch, "number.removed_tri", tris.len(), 0u8)?;
+    let mut pos = ScratchVec::from_slice(scratch, "number.positions", positions)?;
+    for c in collapses.iter() {
+        parent[c.source as usize] = c.target;
         pos[c.target as usize] = c.target_to;
         for &f in c.removed() {
-            removed_tri[f as usize] = true;
+            removed_tri[f as usize] = 1;
         }
     }
-    let base_tri_count = removed_tri.iter().filter(|&&r| !r).count();
-    let order = split_order(result, n, tris.len(), base_tri_count, bbox);
-    let in_file = || order.iter().map(|&j| &collapses[collapses.len() - 1 - j as usize]);
-    // File numbering.
-    let mut vid = vec![u32::MAX; n];
-    let mut vertex_order = Vec::with_capacity(n);
+    let base_tri_count = removed_tri.iter().filter(|&&r| r == 0).count();
+    let order = split_order(result, n, tris.len(), base_tri_count, bbox, scratch)?;
+    let collapse_at = |i: usize| &collapses[collapses.len() - 1 - order[i] as usize];
+    let mut vid = ScratchVec::filled(scratch, "number.vid", n, NONE)?;
+    let mut vertex_order: ScratchVec<u32> = ScratchVec::new(scratch, "number.vertex_order")?;
+    vertex_order.reserve(n)?;
+    let mut base_positions = Vec::new();
     for v in 0..n {
-        if !removed_vertex[v] {
+        if parent[v] == NONE {
             vid[v] = vertex_order.len() as u32;
-            vertex_order.push(v as u32);
+            vertex_order.push(v as u32)?;
+            base_positions.push(pos[v]);
         }
     }
-    let base_vertices = vertex_order.len();
-    for c in in_file() {
+    drop(pos);
+    for i in 0..order.len() {
+        let c = collapse_at(i);
         vid[c.source as usize] = vertex_order.len() as u32;
-        vertex_order.push(c.source);
+        vertex_order.push(c.source)?;
     }
     // Vertices no triangle uses never collapse; they are base vertices.
-    let mut tid = vec![u32::MAX; tris.len()];
-    let mut triangle_order = Vec::with_capacity(tris.len());
-    for t in 0..tris.len() {
-        if !removed_tri[t] {
-            tid[t] = triangle_order.len() as u32;
-            triangle_order.push(t as u32);
-        }
-    }
-    for c in in_file() {
-        for &f in c.removed() {
-            tid[f as usize] = triangle_order.len() as u32;
-            triangle_order.push(f);
-        }
-    }
-    // Base triangles as they are after all collapses: replay the renames.
-    let mut cur = tris.to_vec();
-    for c in collapses {
-        for &f in result.moved(c) {
-            for k in 0..3 {
-                if cur[f as usize][k] == c.source {
-                    cur[f as usize][k] = c.target;
-                }
+    let mut tid = ScratchVec::filled(scratch, "number.tid", tris.len(), NONE)?;
+    let mut triangle_order: ScratchVec<u32> = ScratchVec::new(scratch, "number.triangle_order")?;
+    triangle_order.reserve(tris.len())?;
+    let mut base_triangles = Vec::with_capacity(base_tri_count);
+    // A base triangle's corners after every collapse: follow each corner's
+    // merges to the survivor (with path halving).
+    let mut root = |mut v: u32| {
+        while parent[v as usize] != NONE {
+            let p = parent[v as usize];
+            let gp = parent[p as usize];
+            if gp != NONE {
+                parent[v as usize] = gp;
             }
+            v = p;
+        }
+        v
+    };
+    for t in 0..tris.len() {
+        if removed_tri[t] == 0 {
+            tid[t] = triangle_order.len() as u32;
+            triangle_order.push(t as u32)?;
+            base_triangles.push(tris[t].map(&mut root));
         }
     }
-    let base_positions: Vec<[f32; 3]> = vertex_order[..base_vertices].iter().map(|&v| pos[v as usize]).collect();
-    let base_triangles: Vec<[u32; 3]> = triangle_order[..base_tri_count].iter().map(|&t| cur[t as usize].map(|v| vid[v as usize])).collect();
-    let splits = in_file()
-        .map(|c| Split {
-            vertex: vid[c.target as usize],
-            vertex_at: c.target_from,
-            new_at: c.source_at,
-            moved: result.moved(c).iter().map(|&f| tid[f as usize]).collect(),
-            new_triangles: c.removed_tris().iter().map(|t| t.map(|v| vid[v as usize])).collect(),
-            error: c.error as f32,
-            split_distance: geometric_split_distance(c.error) as f32,
-            radius: c.radius as f32,
+    for tri in base_triangles.iter_mut() {
+        *tri = tri.map(|v| vid[v as usize]);
+    }
+    for i in 0..order.len() {
+        for &f in collapse_at(i).removed() {
+            tid[f as usize] = triangle_order.len() as u32;
+            triangle_order.push(f)?;
+        }
+    }
+    Ok(Numbered { result, order, vid, tid, base_positions, base_triangles, vertex_order, triangle_order, bbox })
+}
+
+impl SplitSource for Numbered<'_> {
+    fn len(&self) -> usize {
+        self.order.len()
+    }
+
+    fn split(&self, i: usize, out: &mut Split) {
+        let cs = &self.result.collapses;
+        let c = &cs[cs.len() - 1 - self.order[i] as usize];
+        out.vertex = self.vid[c.target as usize];
+        out.vertex_at = c.target_from;
+        out.new_at = c.source_at;
+        out.moved.clear();
+        out.moved.extend(self.result.moved(c).iter().map(|&f| self.tid[f as usize]));
+        out.new_triangles.clear();
+        out.new_triangles.extend(c.removed_tris().iter().map(|t| t.map(|v| self.vid[v as usize])));
+        out.error = c.error as f32;
+        out.split_distance = geometric_split_distance(c.error) as f32;
+        out.radius = c.radius as f32;
+    }
+}
+
+impl Numbered<'_> {
+    /// Write the `.jpm` (atomically) without holding its splits in memory.
+    pub fn write(&self, path: &Path, page_bytes: usize) -> Result<(), StoreError> {
+        let parts = JpmParts { base_positions: &self.base_positions, base_triangles: &self.base_triangles, vertex_order: &self.vertex_order, triangle_order: &self.triangle_order, bbox: self.bbox };
+        write_jpm_file(path, &parts, self, page_bytes)
+    }
+
+    /// Drop the scratch arrays' pages from the resident set.
+    pub fn release(&self) {
+        self.order.release();
+        self.vid.release();
+        self.tid.release();
+        self.vertex_order.release();
+        self.triangle_order.release();
+    }
+}
+
+/// The whole progressive mesh in memory (tests, small meshes).
+pub fn build(positions: &[[f32; 3]], tris: &[[u32; 3]], result: &SimplifyResult, bbox: [[f32; 3]; 2], scratch: &Path) -> Result<ProgressiveMesh, StoreError> {
+    let nb = number(positions, tris, result, bbox, scratch)?;
+    let splits = (0..nb.len())
+        .map(|i| {
+            let mut s = Split::default();
+            nb.split(i, &mut s);
+            s
         })
         .collect();
-    ProgressiveMesh { base_positions, base_triangles, splits, vertex_order, triangle_order, bbox }
+    Ok(ProgressiveMesh {
+        base_positions: nb.base_positions.clone(),
+        base_triangles: nb.base_triangles.clone(),
+        splits,
+        vertex_order: nb.vertex_order.to_vec(),
+        triangle_order: nb.triangle_order.to_vec(),
+        bbox,
+    })
 }
 
 #[cfg(test)]
@@ -222,8 +310,8 @@ mod tests {
     fn pm_of(m: &GeneratedMesh, opts: SimplifyOptions) -> ProgressiveMesh {
         let dir = tempfile::tempdir().unwrap();
         let bbox = jnd_storage::store::bbox_of(m.positions.iter().copied());
-        let r = simplify(&m.positions, &m.triangles, bbox, &opts, &dir.path().join("q")).unwrap();
-        build(&m.positions, &m.triangles, &r, bbox)
+        let r = simplify(&m.positions, &m.triangles, bbox, &opts, dir.path()).unwrap();
+        build(&m.positions, &m.triangles, &r, bbox, dir.path()).unwrap()
     }
 
     /// All splits applied reproduce the input exactly.

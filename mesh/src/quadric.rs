@@ -42,7 +42,8 @@ impl Normalizer {
     }
 }
 
-#[derive(Debug, Clone, Copy, Default, PartialEq)]
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, bytemuck::Pod, bytemuck::Zeroable)]
 pub struct Quadric {
     // Upper triangle of the symmetric matrix, row by row.
     a: [f64; 10],
@@ -166,11 +167,11 @@ impl Quadric {
     }
 }
 
-/// Per-vertex quadrics of a triangle mesh in unit-cube coordinates: every
-/// face plane added to its three corners, boundary planes to both ends of
-/// each boundary edge (an edge used by exactly one triangle).
-pub fn vertex_quadrics(positions: &[[f32; 3]], triangles: &[[u32; 3]], norm: &Normalizer) -> Vec<Quadric> {
-    let mut q = vec![Quadric::default(); positions.len()];
+/// Per-vertex quadrics of a triangle mesh in unit-cube coordinates, added
+/// into `q` (one per vertex): every face plane to its three corners, and
+/// for each edge `is_boundary(a, b)` names (an edge used by exactly one
+/// triangle) a constraint plane to both ends. Memory: nothing beyond `q`.
+pub fn vertex_quadrics(q: &mut [Quadric], positions: &[[f32; 3]], triangles: &[[u32; 3]], norm: &Normalizer, is_boundary: impl Fn(u32, u32) -> bool) {
     let p = |v: u32| norm.to_unit(positions[v as usize]);
     for t in triangles {
         let tri = [p(t[0]), p(t[1]), p(t[2])];
@@ -178,31 +179,16 @@ pub fn vertex_quadrics(positions: &[[f32; 3]], triangles: &[[u32; 3]], norm: &No
         for &v in t {
             q[v as usize].add(&f);
         }
-    }
-    // Boundary edges: directed edges whose reverse does not occur.
-    let mut edges: Vec<(u32, u32, u32)> = triangles
-        .iter()
-        .enumerate()
-        .flat_map(|(i, t)| (0..3).map(move |k| (t[k].min(t[(k + 1) % 3]), t[k].max(t[(k + 1) % 3]), i as u32)))
-        .collect();
-    edges.sort_unstable();
-    let mut i = 0;
-    while i < edges.len() {
-        let mut j = i + 1;
-        while j < edges.len() && (edges[j].0, edges[j].1) == (edges[i].0, edges[i].1) {
-            j += 1;
+        for k in 0..3 {
+            let (a, b) = (t[k], t[(k + 1) % 3]);
+            if is_boundary(a, b) {
+                let n = cross(sub(tri[1], tri[0]), sub(tri[2], tri[0]));
+                let c = Quadric::boundary(tri[k], tri[(k + 1) % 3], n);
+                q[a as usize].add(&c);
+                q[b as usize].add(&c);
+            }
         }
-        if j - i == 1 {
-            let (a, b, t) = edges[i];
-            let tri = triangles[t as usize].map(p);
-            let n = cross(sub(tri[1], tri[0]), sub(tri[2], tri[0]));
-            let c = Quadric::boundary(p(a), p(b), n);
-            q[a as usize].add(&c);
-            q[b as usize].add(&c);
-        }
-        i = j;
     }
-    q
 }
 
 #[cfg(test)]
@@ -246,7 +232,8 @@ mod tests {
         let pos = [[0.0f32, 0.0, 0.0], [1.0, 0.0, 0.0], [1.0, 1.0, 0.0], [0.0, 1.0, 0.0]];
         let tris = [[0u32, 1, 2], [0, 2, 3]];
         let n = Normalizer::new([[0.0; 3], [1.0, 1.0, 0.0]]);
-        let q = vertex_quadrics(&pos, &tris, &n);
+        let mut q = vec![Quadric::default(); 4];
+        vertex_quadrics(&mut q, &pos, &tris, &n, |a, b| a.min(b) != 0 || a.max(b) != 2);
         // Moving corner 0 along the boundary edge 0-1 costs (other boundary
         // edge 0-3 holds it); moving it in the plane but off both edges costs more.
         let c0 = n.to_unit(pos[0]);

@@ -36,6 +36,8 @@ use crate::error_bound::ErrorBound;
 use crate::vec3::{cross, dot, sub};
 use crate::quadric::{vertex_quadrics, Normalizer, Quadric};
 use jnd_storage::collapse_queue::{CollapseQueue, CollapseRecord};
+use jnd_storage::scratch::{resident_bytes, ScratchVec};
+use jnd_storage::StoreError;
 
 /// Normals may turn by at most ~45° (cos = 0.7) in one collapse.
 pub const MAX_NORMAL_TURN_COS: f64 = 0.7;
@@ -53,11 +55,15 @@ pub struct SimplifyOptions {
     pub max_error: f64,
     /// Records taken from the queue per block.
     pub block: usize,
+    /// Resident-set budget in bytes: when the process's resident set passes
+    /// three quarters of it after a block, the mapped working state is
+    /// released (`jnd_storage::scratch`). `None`: never released.
+    pub memory_budget: Option<u64>,
 }
 
 impl Default for SimplifyOptions {
     fn default() -> Self {
-        SimplifyOptions { target_triangles: 0, max_error: f64::INFINITY, block: 16384 }
+        SimplifyOptions { target_triangles: 0, max_error: f64::INFINITY, block: 16384, memory_budget: None }
     }
 }
 
@@ -65,26 +71,27 @@ impl Default for SimplifyOptions {
 /// `target_from` to `target_to`. The triangles that contained both are
 /// removed ([`Collapse::removed`]); those whose `source` corner became
 /// `target` are listed by [`SimplifyResult::moved`].
-#[derive(Debug, Clone, PartialEq)]
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, bytemuck::Pod, bytemuck::Zeroable)]
 pub struct Collapse {
-    pub source: u32,
-    pub target: u32,
-    pub source_at: [f32; 3],
-    pub target_from: [f32; 3],
-    pub target_to: [f32; 3],
-    removed: [u32; 2],
-    /// Corners of the removed triangles at the time of the collapse.
-    removed_tris: [[u32; 3]; 2],
-    removed_len: u8,
-    moved_start: u64,
-    moved_len: u32,
-    ring_len: u32,
     /// Surface deviation so far, object units: with an error limit the
     /// tracked Hausdorff bound (running maximum), else the running maximum
     /// of the estimate `sqrt(quadric error / weight)`.
     pub error: f64,
     /// Largest distance from `target_to` to a vertex of the changed triangles.
     pub radius: f64,
+    moved_start: u64,
+    pub source: u32,
+    pub target: u32,
+    moved_len: u32,
+    ring_len: u32,
+    removed: [u32; 2],
+    /// Corners of the removed triangles at the time of the collapse.
+    removed_tris: [[u32; 3]; 2],
+    removed_len: u32,
+    pub source_at: [f32; 3],
+    pub target_from: [f32; 3],
+    pub target_to: [f32; 3],
 }
 
 impl Collapse {
@@ -100,12 +107,24 @@ impl Collapse {
 
 /// The collapses in the order they were applied; the moved-triangle and
 /// ring lists share one pool so a collapse costs no allocation of its own.
-#[derive(Debug, PartialEq)]
+/// Both live in scratch files (`jnd_storage::scratch`).
 pub struct SimplifyResult {
-    pub collapses: Vec<Collapse>,
-    moved: Vec<u32>,
+    pub collapses: ScratchVec<Collapse>,
+    moved: ScratchVec<u32>,
     /// Triangles alive at the end (input indices).
     pub remaining_triangles: usize,
+}
+
+impl PartialEq for SimplifyResult {
+    fn eq(&self, o: &Self) -> bool {
+        self.collapses[..] == o.collapses[..] && self.moved[..] == o.moved[..] && self.remaining_triangles == o.remaining_triangles
+    }
+}
+
+impl std::fmt::Debug for SimplifyResult {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "SimplifyResult({} collapses, {} triangles left)", self.collapses.len(), self.remaining_triangles)
+    }
 }
 
 impl SimplifyResult {
@@ -121,6 +140,12 @@ impl SimplifyResult {
         let a = c.moved_start as usize + c.moved_len as usize;
         &self.moved[a..a + c.ring_len as usize]
     }
+
+    /// Drop the log's pages from the resident set (the values stay).
+    pub fn release(&self) {
+        self.collapses.release();
+        self.moved.release();
+    }
 }
 
 /// End of a corner list.
@@ -131,19 +156,20 @@ type Ring = SmallVec<[u32; 32]>;
 /// The mesh while it is being simplified. Triangles around a vertex are a
 /// linked list of corners (`c = 3 t + k`, `head[v]`, `next[c]`), 4 bytes per
 /// corner; `apply` keeps every list to live triangles only.
+/// Every array is a scratch file (`jnd_storage::scratch`); flags are u8.
 struct Mesh {
-    unit: Vec<[f64; 3]>,
-    pos: Vec<[f32; 3]>,
-    tris: Vec<[u32; 3]>,
-    tri_alive: Vec<bool>,
-    head: Vec<u32>,
-    next: Vec<u32>,
-    alive: Vec<bool>,
-    quadric: Vec<Quadric>,
-    generation: Vec<u32>,
+    unit: ScratchVec<[f64; 3]>,
+    pos: ScratchVec<[f32; 3]>,
+    tris: ScratchVec<[u32; 3]>,
+    tri_alive: ScratchVec<u8>,
+    head: ScratchVec<u32>,
+    next: ScratchVec<u32>,
+    alive: ScratchVec<u8>,
+    quadric: ScratchVec<Quadric>,
+    generation: ScratchVec<u32>,
     /// Vertices on a boundary edge. Valid collapses never change it: a
     /// boundary vertex only merges along a boundary edge into another.
-    boundary: Vec<bool>,
+    boundary: ScratchVec<u8>,
     norm: Normalizer,
 }
 
@@ -237,7 +263,7 @@ impl Mesh {
     }
 
     fn is_boundary_vertex(&self, v: u32) -> bool {
-        self.boundary[v as usize]
+        self.boundary[v as usize] != 0
     }
 
     /// The best collapse of edge `a`–`b` and its error, without validity checks.
@@ -271,7 +297,7 @@ impl Mesh {
     /// a change nearby could make it valid later.
     fn check(&self, c: &Candidate) -> Check {
         let (s, t) = (c.source, c.target);
-        if !self.alive[s as usize] || !self.alive[t as usize] {
+        if self.alive[s as usize] == 0 || self.alive[t as usize] == 0 {
             return Check::Never;
         }
         let shared: SmallVec<[u32; 4]> = self.edge_tris(s, t).take(3).collect();
@@ -384,7 +410,7 @@ impl Mesh {
         let mut c = self.head[v as usize];
         while c != NONE {
             let n = self.next[c as usize];
-            if self.tri_alive[(c / 3) as usize] {
+            if self.tri_alive[(c / 3) as usize] != 0 {
                 if prev == NONE {
                     self.head[v as usize] = c;
                 } else {
@@ -403,7 +429,7 @@ impl Mesh {
 
     /// Apply `c`; its moved triangles, then the rest of the target's ring,
     /// are appended to `moved_pool`.
-    fn apply(&mut self, c: &Candidate, error: f64, moved_pool: &mut Vec<u32>) -> Collapse {
+    fn apply(&mut self, c: &Candidate, error: f64, moved_pool: &mut ScratchVec<u32>) -> Result<Collapse, StoreError> {
         let (s, t) = (c.source, c.target);
         let mut removed = [NONE; 2];
         let mut removed_tris = [[NONE; 3]; 2];
@@ -414,7 +440,7 @@ impl Mesh {
             removed_len += 1;
         }
         for &f in &removed[..removed_len as usize] {
-            self.tri_alive[f as usize] = false;
+            self.tri_alive[f as usize] = 0;
         }
         for k in 0..removed_len as usize {
             for v in removed_tris[k] {
@@ -428,7 +454,7 @@ impl Mesh {
         while c_at != NONE {
             let f = c_at / 3;
             self.tris[f as usize][(c_at % 3) as usize] = t;
-            moved_pool.push(f);
+            moved_pool.push(f)?;
             tail = c_at;
             c_at = self.next[c_at as usize];
         }
@@ -436,7 +462,11 @@ impl Mesh {
         let moved_len = moved_pool.len() - moved_start;
         // The target's own triangles that stay: the rest of its ring.
         let ring_start = moved_pool.len();
-        moved_pool.extend(self.tris_around(t));
+        let mut c_at = self.head[t as usize];
+        while c_at != NONE {
+            moved_pool.push(c_at / 3)?;
+            c_at = self.next[c_at as usize];
+        }
         let ring_len = moved_pool.len() - ring_start;
         if tail != NONE {
             self.next[tail as usize] = self.head[t as usize];
@@ -448,7 +478,7 @@ impl Mesh {
         let source_at = self.pos[s as usize];
         self.unit[t as usize] = c.place;
         self.pos[t as usize] = target_to;
-        self.alive[s as usize] = false;
+        self.alive[s as usize] = 0;
         let qs = self.quadric[s as usize];
         self.quadric[t as usize].add(&qs);
         self.generation[s as usize] = self.generation[s as usize].wrapping_add(1);
@@ -461,7 +491,7 @@ impl Mesh {
                 radius = radius.max(dot(d, d));
             }
         }
-        Collapse {
+        Ok(Collapse {
             source: s,
             target: t,
             source_at,
@@ -469,31 +499,46 @@ impl Mesh {
             target_to,
             removed,
             removed_tris,
-            removed_len,
+            removed_len: removed_len as u32,
             moved_start: moved_start as u64,
             moved_len: moved_len as u32,
             ring_len: ring_len as u32,
             error,
             radius: radius.sqrt() / self.norm.scale,
-        }
+        })
+    }
+
+    /// Drop every array's pages from the resident set (the values stay).
+    fn release(&self) {
+        self.unit.release();
+        self.pos.release();
+        self.tris.release();
+        self.tri_alive.release();
+        self.head.release();
+        self.next.release();
+        self.alive.release();
+        self.quadric.release();
+        self.generation.release();
+        self.boundary.release();
     }
 }
 
-/// Simplify `tris` over `positions`; `queue_path` is where the collapse
-/// queue lives while it runs (removed afterwards).
+/// Simplify `tris` over `positions`. The collapse queue, the mesh state and
+/// the collapse log live in scratch files in `scratch` (removed with the
+/// queue and the returned log).
 pub fn simplify(
     positions: &[[f32; 3]],
     tris: &[[u32; 3]],
     bbox: [[f32; 3]; 2],
     opts: &SimplifyOptions,
-    queue_path: &std::path::Path,
-) -> Result<SimplifyResult, jnd_storage::StoreError> {
+    scratch: &std::path::Path,
+) -> Result<SimplifyResult, StoreError> {
     let norm = Normalizer::new(bbox);
     let n = positions.len();
-    let unit: Vec<[f64; 3]> = positions.par_iter().map(|&p| norm.to_unit(p)).collect();
-    let quadric = vertex_quadrics(positions, tris, &norm);
-    let mut head = vec![NONE; n];
-    let mut next = vec![NONE; 3 * tris.len()];
+    let mut unit = ScratchVec::filled(scratch, "unit.f64x3", n, [0.0; 3])?;
+    unit.par_iter_mut().zip(positions.par_iter()).for_each(|(u, &p)| *u = norm.to_unit(p));
+    let mut head = ScratchVec::filled(scratch, "head.u32", n, NONE)?;
+    let mut next = ScratchVec::filled(scratch, "next.u32", 3 * tris.len(), NONE)?;
     for (i, t) in tris.iter().enumerate().rev() {
         for (k, &v) in t.iter().enumerate() {
             let c = 3 * i as u32 + k as u32;
@@ -503,47 +548,55 @@ pub fn simplify(
     }
     let mut m = Mesh {
         unit,
-        pos: positions.to_vec(),
-        tris: tris.to_vec(),
-        tri_alive: vec![true; tris.len()],
+        pos: ScratchVec::from_slice(scratch, "pos.f32x3", positions)?,
+        tris: ScratchVec::from_slice(scratch, "tris.u32x3", tris)?,
+        tri_alive: ScratchVec::filled(scratch, "tri_alive.u8", tris.len(), 1)?,
         head,
         next,
-        alive: vec![true; n],
-        quadric,
-        generation: vec![0; n],
-        boundary: vec![false; n],
+        alive: ScratchVec::filled(scratch, "alive.u8", n, 1)?,
+        quadric: ScratchVec::filled(scratch, "quadric.f64x11", n, Quadric::default())?,
+        generation: ScratchVec::filled(scratch, "generation.u32", n, 0)?,
+        boundary: ScratchVec::filled(scratch, "boundary.u8", n, 0)?,
         norm,
     };
-    m.boundary = (0..n as u32).into_par_iter().map(|v| m.neighbors(v).into_iter().any(|u| m.is_boundary_edge(v, u))).collect();
-    // One record per edge: the edges each vertex has to higher neighbours.
-    let mut queue = CollapseQueue::create(queue_path, 1 << 20)?;
-    let mut initial: Vec<CollapseRecord> = (0..n as u32)
-        .into_par_iter()
-        .flat_map_iter(|a| {
-            let m = &m;
-            m.neighbors(a).into_iter().filter(move |&b| b > a).map(move |b| m.record(&m.price(a, b)))
-        })
-        .collect();
-    queue.push(&mut initial)?;
-    drop(initial);
+    let flags: Vec<u8> = (0..n as u32).into_par_iter().map(|v| m.neighbors(v).into_iter().any(|u| m.is_boundary_edge(v, u)) as u8).collect();
+    m.boundary.copy_from_slice(&flags);
+    drop(flags);
+    let mut quadric = std::mem::replace(&mut m.quadric, ScratchVec::new(scratch, "quadric.swap")?);
+    vertex_quadrics(&mut quadric, positions, tris, &norm, |a, b| m.is_boundary_edge(a, b));
+    m.quadric = quadric;
+    // One record per edge: the edges each vertex has to higher neighbours,
+    // pushed a range of vertices at a time.
+    let mut queue = CollapseQueue::create(scratch.join("collapse.queue"), 1 << 20)?;
+    for lo in (0..n).step_by(1 << 18) {
+        let hi = (lo + (1 << 18)).min(n);
+        let mut initial: Vec<CollapseRecord> = (lo as u32..hi as u32)
+            .into_par_iter()
+            .flat_map_iter(|a| {
+                let m = &m;
+                m.neighbors(a).into_iter().filter(move |&b| b > a).map(move |b| m.record(&m.price(a, b)))
+            })
+            .collect();
+        queue.push(&mut initial)?;
+    }
     let mut live_tris = tris.len();
-    let mut collapses = Vec::new();
-    let mut moved_pool = Vec::new();
+    let mut collapses: ScratchVec<Collapse> = ScratchVec::new(scratch, "collapses.log")?;
+    let mut moved_pool: ScratchVec<u32> = ScratchVec::new(scratch, "moved.u32")?;
     let mut error_so_far: f64 = 0.0;
     // With an error limit, the tracked Hausdorff bound decides what may collapse.
     let mut bound = opts.max_error.is_finite().then(|| ErrorBound::new(&m.unit, tris, opts.max_error * m.norm.scale));
     // Vertices whose 1-ring changed in block `stamp[v]`.
-    let mut stamp = vec![0u32; n];
+    let mut stamp = ScratchVec::filled(scratch, "stamp.u32", n, 0u32)?;
     let mut block_no = 0u32;
     // Vertices with an edge found invalid that a change nearby may revive:
     // their edges are queued again when their 1-ring changes.
-    let mut parked = vec![false; n];
+    let mut parked = ScratchVec::filled(scratch, "parked.u8", n, 0u8)?;
     let mut requeue: Vec<CollapseRecord> = Vec::new();
     // Edges to price at the end of the block.
     let mut pairs: Vec<(u32, u32)> = Vec::new();
     let mut touched: Vec<u32> = Vec::new();
     // Scratch marks for the target's ring (`mark[v] == mark_no`).
-    let mut mark = vec![0u32; n];
+    let mut mark = ScratchVec::filled(scratch, "mark.u32", n, 0u32)?;
     let mut mark_no = 0u32;
     'outer: while !queue.is_empty() && live_tris > opts.target_triangles {
         let mut block = queue.pop_block(opts.block)?;
@@ -555,7 +608,7 @@ pub fn simplify(
         let popped: Vec<Popped> = block
             .par_iter()
             .map(|r| {
-                if !m.alive[r.source as usize] || !m.alive[r.target as usize] {
+                if m.alive[r.source as usize] == 0 || m.alive[r.target as usize] == 0 {
                     return Popped::Gone;
                 }
                 let c = m.price(r.source, r.target);
@@ -574,8 +627,8 @@ pub fn simplify(
                 Popped::Back(r) => requeue.push(r),
                 Popped::Tested(r, c, Ok(d)) => tested.push((r, c, d)),
                 Popped::Tested(r, _, Err(Check::Retry)) => {
-                    parked[r.source as usize] = true;
-                    parked[r.target as usize] = true;
+                    parked[r.source as usize] = 1;
+                    parked[r.target as usize] = 1;
                 }
                 Popped::Tested(_, _, Err(_)) => {}
             }
@@ -631,7 +684,7 @@ pub fn simplify(
                     }
                 }
             }
-            let col = m.apply(&c, error_so_far, &mut moved_pool);
+            let col = m.apply(&c, error_so_far, &mut moved_pool)?;
             live_tris -= col.removed_len as usize;
             stamp[col.source as usize] = block_no;
             for c in m.corners(col.target) {
@@ -642,12 +695,12 @@ pub fn simplify(
                     }
                 }
             }
-            collapses.push(col);
+            collapses.push(col)?;
         }
         // Parked vertices whose 1-ring changed get their edges back.
         for &v in &touched {
-            if parked[v as usize] && m.alive[v as usize] {
-                parked[v as usize] = false;
+            if parked[v as usize] != 0 && m.alive[v as usize] != 0 {
+                parked[v as usize] = 0;
                 for u in m.neighbors(v) {
                     pairs.push((v, u));
                 }
@@ -659,10 +712,19 @@ pub fn simplify(
         }
         pairs.sort_unstable();
         pairs.dedup();
-        pairs.retain(|&(a, b)| m.alive[a as usize] && m.alive[b as usize]);
+        pairs.retain(|&(a, b)| m.alive[a as usize] != 0 && m.alive[b as usize] != 0);
         requeue.par_extend(pairs.par_iter().map(|&(a, b)| m.record(&m.price(a, b))));
         pairs.clear();
         queue.push(&mut requeue)?;
+        if opts.memory_budget.is_some_and(|b| resident_bytes() > b / 4 * 3) {
+            m.release();
+            queue.release();
+            collapses.release();
+            moved_pool.release();
+            stamp.release();
+            parked.release();
+            mark.release();
+        }
     }
     Ok(SimplifyResult { collapses, moved: moved_pool, remaining_triangles: live_tris })
 }
@@ -675,7 +737,7 @@ mod tests {
     fn run(positions: &[[f32; 3]], tris: &[[u32; 3]], opts: SimplifyOptions) -> SimplifyResult {
         let dir = tempfile::tempdir().unwrap();
         let bbox = jnd_storage::store::bbox_of(positions.iter().copied());
-        simplify(positions, tris, bbox, &opts, &dir.path().join("queue")).unwrap()
+        simplify(positions, tris, bbox, &opts, dir.path()).unwrap()
     }
 
     #[test]
@@ -694,7 +756,7 @@ mod tests {
         let m = terrain(2_000);
         let r = run(&m.positions, &m.triangles, SimplifyOptions { target_triangles: 200, ..Default::default() });
         assert!(r.remaining_triangles <= 200);
-        for c in &r.collapses {
+        for c in r.collapses.iter() {
             // A vertex on the square's border never leaves the border.
             let on = |p: [f32; 3]| p[0] == 0.0 || p[0] == 1.0 || p[1] == 0.0 || p[1] == 1.0;
             if on(c.target_from) {

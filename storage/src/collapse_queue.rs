@@ -130,6 +130,16 @@ impl CollapseQueue {
     pub fn path(&self) -> &Path {
         &self.path
     }
+    /// Drop the mapped file's pages from the resident set (the records
+    /// stay in the file).
+    pub fn release(&self) {
+        if let Some(m) = &self.map {
+            // SAFETY: a read-only file mapping: the pages are read back
+            // from the file on the next access.
+            let _ = unsafe { m.unchecked_advise(memmap2::UncheckedAdvice::DontNeed) };
+        }
+    }
+
     /// Live sorted runs (at most `MAX_RUNS` after a push).
     pub fn runs(&self) -> usize {
         self.runs.len()

@@ -33,7 +33,7 @@ pub const DEFAULT_PAGE_BYTES: usize = 64 << 10;
 pub const SPLIT_FIXED_BYTES: usize = 4 + 2 + 2 + 12 + 12 + 4 + 4 + 4;
 
 /// One vertex split.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, Default, PartialEq)]
 pub struct Split {
     pub vertex: u32,
     pub vertex_at: [f32; 3],
@@ -106,140 +106,195 @@ fn put_f32(w: &mut Vec<u8>, v: f32) {
     w.extend_from_slice(&v.to_le_bytes());
 }
 
-/// Group splits into pages of at most `page_bytes` (a split larger than a
-/// page gets a page of its own). Splits stay in order, so a split depends
-/// only on splits of earlier pages or of its own page.
-fn paginate(splits: &[Split], page_bytes: usize) -> Vec<(usize, usize)> {
-    let mut pages = Vec::new();
-    let mut start = 0;
-    let mut size = 0;
-    for (i, s) in splits.iter().enumerate() {
+/// Where a writer takes split records from, in file order.
+pub trait SplitSource {
+    fn len(&self) -> usize;
+    /// Split `i`, written into `out` (its lists reused).
+    fn split(&self, i: usize, out: &mut Split);
+}
+
+impl SplitSource for Vec<Split> {
+    fn len(&self) -> usize {
+        Vec::len(self)
+    }
+    fn split(&self, i: usize, out: &mut Split) {
+        out.clone_from(&self[i]);
+    }
+}
+
+/// Everything of a `.jpm` but its splits.
+pub struct JpmParts<'a> {
+    pub base_positions: &'a [[f32; 3]],
+    pub base_triangles: &'a [[u32; 3]],
+    pub vertex_order: &'a [u32],
+    pub triangle_order: &'a [u32],
+    pub bbox: [[f32; 3]; 2],
+}
+
+/// Pages of at most `page_bytes` of split records (a split larger than a
+/// page gets a page of its own), in order, so a split depends only on
+/// splits of earlier pages or of its own page; with each page's bounding
+/// sphere (around the mean of its splits' `vertex_at`, enclosing each
+/// split's region) and largest distance and error. Offsets are relative to
+/// the first page. One pass over the splits; memory: one page.
+fn page_index(splits: &dyn SplitSource, page_bytes: usize) -> Vec<PageEntry> {
+    let mut entries: Vec<PageEntry> = Vec::new();
+    let mut page: Vec<([f32; 3], f32)> = Vec::new();
+    let (mut start, mut size, mut offset) = (0usize, 0usize, 0u64);
+    let mut max_d: f32 = 0.0;
+    let mut max_e: f32 = 0.0;
+    let mut close = |start: usize, page: &mut Vec<([f32; 3], f32)>, size: usize, max_d: f32, max_e: f32, offset: &mut u64| {
+        let n = page.len() as f64;
+        let mut c = [0f64; 3];
+        for (p, _) in page.iter() {
+            for k in 0..3 {
+                c[k] += p[k] as f64 / n;
+            }
+        }
+        let r = page.iter().map(|(p, r)| (0..3).map(|k| (p[k] as f64 - c[k]).powi(2)).sum::<f64>().sqrt() as f32 + r).fold(0.0f32, f32::max);
+        entries.push(PageEntry { offset: *offset, bytes: size as u32, first_split: start as u32, splits: page.len() as u32, center: c.map(|v| v as f32), radius: r, max_split_distance: max_d, max_error: max_e });
+        *offset += size as u64;
+        page.clear();
+    };
+    let mut s = Split::default();
+    for i in 0..splits.len() {
+        splits.split(i, &mut s);
         let b = s.bytes();
         if size > 0 && size + b > page_bytes {
-            pages.push((start, i));
+            close(start, &mut page, size, max_d, max_e, &mut offset);
             start = i;
             size = 0;
+            max_d = 0.0;
+            max_e = 0.0;
         }
         size += b;
+        max_d = max_d.max(s.split_distance);
+        max_e = max_e.max(s.error);
+        page.push((s.vertex_at, s.radius));
     }
-    if start < splits.len() {
-        pages.push((start, splits.len()));
+    if !page.is_empty() {
+        close(start, &mut page, size, max_d, max_e, &mut offset);
     }
-    pages
+    entries
+}
+
+/// Write a `.jpm` (layout in `docs/jpm.md`) to `w`: two passes over the
+/// splits (page index, then records), so no split list is held.
+pub fn write_jpm(w: &mut impl Write, parts: &JpmParts, splits: &dyn SplitSource, page_bytes: usize) -> std::io::Result<()> {
+    let mut entries = page_index(splits, page_bytes.max(SPLIT_FIXED_BYTES));
+    let index_bytes = entries.len() * PAGE_ENTRY_BYTES;
+    let base_pos_off = (HEADER_BYTES + index_bytes) as u64;
+    let base_tri_off = base_pos_off + 12 * parts.base_positions.len() as u64;
+    let vorder_off = base_tri_off + 12 * parts.base_triangles.len() as u64;
+    let torder_off = vorder_off + 4 * parts.vertex_order.len() as u64;
+    let pages_off = torder_off + 4 * parts.triangle_order.len() as u64;
+    for e in entries.iter_mut() {
+        e.offset += pages_off;
+    }
+    let mut h = Vec::with_capacity(HEADER_BYTES + index_bytes);
+    h.extend_from_slice(&MAGIC);
+    put_u32(&mut h, VERSION);
+    put_u32(&mut h, HEADER_BYTES as u32);
+    put_u32(&mut h, parts.base_positions.len() as u32);
+    put_u32(&mut h, parts.base_triangles.len() as u32);
+    put_u32(&mut h, splits.len() as u32);
+    put_u32(&mut h, entries.len() as u32);
+    for k in 0..3 {
+        put_f32(&mut h, parts.bbox[0][k]);
+    }
+    for k in 0..3 {
+        put_f32(&mut h, parts.bbox[1][k]);
+    }
+    put_u64(&mut h, base_pos_off);
+    put_u64(&mut h, base_tri_off);
+    put_u64(&mut h, vorder_off);
+    put_u64(&mut h, torder_off);
+    put_u64(&mut h, pages_off);
+    put_u32(&mut h, parts.vertex_order.len() as u32);
+    put_u32(&mut h, parts.triangle_order.len() as u32);
+    debug_assert_eq!(h.len(), HEADER_BYTES);
+    for e in &entries {
+        put_u64(&mut h, e.offset);
+        put_u32(&mut h, e.bytes);
+        put_u32(&mut h, e.first_split);
+        put_u32(&mut h, e.splits);
+        for v in e.center {
+            put_f32(&mut h, v);
+        }
+        put_f32(&mut h, e.radius);
+        put_f32(&mut h, e.max_split_distance);
+        put_f32(&mut h, e.max_error);
+        put_u32(&mut h, 0);
+    }
+    w.write_all(&h)?;
+    w.write_all(bytemuck::cast_slice(parts.base_positions))?;
+    w.write_all(bytemuck::cast_slice(parts.base_triangles))?;
+    w.write_all(bytemuck::cast_slice(parts.vertex_order))?;
+    w.write_all(bytemuck::cast_slice(parts.triangle_order))?;
+    let mut s = Split::default();
+    let mut body = Vec::new();
+    for i in 0..splits.len() {
+        splits.split(i, &mut s);
+        body.clear();
+        put_u32(&mut body, s.vertex);
+        body.extend_from_slice(&(s.moved.len() as u16).to_le_bytes());
+        body.extend_from_slice(&(s.new_triangles.len() as u16).to_le_bytes());
+        for v in s.vertex_at.iter().chain(s.new_at.iter()) {
+            put_f32(&mut body, *v);
+        }
+        put_f32(&mut body, s.error);
+        put_f32(&mut body, s.split_distance);
+        put_f32(&mut body, s.radius);
+        for &m in &s.moved {
+            put_u32(&mut body, m);
+        }
+        for t in &s.new_triangles {
+            for &v in t {
+                put_u32(&mut body, v);
+            }
+        }
+        w.write_all(&body)?;
+    }
+    Ok(())
+}
+
+/// [`write_jpm`] to `path` atomically: temporary name, fsync, rename,
+/// fsync the folder.
+pub fn write_jpm_file(path: &Path, parts: &JpmParts, splits: &dyn SplitSource, page_bytes: usize) -> Result<(), StoreError> {
+    let dir = match path.parent() {
+        Some(p) if !p.as_os_str().is_empty() => p.to_path_buf(),
+        _ => std::path::PathBuf::from("."),
+    };
+    let tmp = dir.join(format!(".{}.tmp-{}", path.file_name().and_then(|n| n.to_str()).unwrap_or("pm"), std::process::id()));
+    let io = |e: std::io::Error| StoreError::io(path, e);
+    let written = (|| {
+        let mut w = BufWriter::with_capacity(1 << 20, File::create(&tmp)?);
+        write_jpm(&mut w, parts, splits, page_bytes)?;
+        w.into_inner().map_err(|e| e.into_error())?.sync_all()
+    })();
+    if let Err(e) = written {
+        let _ = std::fs::remove_file(&tmp);
+        return Err(io(e));
+    }
+    std::fs::rename(&tmp, path).map_err(io)?;
+    crate::store::sync_dir(&dir)
 }
 
 impl ProgressiveMesh {
+    fn parts(&self) -> JpmParts<'_> {
+        JpmParts { base_positions: &self.base_positions, base_triangles: &self.base_triangles, vertex_order: &self.vertex_order, triangle_order: &self.triangle_order, bbox: self.bbox }
+    }
+
     /// Serialize (layout in `docs/jpm.md`).
     pub fn to_bytes(&self, page_bytes: usize) -> Vec<u8> {
-        let pages = paginate(&self.splits, page_bytes.max(SPLIT_FIXED_BYTES));
-        let index_bytes = pages.len() * PAGE_ENTRY_BYTES;
-        let base_pos_off = (HEADER_BYTES + index_bytes) as u64;
-        let base_tri_off = base_pos_off + 12 * self.base_positions.len() as u64;
-        let vorder_off = base_tri_off + 12 * self.base_triangles.len() as u64;
-        let torder_off = vorder_off + 4 * self.vertex_order.len() as u64;
-        let pages_off = torder_off + 4 * self.triangle_order.len() as u64;
-        let mut h = Vec::with_capacity(HEADER_BYTES);
-        h.extend_from_slice(&MAGIC);
-        put_u32(&mut h, VERSION);
-        put_u32(&mut h, HEADER_BYTES as u32);
-        put_u32(&mut h, self.base_positions.len() as u32);
-        put_u32(&mut h, self.base_triangles.len() as u32);
-        put_u32(&mut h, self.splits.len() as u32);
-        put_u32(&mut h, pages.len() as u32);
-        for k in 0..3 {
-            put_f32(&mut h, self.bbox[0][k]);
-        }
-        for k in 0..3 {
-            put_f32(&mut h, self.bbox[1][k]);
-        }
-        put_u64(&mut h, base_pos_off);
-        put_u64(&mut h, base_tri_off);
-        put_u64(&mut h, vorder_off);
-        put_u64(&mut h, torder_off);
-        put_u64(&mut h, pages_off);
-        put_u32(&mut h, self.vertex_order.len() as u32);
-        put_u32(&mut h, self.triangle_order.len() as u32);
-        debug_assert_eq!(h.len(), HEADER_BYTES);
-        // Page index.
-        let mut body = Vec::new();
-        let mut entries = Vec::new();
-        let mut at = pages_off;
-        for &(a, b) in &pages {
-            let start = body.len();
-            let mut max_d: f32 = 0.0;
-            let mut max_e: f32 = 0.0;
-            let n = (b - a) as f64;
-            let mut c = [0f64; 3];
-            for s in &self.splits[a..b] {
-                for k in 0..3 {
-                    c[k] += s.vertex_at[k] as f64 / n;
-                }
-            }
-            let mut r: f32 = 0.0;
-            for s in &self.splits[a..b] {
-                put_u32(&mut body, s.vertex);
-                body.extend_from_slice(&(s.moved.len() as u16).to_le_bytes());
-                body.extend_from_slice(&(s.new_triangles.len() as u16).to_le_bytes());
-                for v in s.vertex_at.iter().chain(s.new_at.iter()) {
-                    put_f32(&mut body, *v);
-                }
-                put_f32(&mut body, s.error);
-                put_f32(&mut body, s.split_distance);
-                put_f32(&mut body, s.radius);
-                for &m in &s.moved {
-                    put_u32(&mut body, m);
-                }
-                for t in &s.new_triangles {
-                    for &v in t {
-                        put_u32(&mut body, v);
-                    }
-                }
-                max_d = max_d.max(s.split_distance);
-                max_e = max_e.max(s.error);
-                let d = (0..3).map(|k| (s.vertex_at[k] as f64 - c[k]).powi(2)).sum::<f64>().sqrt() as f32;
-                r = r.max(d + s.radius);
-            }
-            let bytes = (body.len() - start) as u32;
-            entries.push(PageEntry { offset: at, bytes, first_split: a as u32, splits: (b - a) as u32, center: c.map(|v| v as f32), radius: r, max_split_distance: max_d, max_error: max_e });
-            at += bytes as u64;
-        }
-        let mut out = h;
-        for e in &entries {
-            put_u64(&mut out, e.offset);
-            put_u32(&mut out, e.bytes);
-            put_u32(&mut out, e.first_split);
-            put_u32(&mut out, e.splits);
-            for v in e.center {
-                put_f32(&mut out, v);
-            }
-            put_f32(&mut out, e.radius);
-            put_f32(&mut out, e.max_split_distance);
-            put_f32(&mut out, e.max_error);
-            put_u32(&mut out, 0);
-        }
-        out.extend_from_slice(bytemuck::cast_slice(&self.base_positions));
-        out.extend_from_slice(bytemuck::cast_slice(&self.base_triangles));
-        out.extend_from_slice(bytemuck::cast_slice(&self.vertex_order));
-        out.extend_from_slice(bytemuck::cast_slice(&self.triangle_order));
-        out.extend_from_slice(&body);
+        let mut out = Vec::new();
+        write_jpm(&mut out, &self.parts(), &self.splits, page_bytes).expect("writing to memory");
         out
     }
 
     /// Write atomically: temporary name, fsync, rename, fsync the folder.
     pub fn write(&self, path: &Path, page_bytes: usize) -> Result<(), StoreError> {
-        let dir = match path.parent() {
-            Some(p) if !p.as_os_str().is_empty() => p.to_path_buf(),
-            _ => std::path::PathBuf::from("."),
-        };
-        let tmp = dir.join(format!(".{}.tmp-{}", path.file_name().and_then(|n| n.to_str()).unwrap_or("pm"), std::process::id()));
-        let io = |e: std::io::Error| StoreError::io(path, e);
-        {
-            let mut w = BufWriter::new(File::create(&tmp).map_err(io)?);
-            w.write_all(&self.to_bytes(page_bytes)).map_err(io)?;
-            w.into_inner().map_err(|e| io(e.into_error()))?.sync_all().map_err(io)?;
-        }
-        std::fs::rename(&tmp, path).map_err(io)?;
-        crate::store::sync_dir(&dir)
+        write_jpm_file(path, &self.parts(), &self.splits, page_bytes)
     }
 
     /// The mesh after the first `k` splits: (positions, triangles).

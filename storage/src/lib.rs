@@ -21,6 +21,7 @@ pub mod obj;
 pub mod off;
 pub mod ply;
 pub mod reorder;
+pub mod scratch;
 pub mod store;
 
 pub use error::{ImportError, ImportErrorKind, Location, StoreError};

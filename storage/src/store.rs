@@ -215,6 +215,15 @@ impl<T: bytemuck::Pod> MappedArray<T> {
         let map = unsafe { Mmap::map(&f) }.map_err(|e| StoreError::io(path, e))?;
         Ok(MappedArray { map: Some(map), _t: PhantomData })
     }
+    /// Drop the mapped pages from the resident set; they are read back
+    /// from the file on the next access.
+    pub fn release(&self) {
+        if let Some(m) = &self.map {
+            // SAFETY: a read-only file mapping; nothing is lost.
+            let _ = unsafe { m.unchecked_advise(memmap2::UncheckedAdvice::DontNeed) };
+        }
+    }
+
     pub fn as_slice(&self) -> &[T] {
         match &self.map {
             // Page-aligned map of an exact multiple of size_of::<T>(): the cast cannot fail.
@@ -315,6 +324,12 @@ impl MeshStore {
             attributes.push(AttributeData { meta: a.clone(), table, corners });
         }
         Ok(MeshStore { dir, meta, positions, triangles, materials, attributes })
+    }
+
+    /// Drop the positions' and triangles' mapped pages from the resident set.
+    pub fn release(&self) {
+        self.positions.release();
+        self.triangles.release();
     }
 
     pub fn positions(&self) -> &[[f32; 3]] {

@@ -1,0 +1,186 @@
+//! Scratch arrays: growable arrays of plain values in memory-mapped
+//! temporary files, for working state larger than memory (thesis ch. 10
+//! §3.1: "file accessing is done using memory map files").
+//!
+//! Each [`ScratchVec`] owns one file in a scratch folder (removed when the
+//! array is dropped) and maps it shared. Its pages belong to the page cache,
+//! not to the process: [`ScratchVec::release`] drops them from the resident
+//! set (`madvise(MADV_DONTNEED)`; the contents stay in the file and come
+//! back on the next access, from the page cache or from disk), so a caller
+//! that releases its arrays when [`resident_bytes`] passes its budget keeps
+//! its resident set within that budget whatever the array sizes.
+//!
+//! Invariants: the file is at least `capacity × size_of::<T>()` bytes and the
+//! first `len` values are initialized (files start zeroed; `T: Pod`).
+
+use std::fs::{File, OpenOptions};
+use std::marker::PhantomData;
+use std::ops::{Deref, DerefMut};
+use std::path::{Path, PathBuf};
+
+use memmap2::MmapMut;
+
+use crate::error::StoreError;
+
+pub struct ScratchVec<T: bytemuck::Pod> {
+    path: PathBuf,
+    file: File,
+    map: Option<MmapMut>,
+    /// Start of the mapping (dangling while there is none), cached so an
+    /// index costs what a `Vec`'s does.
+    ptr: *mut T,
+    len: usize,
+    capacity: usize,
+    _t: PhantomData<T>,
+}
+
+// SAFETY: a ScratchVec owns its mapping exclusively, like a Vec its buffer;
+// shared access only reads, mutation needs `&mut`.
+unsafe impl<T: bytemuck::Pod + Send> Send for ScratchVec<T> {}
+unsafe impl<T: bytemuck::Pod + Sync> Sync for ScratchVec<T> {}
+
+impl<T: bytemuck::Pod> ScratchVec<T> {
+    /// An empty array in `dir/name` (replaced if present).
+    pub fn new(dir: &Path, name: &str) -> Result<Self, StoreError> {
+        let path = dir.join(name);
+        let file = OpenOptions::new().read(true).write(true).create(true).truncate(true).open(&path).map_err(|e| StoreError::io(&path, e))?;
+        Ok(ScratchVec { path, file, map: None, ptr: std::ptr::NonNull::dangling().as_ptr(), len: 0, capacity: 0, _t: PhantomData })
+    }
+
+    /// `len` copies of `value`.
+    pub fn filled(dir: &Path, name: &str, len: usize, value: T) -> Result<Self, StoreError> {
+        let mut v = Self::new(dir, name)?;
+        v.reserve(len)?;
+        v.len = len;
+        if bytemuck::bytes_of(&value).iter().any(|&b| b != 0) {
+            v.fill(value);
+        }
+        Ok(v)
+    }
+
+    /// A copy of `values`.
+    pub fn from_slice(dir: &Path, name: &str, values: &[T]) -> Result<Self, StoreError> {
+        let mut v = Self::new(dir, name)?;
+        v.reserve(values.len())?;
+        v.len = values.len();
+        v.copy_from_slice(values);
+        Ok(v)
+    }
+
+    /// Make room for `additional` more values.
+    pub fn reserve(&mut self, additional: usize) -> Result<(), StoreError> {
+        let need = self.len.checked_add(additional).ok_or_else(|| StoreError::invalid(&self.path, "scratch array size overflows"))?;
+        if need <= self.capacity {
+            return Ok(());
+        }
+        let cap = need.max(self.capacity * 2).max(4096 / std::mem::size_of::<T>().max(1));
+        let bytes = cap.checked_mul(std::mem::size_of::<T>()).ok_or_else(|| StoreError::invalid(&self.path, "scratch array size overflows"))?;
+        self.map = None;
+        self.ptr = std::ptr::NonNull::dangling().as_ptr();
+        self.file.set_len(bytes as u64).map_err(|e| StoreError::io(&self.path, e))?;
+        // SAFETY: the file is private to this array (created and truncated
+        // here, removed on drop); nothing else resizes it while mapped.
+        let mut map = unsafe { MmapMut::map_mut(&self.file) }.map_err(|e| StoreError::io(&self.path, e))?;
+        // Page-aligned, so aligned for any Pod value.
+        self.ptr = map.as_mut_ptr() as *mut T;
+        self.map = Some(map);
+        self.capacity = cap;
+        Ok(())
+    }
+
+    pub fn push(&mut self, value: T) -> Result<(), StoreError> {
+        if self.len == self.capacity {
+            self.reserve(1)?;
+        }
+        self.len += 1;
+        let i = self.len - 1;
+        self[i] = value;
+        Ok(())
+    }
+
+    pub fn extend_from_slice(&mut self, values: &[T]) -> Result<(), StoreError> {
+        self.reserve(values.len())?;
+        let at = self.len;
+        self.len += values.len();
+        self[at..].copy_from_slice(values);
+        Ok(())
+    }
+
+    /// Drop this array's pages from the resident set; the values stay.
+    pub fn release(&self) {
+        if let Some(m) = &self.map {
+            // SAFETY: a shared file mapping: MADV_DONTNEED only unmaps the
+            // pages; their contents remain in the file and page cache and
+            // are read back on the next access.
+            let _ = unsafe { m.unchecked_advise(memmap2::UncheckedAdvice::DontNeed) };
+        }
+    }
+}
+
+impl<T: bytemuck::Pod> Deref for ScratchVec<T> {
+    type Target = [T];
+    fn deref(&self) -> &[T] {
+        // SAFETY: `ptr` is the live mapping of at least `capacity ≥ len`
+        // values (or dangling with `len == 0`), all initialized (Pod, zeroed
+        // file), and lives as long as `self`.
+        unsafe { std::slice::from_raw_parts(self.ptr, self.len) }
+    }
+}
+
+impl<T: bytemuck::Pod> DerefMut for ScratchVec<T> {
+    fn deref_mut(&mut self) -> &mut [T] {
+        // SAFETY: as in `deref`, and `&mut self` makes the access exclusive.
+        unsafe { std::slice::from_raw_parts_mut(self.ptr, self.len) }
+    }
+}
+
+impl<T: bytemuck::Pod> Drop for ScratchVec<T> {
+    fn drop(&mut self) {
+        self.map = None;
+        let _ = std::fs::remove_file(&self.path);
+    }
+}
+
+/// Current resident set of this process in bytes (`/proc/self/statm`), or 0
+/// where the kernel does not report it.
+pub fn resident_bytes() -> u64 {
+    let Ok(s) = std::fs::read_to_string("/proc/self/statm") else { return 0 };
+    s.split_whitespace().nth(1).and_then(|p| p.parse::<u64>().ok()).map_or(0, |pages| pages * 4096)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn grows_keeps_values_and_survives_release() {
+        let dir = tempfile::tempdir().unwrap();
+        let mut v: ScratchVec<u64> = ScratchVec::filled(dir.path(), "a", 10, 7).unwrap();
+        for i in 0..100_000u64 {
+            v.push(i).unwrap();
+        }
+        assert_eq!(v.len(), 100_010);
+        assert!(v[..10].iter().all(|&x| x == 7));
+        v.release();
+        assert_eq!(v[10 + 54_321], 54_321, "released pages read back from the file");
+        v[3] = 99;
+        v.release();
+        assert_eq!(v[3], 99, "a write before release survives it");
+        let path = dir.path().join("a");
+        assert!(path.exists());
+        drop(v);
+        assert!(!path.exists(), "the scratch file goes with the array");
+    }
+
+    #[test]
+    fn release_lowers_the_resident_set() {
+        let dir = tempfile::tempdir().unwrap();
+        let mut v: ScratchVec<u8> = ScratchVec::filled(dir.path(), "b", 64 << 20, 1).unwrap();
+        v[12345] = 2;
+        let before = resident_bytes();
+        v.release();
+        let after = resident_bytes();
+        assert!(before >= after + (48 << 20), "{before} → {after}");
+        assert_eq!(v[12345], 2);
+    }
+}
