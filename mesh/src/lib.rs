@@ -6,6 +6,7 @@
 //! Data comes in as slices (usually mapped from a `jnd-storage` store); no
 //! file formats, folders or configuration are known here.
 
+pub mod collapse_windows;
 pub mod error_bound;
 pub mod generate;
 pub mod graph;

@@ -17,7 +17,7 @@
 use std::path::Path;
 
 use jnd_storage::jpm::{write_jpm_file, JpmParts, ProgressiveMesh, Split, SplitSource};
-use jnd_storage::scratch::ScratchVec;
+use jnd_storage::scratch::{Residency, ScratchVec};
 use jnd_storage::StoreError;
 
 use crate::simplify::SimplifyResult;
@@ -52,7 +52,8 @@ pub const BAND_GROWTH: usize = 4;
 /// triangles, and on the earlier splits of its vertex. With those first,
 /// its vertex has the same ring as in the coarse-to-fine sequence, so
 /// every prefix of the file is a mesh the sequence could reach locally.
-pub fn split_order(result: &SimplifyResult, n_vertices: usize, n_tris: usize, base_tris: usize, bbox: [[f32; 3]; 2], scratch: &Path) -> Result<ScratchVec<u32>, StoreError> {
+pub fn split_order(result: &SimplifyResult, n_vertices: usize, n_tris: usize, base_tris: usize, bbox: [[f32; 3]; 2], scratch: &Path, budget: Option<u64>) -> Result<ScratchVec<u32>, StoreError> {
+    let guard = Residency::new(budget);
     let cs = &result.collapses;
     let count = cs.len();
     let col = |j: usize| &cs[count - 1 - j];
@@ -92,6 +93,14 @@ pub fn split_order(result: &SimplifyResult, n_vertices: usize, n_tris: usize, ba
         mine.retain(|&d| d != NONE);
         deps.extend_from_slice(&mine)?;
         dep_start.push(deps.len() as u64)?;
+        guard.tick(|| {
+            result.release();
+            vertex_creator.release();
+            tri_creator.release();
+            last_split.release();
+            deps.release();
+            dep_start.release();
+        });
     }
     drop((vertex_creator, tri_creator, last_split));
     let extent = (0..3).map(|k| bbox[1][k] as f64 - bbox[0][k] as f64).fold(0.0, f64::max);
@@ -113,12 +122,29 @@ pub fn split_order(result: &SimplifyResult, n_vertices: usize, n_tris: usize, ba
         while end < count && (tris < goal || end == start) {
             tris += col(end).removed().len();
             end += 1;
+            guard.tick(|| result.release());
+        }
+        // Under a budget, shed pages now and then (a macro: the closure
+        // must not outlive the writes between calls).
+        macro_rules! shed {
+            () => {
+                guard.tick(|| {
+                    result.release();
+                    deps.release();
+                    dep_start.release();
+                    indegree.release();
+                    first.release();
+                    dep_of.release();
+                    order.release();
+                })
+            };
         }
         for j in start..end {
             for &d in deps_of(j).iter().filter(|&&d| d as usize >= start) {
                 first[d as usize + 1] += 1;
                 indegree[j] += 1;
             }
+            shed!();
         }
         first[start] = dep_start[start];
         for j in start..end {
@@ -131,6 +157,7 @@ pub fn split_order(result: &SimplifyResult, n_vertices: usize, n_tris: usize, ba
                 dep_of[*at as usize] = j as u32;
                 *at += 1;
             }
+            shed!();
         }
         let mut ready = std::collections::BinaryHeap::new();
         for j in start..end {
@@ -140,6 +167,7 @@ pub fn split_order(result: &SimplifyResult, n_vertices: usize, n_tris: usize, ba
         }
         while let Some(std::cmp::Reverse((_, j))) = ready.pop() {
             order.push(j)?;
+            shed!();
             for i in first[j as usize]..first[j as usize + 1] {
                 let d = dep_of[i as usize] as usize;
                 indegree[d] -= 1;
@@ -166,12 +194,16 @@ pub struct Numbered<'a> {
     pub vertex_order: ScratchVec<u32>,
     pub triangle_order: ScratchVec<u32>,
     pub bbox: [[f32; 3]; 2],
+    guard: Residency,
 }
 
 /// Number the result of `simplify` for the file: base vertices and
 /// triangles in input order, then splits in [`split_order`]. Scratch
 /// arrays live in `scratch`.
-pub fn number<'a>(positions: &[[f32; 3]], tris: &[[u32; 3]], result: &'a SimplifyResult, bbox: [[f32; 3]; 2], scratch: &Path) -> Result<Numbered<'a>, StoreError> {
+/// Under `budget` the scratch pages are released whenever the resident set
+/// passes it.
+pub fn number<'a>(positions: &[[f32; 3]], tris: &[[u32; 3]], result: &'a SimplifyResult, bbox: [[f32; 3]; 2], scratch: &Path, budget: Option<u64>) -> Result<Numbered<'a>, StoreError> {
+    let guard = Residency::new(budget);
     let collapses = &result.collapses;
     let n = positions.len();
     // parent[v]: the vertex v merged into (NONE for survivors); position
@@ -185,9 +217,15 @@ pub fn number<'a>(positions: &[[f32; 3]], tris: &[[u32; 3]], result: &'a Simplif
         for &f in c.removed() {
             removed_tri[f as usize] = 1;
         }
+        guard.tick(|| {
+            result.release();
+            parent.release();
+            pos.release();
+            removed_tri.release();
+        });
     }
     let base_tri_count = removed_tri.iter().filter(|&&r| r == 0).count();
-    let order = split_order(result, n, tris.len(), base_tri_count, bbox, scratch)?;
+    let order = split_order(result, n, tris.len(), base_tri_count, bbox, scratch, budget)?;
     let collapse_at = |i: usize| &collapses[collapses.len() - 1 - order[i] as usize];
     let mut vid = ScratchVec::filled(scratch, "number.vid", n, NONE)?;
     let mut vertex_order: ScratchVec<u32> = ScratchVec::new(scratch, "number.vertex_order")?;
@@ -205,6 +243,12 @@ pub fn number<'a>(positions: &[[f32; 3]], tris: &[[u32; 3]], result: &'a Simplif
         let c = collapse_at(i);
         vid[c.source as usize] = vertex_order.len() as u32;
         vertex_order.push(c.source)?;
+        guard.tick(|| {
+            result.release();
+            order.release();
+            vid.release();
+            vertex_order.release();
+        });
     }
     // Vertices no triangle uses never collapse; they are base vertices.
     let mut tid = ScratchVec::filled(scratch, "number.tid", tris.len(), NONE)?;
@@ -239,8 +283,14 @@ pub fn number<'a>(positions: &[[f32; 3]], tris: &[[u32; 3]], result: &'a Simplif
             tid[f as usize] = triangle_order.len() as u32;
             triangle_order.push(f)?;
         }
+        guard.tick(|| {
+            result.release();
+            order.release();
+            tid.release();
+            triangle_order.release();
+        });
     }
-    Ok(Numbered { result, order, vid, tid, base_positions, base_triangles, vertex_order, triangle_order, bbox })
+    Ok(Numbered { result, order, vid, tid, base_positions, base_triangles, vertex_order, triangle_order, bbox, guard })
 }
 
 impl SplitSource for Numbered<'_> {
@@ -261,6 +311,10 @@ impl SplitSource for Numbered<'_> {
         out.error = c.error as f32;
         out.split_distance = geometric_split_distance(c.error) as f32;
         out.radius = c.radius as f32;
+        self.guard.tick(|| {
+            self.result.release();
+            self.release();
+        });
     }
 }
 
@@ -283,7 +337,7 @@ impl Numbered<'_> {
 
 /// The whole progressive mesh in memory (tests, small meshes).
 pub fn build(positions: &[[f32; 3]], tris: &[[u32; 3]], result: &SimplifyResult, bbox: [[f32; 3]; 2], scratch: &Path) -> Result<ProgressiveMesh, StoreError> {
-    let nb = number(positions, tris, result, bbox, scratch)?;
+    let nb = number(positions, tris, result, bbox, scratch, None)?;
     let splits = (0..nb.len())
         .map(|i| {
             let mut s = Split::default();

@@ -35,8 +35,10 @@ use smallvec::SmallVec;
 use crate::error_bound::ErrorBound;
 use crate::vec3::{cross, dot, sub};
 use crate::quadric::{vertex_quadrics, Normalizer, Quadric};
-use jnd_storage::collapse_queue::{CollapseQueue, CollapseRecord};
-use jnd_storage::scratch::{resident_bytes, ScratchVec};
+use jnd_storage::collapse_queue::CollapseRecord;
+
+use crate::collapse_windows::{window_count, WindowedQueue};
+use jnd_storage::scratch::{over_budget, ScratchVec};
 use jnd_storage::StoreError;
 
 /// Normals may turn by at most ~45° (cos = 0.7) in one collapse.
@@ -55,15 +57,20 @@ pub struct SimplifyOptions {
     pub max_error: f64,
     /// Records taken from the queue per block.
     pub block: usize,
-    /// Resident-set budget in bytes: when the process's resident set passes
-    /// three quarters of it after a block, the mapped working state is
-    /// released (`jnd_storage::scratch`). `None`: never released.
+    /// Resident-set budget in bytes: the collapse queue is cut into spatial
+    /// windows when the state does not fit (`collapse_windows`), and when
+    /// the resident set passes 75 % of the budget between setup steps or
+    /// after a block, the mapped working state is released
+    /// (`jnd_storage::scratch`). `None`: one window, never released.
     pub memory_budget: Option<u64>,
+    /// Spatial windows of the collapse queue (`collapse_windows`); 0: as
+    /// many as the budget needs (1 when the state fits).
+    pub windows: usize,
 }
 
 impl Default for SimplifyOptions {
     fn default() -> Self {
-        SimplifyOptions { target_triangles: 0, max_error: f64::INFINITY, block: 16384, memory_budget: None }
+        SimplifyOptions { target_triangles: 0, max_error: f64::INFINITY, block: 16384, memory_budget: None, windows: 0 }
     }
 }
 
@@ -539,11 +546,19 @@ pub fn simplify(
     unit.par_iter_mut().zip(positions.par_iter()).for_each(|(u, &p)| *u = norm.to_unit(p));
     let mut head = ScratchVec::filled(scratch, "head.u32", n, NONE)?;
     let mut next = ScratchVec::filled(scratch, "next.u32", 3 * tris.len(), NONE)?;
+    let over_budget = || over_budget(opts.memory_budget);
+    // Setup walks every array once; it sheds pages a chunk at a time.
+    const CHUNK: usize = 1 << 20;
     for (i, t) in tris.iter().enumerate().rev() {
         for (k, &v) in t.iter().enumerate() {
             let c = 3 * i as u32 + k as u32;
             next[c as usize] = head[v as usize];
             head[v as usize] = c;
+        }
+        if i % CHUNK == 0 && over_budget() {
+            head.release();
+            next.release();
+            unit.release();
         }
     }
     let mut m = Mesh {
@@ -559,15 +574,30 @@ pub fn simplify(
         boundary: ScratchVec::filled(scratch, "boundary.u8", n, 0)?,
         norm,
     };
-    let flags: Vec<u8> = (0..n as u32).into_par_iter().map(|v| m.neighbors(v).into_iter().any(|u| m.is_boundary_edge(v, u)) as u8).collect();
-    m.boundary.copy_from_slice(&flags);
-    drop(flags);
+    if over_budget() {
+        m.release();
+    }
+    for lo in (0..n).step_by(CHUNK) {
+        let hi = (lo + CHUNK).min(n);
+        let flags: Vec<u8> = (lo as u32..hi as u32).into_par_iter().map(|v| m.neighbors(v).into_iter().any(|u| m.is_boundary_edge(v, u)) as u8).collect();
+        m.boundary[lo..hi].copy_from_slice(&flags);
+        if over_budget() {
+            m.release();
+        }
+    }
     let mut quadric = std::mem::replace(&mut m.quadric, ScratchVec::new(scratch, "quadric.swap")?);
-    vertex_quadrics(&mut quadric, positions, tris, &norm, |a, b| m.is_boundary_edge(a, b));
+    for chunk in tris.chunks(CHUNK) {
+        vertex_quadrics(&mut quadric, positions, chunk, &norm, |a, b| m.is_boundary_edge(a, b));
+        if over_budget() {
+            m.release();
+            quadric.release();
+        }
+    }
     m.quadric = quadric;
     // One record per edge: the edges each vertex has to higher neighbours,
     // pushed a range of vertices at a time.
-    let mut queue = CollapseQueue::create(scratch.join("collapse.queue"), 1 << 20)?;
+    let windows = if opts.windows > 0 { opts.windows } else { window_count(n, tris.len(), opts.memory_budget) };
+    let mut queue = WindowedQueue::create(scratch, windows, n)?;
     for lo in (0..n).step_by(1 << 18) {
         let hi = (lo + (1 << 18)).min(n);
         let mut initial: Vec<CollapseRecord> = (lo as u32..hi as u32)
@@ -578,6 +608,10 @@ pub fn simplify(
             })
             .collect();
         queue.push(&mut initial)?;
+        if over_budget() {
+            m.release();
+            queue.release();
+        }
     }
     let mut live_tris = tris.len();
     let mut collapses: ScratchVec<Collapse> = ScratchVec::new(scratch, "collapses.log")?;
@@ -598,8 +632,16 @@ pub fn simplify(
     // Scratch marks for the target's ring (`mark[v] == mark_no`).
     let mut mark = ScratchVec::filled(scratch, "mark.u32", n, 0u32)?;
     let mut mark_no = 0u32;
-    'outer: while !queue.is_empty() && live_tris > opts.target_triangles {
-        let mut block = queue.pop_block(opts.block)?;
+    'outer: while live_tris > opts.target_triangles {
+        let Some(mut block) = queue.next_block(opts.block)? else { break };
+        if block.is_empty() {
+            // A window is done at this level: a chance to shed its pages.
+            if over_budget() {
+                m.release();
+                queue.release();
+            }
+            continue;
+        }
         let threshold = block.last().map_or(f32::INFINITY, |r| r.priority);
         // Records are re-priced lazily (thesis ch. 10 §3.1): one whose edge
         // changed since goes back with its actual error unless that still
@@ -716,7 +758,7 @@ pub fn simplify(
         requeue.par_extend(pairs.par_iter().map(|&(a, b)| m.record(&m.price(a, b))));
         pairs.clear();
         queue.push(&mut requeue)?;
-        if opts.memory_budget.is_some_and(|b| resident_bytes() > b / 4 * 3) {
+        if over_budget() {
             m.release();
             queue.release();
             collapses.release();
@@ -763,6 +805,28 @@ mod tests {
                 assert!(on(c.target_to), "{c:?}");
             }
         }
+    }
+
+    #[test]
+    fn releasing_the_state_under_a_budget_changes_nothing() {
+        let m = noisy_scan(20_000);
+        let free = run(&m.positions, &m.triangles, SimplifyOptions { target_triangles: 1_000, ..Default::default() });
+        // A budget of one byte: every block releases every mapped page.
+        let tight = run(&m.positions, &m.triangles, SimplifyOptions { target_triangles: 1_000, memory_budget: Some(1), windows: 1, ..Default::default() });
+        assert_eq!(free, tight);
+        assert!(tight.collapses.len() > 9_000);
+    }
+
+    #[test]
+    fn spatial_windows_reach_the_target_at_a_comparable_error() {
+        let m = noisy_scan(20_000);
+        let one = run(&m.positions, &m.triangles, SimplifyOptions { target_triangles: 1_000, ..Default::default() });
+        let four = run(&m.positions, &m.triangles, SimplifyOptions { target_triangles: 1_000, windows: 4, ..Default::default() });
+        assert_eq!(four.remaining_triangles, one.remaining_triangles);
+        let (e1, e4) = (one.collapses.last().unwrap().error, four.collapses.last().unwrap().error);
+        assert!(e4 <= 1.5 * e1, "windowed error estimate {e4} against {e1}");
+        let again = run(&m.positions, &m.triangles, SimplifyOptions { target_triangles: 1_000, windows: 4, ..Default::default() });
+        assert_eq!(four, again, "deterministic");
     }
 
     #[test]

@@ -161,12 +161,25 @@ impl CollapseQueue {
         Ok(())
     }
 
+    /// The lowest priority queued, if any.
+    pub fn peek_priority(&self) -> Option<f32> {
+        self.heap.peek().map(|h| h.rec.priority)
+    }
+
     /// The `n` lowest records, ascending (fewer when the queue holds fewer).
     pub fn pop_block(&mut self, n: usize) -> Result<Vec<CollapseRecord>, StoreError> {
+        self.pop_block_below(n, f32::INFINITY)
+    }
+
+    /// The `n` lowest records of priority at most `limit`, ascending.
+    pub fn pop_block_below(&mut self, n: usize, limit: f32) -> Result<Vec<CollapseRecord>, StoreError> {
         let mut out = Vec::with_capacity(n.min(self.live as usize));
         while out.len() < n {
             // Replace the top in place when its run goes on: one sift, not two.
             let Some(top) = self.heap.peek() else { break };
+            if top.rec.priority > limit {
+                break;
+            }
             let run = top.run;
             out.push(top.rec);
             self.live -= 1;

@@ -141,11 +141,52 @@ impl<T: bytemuck::Pod> Drop for ScratchVec<T> {
     }
 }
 
+/// Fraction of a budget at which pages are released.
+pub const RELEASE_AT: f64 = 0.75;
+
+/// Whether the resident set has passed `RELEASE_AT` of `budget`.
+pub fn over_budget(budget: Option<u64>) -> bool {
+    budget.is_some_and(|b| resident_bytes() as f64 > b as f64 * RELEASE_AT)
+}
+
 /// Current resident set of this process in bytes (`/proc/self/statm`), or 0
 /// where the kernel does not report it.
 pub fn resident_bytes() -> u64 {
     let Ok(s) = std::fs::read_to_string("/proc/self/statm") else { return 0 };
     s.split_whitespace().nth(1).and_then(|p| p.parse::<u64>().ok()).map_or(0, |pages| pages * 4096)
+}
+
+/// Releases pages when the resident set has passed a budget: call
+/// [`Residency::tick`] in a loop; every `CHECK_EVERY` ticks it reads the
+/// resident set and runs the release function when over. "Over" starts at
+/// `RELEASE_AT` of the budget, leaving room for what a step touches before
+/// the next check.
+pub struct Residency {
+    budget: Option<u64>,
+    ticks: std::cell::Cell<u32>,
+}
+
+impl Residency {
+    pub const CHECK_EVERY: u32 = 1 << 12;
+
+    pub fn new(budget: Option<u64>) -> Residency {
+        Residency { budget, ticks: std::cell::Cell::new(0) }
+    }
+
+    pub fn over(&self) -> bool {
+        over_budget(self.budget)
+    }
+
+    pub fn tick(&self, release: impl FnOnce()) {
+        if self.budget.is_none() {
+            return;
+        }
+        let t = self.ticks.get().wrapping_add(1);
+        self.ticks.set(t);
+        if t % Self::CHECK_EVERY == 0 && self.over() {
+            release();
+        }
+    }
 }
 
 #[cfg(test)]
