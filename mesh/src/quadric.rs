@@ -47,8 +47,8 @@ impl Normalizer {
 pub struct Quadric {
     // Upper triangle of the symmetric matrix, row by row.
     a: [f64; 10],
-    /// Sum of the plane weights: `error / weight` is the weighted mean
-    /// squared distance to the planes.
+    /// Face area the quadric stands for (boundary constraint planes add
+    /// none): `error / weight` is a mean squared distance to the faces.
     w: f64,
 }
 
@@ -80,7 +80,9 @@ impl Quadric {
             return Quadric::default();
         }
         let m = m.map(|v| v / len);
-        Quadric::plane(m, -dot(m, a), BOUNDARY_WEIGHT * dot(e, e))
+        // A constraint, not surface: it adds error but no weight, so the
+        // mean error stays a distance over the faces' area.
+        Quadric { w: 0.0, ..Quadric::plane(m, -dot(m, a), BOUNDARY_WEIGHT * dot(e, e)) }
     }
 
     pub fn add(&mut self, o: &Quadric) {
@@ -90,14 +92,8 @@ impl Quadric {
         self.w += o.w;
     }
 
-    /// Sum of the plane weights (area for face planes, `BOUNDARY_WEIGHT ×
-    /// length²` for boundary planes), unit-cube units squared.
-    pub fn weight(&self) -> f64 {
-        self.w
-    }
-
-    /// `error(p) / weight`: the weighted mean squared distance from `p` to
-    /// the planes (0 for an empty quadric).
+    /// `error(p) / weight`: the mean squared distance from `p` to the
+    /// faces' planes, constraints included (0 for an empty quadric).
     pub fn mean_error(&self, p: [f64; 3]) -> f64 {
         if self.w > 0.0 { self.error(p) / self.w } else { 0.0 }
     }
