@@ -173,11 +173,7 @@ pub fn run(a: &BenchArgs, cfg: &Config) -> Result<Value> {
     }
     let gpu = gpu_row(cfg, a.sizes.as_deref().and_then(|s| s.iter().copied().max()).unwrap_or(1_000_000));
     table += &format!("\n{}\n", gpu.0);
-    if a.json {
-        eprint!("{table}");
-    } else {
-        print!("{table}");
-    }
+    print_table(a.json, &table);
     Ok(json!({
         "machine": machine(),
         "gpu_laplacian": gpu.1,
@@ -189,6 +185,15 @@ pub fn run(a: &BenchArgs, cfg: &Config) -> Result<Value> {
             "layout": {"input": r.layouts[0], "morton": r.layouts[1], "spectral": r.layouts[2]},
         })).collect::<Vec<_>>(),
     }))
+}
+
+/// A bench table goes to stdout, or to stderr when stdout carries JSON.
+pub fn print_table(json: bool, table: &str) {
+    if json {
+        eprint!("{table}");
+    } else {
+        print!("{table}");
+    }
 }
 
 /// The first GPU kernel against its CPU twins on a terrain graph: the f32

@@ -22,7 +22,7 @@ use serde_json::{json, Value};
 use jnd_mesh::hausdorff::{symmetric_with, Distance, SAMPLES_PER_EDGE};
 use jnd_mesh::simplify::SimplifyOptions;
 
-use crate::bench::{machine, BenchArgs};
+use crate::bench::{machine, print_table, BenchArgs};
 use crate::cmd_pm::simplify_to_jpm;
 use crate::rss::{peak_rss_bytes, reset_peak_rss};
 
@@ -115,11 +115,7 @@ pub fn run(a: &BenchArgs, inputs: &[(std::path::PathBuf, String)], work: &Path, 
             100.0 * r.d.max / r.diag, 100.0 * r.d.mean / r.diag, 100.0 * r.d.rms / r.diag, r.per_edge
         );
     }
-    if a.json {
-        eprint!("{table}");
-    } else {
-        print!("{table}");
-    }
+    print_table(a.json, &table);
     Ok(json!({
         "machine": machine(),
         "rows": rows.iter().map(|r| json!({

@@ -396,35 +396,34 @@ mod tests {
         assert_eq!(back, pm);
     }
 
-    #[test]
-    fn every_prefix_of_a_closed_surface_is_closed_with_its_euler_characteristic() {
-        let scan = noisy_scan(1_280);
-        let pm = pm_of(&scan, SimplifyOptions::default());
+    /// Apply the splits one by one, checking the stats of every prefix.
+    fn each_prefix(pm: &ProgressiveMesh, check: impl Fn(usize, &crate::stats::MeshStats)) {
         let mut pos = pm.base_positions.clone();
         let mut tris = pm.base_triangles.clone();
         for (k, s) in pm.splits.iter().enumerate() {
             jnd_storage::jpm::apply_split(&mut pos, &mut tris, s);
             let bbox = jnd_storage::store::bbox_of(pos.iter().copied());
-            let st = crate::stats::mesh_stats(&pos, &tris, bbox);
-            assert_eq!((st.boundary_edges, st.non_manifold_edges, st.degenerate_triangles), (0, 0, 0), "after split {k}");
-            assert_eq!(st.vertices as i64 - st.edges as i64 + st.triangles as i64, 2, "Euler characteristic after split {k}");
+            check(k, &crate::stats::mesh_stats(&pos, &tris, bbox));
         }
     }
 
     #[test]
+    fn every_prefix_of_a_closed_surface_is_closed_with_its_euler_characteristic() {
+        let pm = pm_of(&noisy_scan(1_280), SimplifyOptions::default());
+        each_prefix(&pm, |k, st| {
+            assert_eq!((st.boundary_edges, st.non_manifold_edges, st.degenerate_triangles), (0, 0, 0), "after split {k}");
+            assert_eq!(st.vertices as i64 - st.edges as i64 + st.triangles as i64, 2, "Euler characteristic after split {k}");
+        });
+    }
+
+    #[test]
     fn every_prefix_of_an_open_surface_is_manifold_with_one_boundary_loop_count() {
-        let t = terrain(2_000);
-        let pm = pm_of(&t, SimplifyOptions::default());
-        let mut pos = pm.base_positions.clone();
-        let mut tris = pm.base_triangles.clone();
-        for (k, s) in pm.splits.iter().enumerate() {
-            jnd_storage::jpm::apply_split(&mut pos, &mut tris, s);
-            let bbox = jnd_storage::store::bbox_of(pos.iter().copied());
-            let st = crate::stats::mesh_stats(&pos, &tris, bbox);
+        let pm = pm_of(&terrain(2_000), SimplifyOptions::default());
+        // A disc: χ = 1 throughout.
+        each_prefix(&pm, |k, st| {
             assert_eq!(st.non_manifold_edges, 0, "after split {k}");
-            // A disc: χ = 1 throughout.
             assert_eq!(st.vertices as i64 - st.edges as i64 + st.triangles as i64, 1, "Euler characteristic after split {k}");
-        }
+        });
     }
 
     #[test]

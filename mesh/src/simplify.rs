@@ -25,9 +25,12 @@
 //! creates no sliver (`quality ≥ MIN_QUALITY` or no worse than before).
 //!
 //! Output: the sequence of [`Collapse`]es, from which `progressive` builds
-//! the base mesh and vertex splits. Memory today: the whole mesh in memory
-//! (about 180 bytes per vertex plus 16 per triangle, and about 100 bytes
-//! per collapse for the log); the queue itself is on disk.
+//! the base mesh and vertex splits. Memory: the mesh state (143 bytes per
+//! vertex, 25 per triangle), the log (112 bytes per collapse plus its
+//! lists) and the queue are memory-mapped scratch files; under a memory
+//! budget the queue is cut into spatial windows (`collapse_windows`) and
+//! the mapped pages are released whenever the resident set passes 75 % of
+//! the budget. `--error` adds the in-memory samples of `error_bound`.
 
 use rayon::prelude::*;
 use smallvec::SmallVec;
