@@ -54,10 +54,6 @@ impl WindowedQueue {
         Ok(WindowedQueue { queues, width: vertices.div_ceil(windows).max(1), current: windows, level: f32::NEG_INFINITY, buckets: vec![Vec::new(); windows] })
     }
 
-    pub fn windows(&self) -> usize {
-        self.queues.len()
-    }
-
     fn window_of(&self, v: u32) -> usize {
         (v as usize / self.width).min(self.queues.len() - 1)
     }

@@ -240,14 +240,8 @@ impl Accumulator {
 }
 
 /// One-sided distance from samples of (pa, ta) to the surface (pb, tb):
-/// every vertex a triangle uses, and the barycentric grid of
-/// `SAMPLES_PER_EDGE` steps on every triangle.
-pub fn one_sided(pa: &[[f32; 3]], ta: &[[u32; 3]], pb: &[[f32; 3]], tb: &[[u32; 3]]) -> Distance {
-    one_sided_with(pa, ta, pb, tb, SAMPLES_PER_EDGE)
-}
-
-/// [`one_sided`] with `per_edge` grid steps per triangle edge (≥ 1; 1
-/// samples the vertices only). Samples are made and measured a chunk of
+/// every vertex a triangle uses, and the barycentric grid of `per_edge`
+/// steps per triangle edge (≥ 1; 1 samples the vertices only). Samples are made and measured a chunk of
 /// triangles at a time, so memory stays bounded on any mesh.
 pub fn one_sided_with(pa: &[[f32; 3]], ta: &[[u32; 3]], pb: &[[f32; 3]], tb: &[[u32; 3]], per_edge: usize) -> Distance {
     let grid = Grid::new(pb, tb);
