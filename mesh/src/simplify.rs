@@ -635,14 +635,26 @@ pub fn simplify(
     // Scratch marks for the target's ring (`mark[v] == mark_no`).
     let mut mark = ScratchVec::filled(scratch, "mark.u32", n, 0u32)?;
     let mut mark_no = 0u32;
+    // Under a budget, drop every mapped page of the loop's state (a macro:
+    // the arrays are written between the calls).
+    macro_rules! shed_if_over_budget {
+        () => {
+            if over_budget() {
+                m.release();
+                queue.release();
+                collapses.release();
+                moved_pool.release();
+                stamp.release();
+                parked.release();
+                mark.release();
+            }
+        };
+    }
     'outer: while live_tris > opts.target_triangles {
         let Some(mut block) = queue.next_block(opts.block)? else { break };
         if block.is_empty() {
             // A window is done at this level: a chance to shed its pages.
-            if over_budget() {
-                m.release();
-                queue.release();
-            }
+            shed_if_over_budget!();
             continue;
         }
         let threshold = block.last().map_or(f32::INFINITY, |r| r.priority);
@@ -761,15 +773,7 @@ pub fn simplify(
         requeue.par_extend(pairs.par_iter().map(|&(a, b)| m.record(&m.price(a, b))));
         pairs.clear();
         queue.push(&mut requeue)?;
-        if over_budget() {
-            m.release();
-            queue.release();
-            collapses.release();
-            moved_pool.release();
-            stamp.release();
-            parked.release();
-            mark.release();
-        }
+        shed_if_over_budget!();
     }
     Ok(SimplifyResult { collapses, moved: moved_pool, remaining_triangles: live_tris })
 }
