@@ -11,6 +11,14 @@
 //! the input mesh exactly; `vertex_order` and `triangle_order` map file
 //! numbering back to the input's.
 //!
+//! Attributes (normals, uv, colours) live in *wedges*: a wedge is one
+//! vertex's attribute tuple on one side of its seams, and every triangle
+//! corner names one. Wedges are numbered base first, then in the order
+//! splits first name them; a split lists the wedges it introduces, the
+//! target's other triangles (its `ring`), and the wedge of every corner it
+//! changes: the new-vertex corner of each moved triangle, the `vertex`
+//! corner of each ring triangle and all corners of its new triangles.
+//!
 //! Every count and offset is checked against the bytes present before it is
 //! used or allocated; a truncated or corrupt file gives a [`JpmError`], never
 //! a panic. The reader works on a byte slice (a memory map, or the header and
@@ -23,14 +31,45 @@ use std::path::Path;
 use crate::error::StoreError;
 
 pub const MAGIC: [u8; 8] = *b"JNDPM\0\r\n";
-pub const VERSION: u32 = 1;
-pub const HEADER_BYTES: usize = 104;
+pub const VERSION: u32 = 2;
+pub const HEADER_BYTES: usize = 136;
 pub const PAGE_ENTRY_BYTES: usize = 48;
 /// Default page size: 64 KiB of split records.
 pub const DEFAULT_PAGE_BYTES: usize = 64 << 10;
-/// Fixed part of a split record: vertex, counts, two positions, error,
-/// distance, radius.
-pub const SPLIT_FIXED_BYTES: usize = 4 + 2 + 2 + 12 + 12 + 4 + 4 + 4;
+/// Fixed part of a split record: vertex, four counts, two positions,
+/// error, distance, radius.
+pub const SPLIT_FIXED_BYTES: usize = 4 + 2 + 2 + 2 + 2 + 12 + 12 + 4 + 4 + 4;
+
+/// The attributes a wedge carries, as bit flags; a wedge's values are f32,
+/// in this order: normal xyz, uv, colour RGBA in 0…1.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct AttributeLayout(pub u32);
+
+impl AttributeLayout {
+    pub const NORMAL: u32 = 1;
+    pub const UV: u32 = 2;
+    pub const COLOR: u32 = 4;
+    pub fn has(self, flag: u32) -> bool {
+        self.0 & flag != 0
+    }
+    pub fn is_empty(self) -> bool {
+        self.0 == 0
+    }
+    /// f32 values per wedge.
+    pub fn components(self) -> usize {
+        3 * self.has(Self::NORMAL) as usize + 2 * self.has(Self::UV) as usize + 4 * self.has(Self::COLOR) as usize
+    }
+    /// Where the normal, uv and colour start inside a wedge.
+    pub fn normal_at(self) -> Option<usize> {
+        self.has(Self::NORMAL).then_some(0)
+    }
+    pub fn uv_at(self) -> Option<usize> {
+        self.has(Self::UV).then(|| 3 * self.has(Self::NORMAL) as usize)
+    }
+    pub fn color_at(self) -> Option<usize> {
+        self.has(Self::COLOR).then(|| 3 * self.has(Self::NORMAL) as usize + 2 * self.has(Self::UV) as usize)
+    }
+}
 
 /// One vertex split.
 #[derive(Debug, Clone, Default, PartialEq)]
@@ -48,11 +87,22 @@ pub struct Split {
     pub split_distance: f32,
     /// Radius of the region the split changes, around `vertex_at`.
     pub radius: f32,
+    /// With attributes: the target's other triangles, which keep `vertex`.
+    pub ring: Vec<u32>,
+    /// Values of the wedges this split introduces (components × count).
+    pub new_wedges: Vec<f32>,
+    /// Wedge of each moved triangle's new-vertex corner.
+    pub moved_wedges: Vec<u32>,
+    /// Wedge of each ring triangle's `vertex` corner.
+    pub ring_wedges: Vec<u32>,
+    /// Wedges of the new triangles' corners.
+    pub new_triangle_wedges: Vec<[u32; 3]>,
 }
 
 impl Split {
     fn bytes(&self) -> usize {
-        SPLIT_FIXED_BYTES + 4 * self.moved.len() + 12 * self.new_triangles.len()
+        let lists = 4 * self.moved.len() + 12 * self.new_triangles.len() + 4 * self.ring.len() + 4 * self.new_wedges.len();
+        SPLIT_FIXED_BYTES + lists + 4 * self.moved_wedges.len() + 4 * self.ring_wedges.len() + 12 * self.new_triangle_wedges.len()
     }
 }
 
@@ -80,6 +130,11 @@ pub struct ProgressiveMesh {
     /// File triangle → input triangle.
     pub triangle_order: Vec<u32>,
     pub bbox: [[f32; 3]; 2],
+    pub layout: AttributeLayout,
+    /// Base wedge values (`layout.components()` each).
+    pub base_wedges: Vec<f32>,
+    /// Per base triangle, the wedge of each corner (empty without attributes).
+    pub base_corner_wedges: Vec<[u32; 3]>,
 }
 
 #[derive(Debug, thiserror::Error)]
@@ -129,6 +184,9 @@ pub struct JpmParts<'a> {
     pub vertex_order: &'a [u32],
     pub triangle_order: &'a [u32],
     pub bbox: [[f32; 3]; 2],
+    pub layout: AttributeLayout,
+    pub base_wedges: &'a [f32],
+    pub base_corner_wedges: &'a [[u32; 3]],
 }
 
 /// Pages of at most `page_bytes` of split records (a split larger than a
@@ -137,12 +195,13 @@ pub struct JpmParts<'a> {
 /// sphere (around the mean of its splits' `vertex_at`, enclosing each
 /// split's region) and largest distance and error. Offsets are relative to
 /// the first page. One pass over the splits; memory: one page.
-fn page_index(splits: &dyn SplitSource, page_bytes: usize) -> Vec<PageEntry> {
+fn page_index(splits: &dyn SplitSource, page_bytes: usize) -> (Vec<PageEntry>, u64) {
     let mut entries: Vec<PageEntry> = Vec::new();
     let mut page: Vec<([f32; 3], f32)> = Vec::new();
     let (mut start, mut size, mut offset) = (0usize, 0usize, 0u64);
     let mut max_d: f32 = 0.0;
     let mut max_e: f32 = 0.0;
+    let mut wedge_values = 0u64;
     let mut close = |start: usize, page: &mut Vec<([f32; 3], f32)>, size: usize, max_d: f32, max_e: f32, offset: &mut u64| {
         let n = page.len() as f64;
         let mut c = [0f64; 3];
@@ -170,22 +229,36 @@ fn page_index(splits: &dyn SplitSource, page_bytes: usize) -> Vec<PageEntry> {
         size += b;
         max_d = max_d.max(s.split_distance);
         max_e = max_e.max(s.error);
+        wedge_values += s.new_wedges.len() as u64;
         page.push((s.vertex_at, s.radius));
     }
     if !page.is_empty() {
         close(start, &mut page, size, max_d, max_e, &mut offset);
     }
-    entries
+    (entries, wedge_values)
+}
+
+fn u16_count(n: usize, what: &str) -> std::io::Result<[u8; 2]> {
+    u16::try_from(n).map(u16::to_le_bytes).map_err(|_| std::io::Error::new(std::io::ErrorKind::InvalidData, format!("a split with {n} {what} (at most {} fit a record)", u16::MAX)))
 }
 
 /// Write a `.jpm` (layout in `docs/jpm.md`) to `w`: two passes over the
 /// splits (page index, then records), so no split list is held.
 pub fn write_jpm(w: &mut impl Write, parts: &JpmParts, splits: &dyn SplitSource, page_bytes: usize) -> std::io::Result<()> {
-    let mut entries = page_index(splits, page_bytes.max(SPLIT_FIXED_BYTES));
+    let k = parts.layout.components();
+    let (mut entries, wedge_values) = page_index(splits, page_bytes.max(SPLIT_FIXED_BYTES));
+    let base_wedges = if k == 0 { 0 } else { parts.base_wedges.len() / k };
+    let full_wedges = if k == 0 { 0 } else { base_wedges as u64 + wedge_values / k as u64 };
+    let invalid = |m: String| std::io::Error::new(std::io::ErrorKind::InvalidData, m);
+    if full_wedges > u32::MAX as u64 {
+        return Err(invalid(format!("{full_wedges} wedges do not fit a .jpm")));
+    }
     let index_bytes = entries.len() * PAGE_ENTRY_BYTES;
     let base_pos_off = (HEADER_BYTES + index_bytes) as u64;
     let base_tri_off = base_pos_off + 12 * parts.base_positions.len() as u64;
-    let vorder_off = base_tri_off + 12 * parts.base_triangles.len() as u64;
+    let base_wedge_off = base_tri_off + 12 * parts.base_triangles.len() as u64;
+    let base_corner_off = base_wedge_off + 4 * parts.base_wedges.len() as u64;
+    let vorder_off = base_corner_off + 12 * parts.base_corner_wedges.len() as u64;
     let torder_off = vorder_off + 4 * parts.vertex_order.len() as u64;
     let pages_off = torder_off + 4 * parts.triangle_order.len() as u64;
     for e in entries.iter_mut() {
@@ -212,6 +285,12 @@ pub fn write_jpm(w: &mut impl Write, parts: &JpmParts, splits: &dyn SplitSource,
     put_u64(&mut h, pages_off);
     put_u32(&mut h, parts.vertex_order.len() as u32);
     put_u32(&mut h, parts.triangle_order.len() as u32);
+    put_u32(&mut h, parts.layout.0);
+    put_u32(&mut h, base_wedges as u32);
+    put_u32(&mut h, full_wedges as u32);
+    put_u32(&mut h, 0);
+    put_u64(&mut h, base_wedge_off);
+    put_u64(&mut h, base_corner_off);
     debug_assert_eq!(h.len(), HEADER_BYTES);
     for e in &entries {
         put_u64(&mut h, e.offset);
@@ -229,6 +308,8 @@ pub fn write_jpm(w: &mut impl Write, parts: &JpmParts, splits: &dyn SplitSource,
     w.write_all(&h)?;
     w.write_all(bytemuck::cast_slice(parts.base_positions))?;
     w.write_all(bytemuck::cast_slice(parts.base_triangles))?;
+    w.write_all(bytemuck::cast_slice(parts.base_wedges))?;
+    w.write_all(bytemuck::cast_slice(parts.base_corner_wedges))?;
     w.write_all(bytemuck::cast_slice(parts.vertex_order))?;
     w.write_all(bytemuck::cast_slice(parts.triangle_order))?;
     let mut s = Split::default();
@@ -237,22 +318,36 @@ pub fn write_jpm(w: &mut impl Write, parts: &JpmParts, splits: &dyn SplitSource,
         splits.split(i, &mut s);
         body.clear();
         put_u32(&mut body, s.vertex);
-        body.extend_from_slice(&(s.moved.len() as u16).to_le_bytes());
-        body.extend_from_slice(&(s.new_triangles.len() as u16).to_le_bytes());
+        body.extend_from_slice(&u16_count(s.moved.len(), "moved triangles")?);
+        body.extend_from_slice(&u16_count(s.new_triangles.len(), "new triangles")?);
+        body.extend_from_slice(&u16_count(s.ring.len(), "ring triangles")?);
+        body.extend_from_slice(&u16_count(if k == 0 { 0 } else { s.new_wedges.len() / k }, "new wedges")?);
         for v in s.vertex_at.iter().chain(s.new_at.iter()) {
             put_f32(&mut body, *v);
         }
         put_f32(&mut body, s.error);
         put_f32(&mut body, s.split_distance);
         put_f32(&mut body, s.radius);
-        for &m in &s.moved {
-            put_u32(&mut body, m);
+        let with_wedges = k > 0;
+        let consistent = if with_wedges {
+            s.new_wedges.len() % k == 0 && s.moved_wedges.len() == s.moved.len() && s.ring_wedges.len() == s.ring.len() && s.new_triangle_wedges.len() == s.new_triangles.len()
+        } else {
+            s.new_wedges.is_empty() && s.moved_wedges.is_empty() && s.ring_wedges.is_empty() && s.new_triangle_wedges.is_empty()
+        };
+        if !consistent {
+            return Err(invalid(format!("split {i}: its wedge lists do not match its triangle lists and the layout")));
         }
-        for t in &s.new_triangles {
-            for &v in t {
-                put_u32(&mut body, v);
-            }
+        let lists = s.moved.iter().chain(s.new_triangles.iter().flatten()).chain(s.ring.iter());
+        for &v in lists {
+            put_u32(&mut body, v);
         }
+        for &v in &s.new_wedges {
+            put_f32(&mut body, v);
+        }
+        for &v in s.moved_wedges.iter().chain(s.ring_wedges.iter()).chain(s.new_triangle_wedges.iter().flatten()) {
+            put_u32(&mut body, v);
+        }
+        debug_assert_eq!(body.len(), s.bytes());
         w.write_all(&body)?;
     }
     Ok(())
@@ -282,7 +377,16 @@ pub fn write_jpm_file(path: &Path, parts: &JpmParts, splits: &dyn SplitSource, p
 
 impl ProgressiveMesh {
     fn parts(&self) -> JpmParts<'_> {
-        JpmParts { base_positions: &self.base_positions, base_triangles: &self.base_triangles, vertex_order: &self.vertex_order, triangle_order: &self.triangle_order, bbox: self.bbox }
+        JpmParts {
+            base_positions: &self.base_positions,
+            base_triangles: &self.base_triangles,
+            vertex_order: &self.vertex_order,
+            triangle_order: &self.triangle_order,
+            bbox: self.bbox,
+            layout: self.layout,
+            base_wedges: &self.base_wedges,
+            base_corner_wedges: &self.base_corner_wedges,
+        }
     }
 
     /// Serialize (layout in `docs/jpm.md`).
@@ -297,30 +401,91 @@ impl ProgressiveMesh {
         write_jpm_file(path, &self.parts(), &self.splits, page_bytes)
     }
 
+    /// The base mesh with its attributes.
+    pub fn base(&self) -> Refined {
+        Refined {
+            positions: self.base_positions.clone(),
+            triangles: self.base_triangles.clone(),
+            layout: self.layout,
+            wedges: self.base_wedges.clone(),
+            corner_wedges: self.base_corner_wedges.clone(),
+        }
+    }
+
+    /// The mesh after the first `k` splits, with its attributes.
+    pub fn refined(&self, k: usize) -> Refined {
+        let mut m = self.base();
+        for s in &self.splits[..k.min(self.splits.len())] {
+            m.apply(s);
+        }
+        m
+    }
+
     /// The mesh after the first `k` splits: (positions, triangles).
     pub fn refine(&self, k: usize) -> (Vec<[f32; 3]>, Vec<[u32; 3]>) {
-        let mut pos = self.base_positions.clone();
-        let mut tris = self.base_triangles.clone();
-        for s in &self.splits[..k.min(self.splits.len())] {
-            apply_split(&mut pos, &mut tris, s);
-        }
-        (pos, tris)
+        let m = self.refined(k);
+        (m.positions, m.triangles)
     }
 }
 
-/// Apply one split (already validated by the reader) to a mesh.
-pub fn apply_split(pos: &mut Vec<[f32; 3]>, tris: &mut Vec<[u32; 3]>, s: &Split) {
-    let new = pos.len() as u32;
-    pos[s.vertex as usize] = s.vertex_at;
-    pos.push(s.new_at);
-    for &m in &s.moved {
-        for c in tris[m as usize].iter_mut() {
-            if *c == s.vertex {
-                *c = new;
+/// A mesh at some level of a progressive mesh. Corner `k` of triangle `t`
+/// has the attributes `wedges[c·w .. (c+1)·w]` with `c = corner_wedges[t][k]`
+/// and `w = layout.components()`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Refined {
+    pub positions: Vec<[f32; 3]>,
+    pub triangles: Vec<[u32; 3]>,
+    pub layout: AttributeLayout,
+    pub wedges: Vec<f32>,
+    pub corner_wedges: Vec<[u32; 3]>,
+}
+
+impl Refined {
+    /// Apply one split (validated by the reader): a corner it names that
+    /// is not at its vertex is left alone, never indexed out of range.
+    pub fn apply(&mut self, s: &Split) {
+        let new = self.positions.len() as u32;
+        let attrs = !self.layout.is_empty();
+        self.positions[s.vertex as usize] = s.vertex_at;
+        self.positions.push(s.new_at);
+        for (i, &m) in s.moved.iter().enumerate() {
+            for k in 0..3 {
+                if self.triangles[m as usize][k] == s.vertex {
+                    self.triangles[m as usize][k] = new;
+                    if attrs {
+                        self.corner_wedges[m as usize][k] = s.moved_wedges[i];
+                    }
+                }
             }
         }
+        if attrs {
+            for (i, &r) in s.ring.iter().enumerate() {
+                for k in 0..3 {
+                    if self.triangles[r as usize][k] == s.vertex {
+                        self.corner_wedges[r as usize][k] = s.ring_wedges[i];
+                    }
+                }
+            }
+            self.corner_wedges.extend_from_slice(&s.new_triangle_wedges);
+            self.wedges.extend_from_slice(&s.new_wedges);
+        }
+        self.triangles.extend_from_slice(&s.new_triangles);
     }
-    tris.extend_from_slice(&s.new_triangles);
+
+    /// Attributes of corner `k` of triangle `t`.
+    pub fn corner(&self, t: usize, k: usize) -> &[f32] {
+        let w = self.layout.components();
+        let c = self.corner_wedges[t][k] as usize;
+        &self.wedges[c * w..(c + 1) * w]
+    }
+}
+
+/// How far a refinement has come: the sizes a split is checked against.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct MeshCounts {
+    pub vertices: u64,
+    pub triangles: u64,
+    pub wedges: u64,
 }
 
 /// A checked view of a `.jpm` held in memory (or mapped).
@@ -331,8 +496,11 @@ pub struct JpmReader<'a> {
     pub splits: u32,
     pub pages: Vec<PageEntry>,
     pub bbox: [[f32; 3]; 2],
-    offsets: [u64; 5],
-    order_counts: [u32; 2],
+    pub layout: AttributeLayout,
+    pub base_wedges: u32,
+    offsets: [u64; 7],
+    /// Vertices, triangles and wedges of the full mesh.
+    full: [u32; 3],
 }
 
 fn u32_at(d: &[u8], o: usize) -> u32 {
@@ -370,8 +538,16 @@ impl<'a> JpmReader<'a> {
         let splits = u32_at(data, 24);
         let pages = u32_at(data, 28);
         let bbox = [[f32_at(data, 32), f32_at(data, 36), f32_at(data, 40)], [f32_at(data, 44), f32_at(data, 48), f32_at(data, 52)]];
-        let offsets = [u64_at(data, 56), u64_at(data, 64), u64_at(data, 72), u64_at(data, 80), u64_at(data, 88)];
-        let order_counts = [u32_at(data, 96), u32_at(data, 100)];
+        let offsets = [u64_at(data, 56), u64_at(data, 64), u64_at(data, 72), u64_at(data, 80), u64_at(data, 88), u64_at(data, 120), u64_at(data, 128)];
+        let full = [u32_at(data, 96), u32_at(data, 100), u32_at(data, 112)];
+        let layout = AttributeLayout(u32_at(data, 104));
+        if layout.0 & !(AttributeLayout::NORMAL | AttributeLayout::UV | AttributeLayout::COLOR) != 0 {
+            return Err(JpmError::Invalid(format!("unknown attribute flags {:#x}", layout.0)));
+        }
+        let base_wedges = u32_at(data, 108);
+        if layout.is_empty() && (base_wedges != 0 || full[2] != 0) {
+            return Err(JpmError::Invalid("wedges without attributes".into()));
+        }
         // The page index sits right after the header.
         need("page index", HEADER_BYTES as u64, pages as u64 * PAGE_ENTRY_BYTES as u64)?;
         let mut entries = Vec::with_capacity(pages as usize);
@@ -397,12 +573,17 @@ impl<'a> JpmReader<'a> {
         if next_split != splits as u64 {
             return Err(JpmError::Invalid(format!("pages cover {next_split} splits, header says {splits}")));
         }
-        Ok(JpmReader { data, base_vertices, base_triangles, splits, pages: entries, bbox, offsets, order_counts })
+        Ok(JpmReader { data, base_vertices, base_triangles, splits, pages: entries, bbox, layout, base_wedges, offsets, full })
     }
 
     /// Vertices and triangles of the fully refined mesh, as the header says.
     pub fn full_counts(&self) -> (u32, u32) {
-        (self.order_counts[0], self.order_counts[1])
+        (self.full[0], self.full[1])
+    }
+
+    /// The sizes the first split is checked against.
+    pub fn base_counts(&self) -> MeshCounts {
+        MeshCounts { vertices: self.base_vertices as u64, triangles: self.base_triangles as u64, wedges: self.base_wedges as u64 }
     }
 
     /// Bytes a client needs to read the header and page index.
@@ -429,58 +610,99 @@ impl<'a> JpmReader<'a> {
         Ok((pos, tris))
     }
 
+    /// Base wedge values and each base triangle's corner wedges (empty
+    /// without attributes).
+    pub fn base_wedges(&self) -> Result<(Vec<f32>, Vec<[u32; 3]>), JpmError> {
+        let k = self.layout.components() as u64;
+        let w = self.slice("base wedges", self.offsets[5], 4 * k * self.base_wedges as u64)?;
+        let corners = if k == 0 { 0 } else { self.base_triangles as u64 };
+        let c = self.slice("base corner wedges", self.offsets[6], 12 * corners)?;
+        let values: Vec<f32> = w.chunks_exact(4).map(|c| f32_at(c, 0)).collect();
+        if !values.iter().all(|v| v.is_finite()) {
+            return Err(JpmError::Invalid("a base wedge value is not finite".into()));
+        }
+        let corner_wedges: Vec<[u32; 3]> = c.chunks_exact(12).map(|c| [u32_at(c, 0), u32_at(c, 4), u32_at(c, 8)]).collect();
+        if let Some(bad) = corner_wedges.iter().position(|t| t.iter().any(|&v| v >= self.base_wedges)) {
+            return Err(JpmError::Invalid(format!("base triangle {bad} names a wedge past the {} base wedges", self.base_wedges)));
+        }
+        Ok((values, corner_wedges))
+    }
+
     /// The input numbering of every vertex and triangle of the full mesh.
     pub fn orders(&self) -> Result<(Vec<u32>, Vec<u32>), JpmError> {
-        let v = self.slice("vertex order", self.offsets[2], 4 * self.order_counts[0] as u64)?;
-        let t = self.slice("triangle order", self.offsets[3], 4 * self.order_counts[1] as u64)?;
+        let v = self.slice("vertex order", self.offsets[2], 4 * self.full[0] as u64)?;
+        let t = self.slice("triangle order", self.offsets[3], 4 * self.full[1] as u64)?;
         Ok((v.chunks_exact(4).map(|c| u32_at(c, 0)).collect(), t.chunks_exact(4).map(|c| u32_at(c, 0)).collect()))
     }
 
-    /// Decode page `i`'s splits, checking each against the mesh size it
-    /// applies to: `vertices`/`triangles` before the page's first split.
-    pub fn page(&self, i: usize, mut vertices: u64, mut triangles: u64) -> Result<Vec<Split>, JpmError> {
+    /// Decode page `i`'s splits, checking each against the mesh it
+    /// applies to: `at` holds the sizes before the page's first split and
+    /// is advanced past its last.
+    pub fn page(&self, i: usize, at: &mut MeshCounts) -> Result<Vec<Split>, JpmError> {
         let e = self.pages.get(i).ok_or_else(|| JpmError::Invalid(format!("no page {i}")))?;
         let d = self.slice("page", e.offset, e.bytes as u64)?;
-        let mut at = 0usize;
+        let k = self.layout.components();
+        let mut o = 0usize;
         let mut out = Vec::with_capacity((e.bytes as usize / SPLIT_FIXED_BYTES).min(e.splits as usize));
+        let u16_at = |o: usize| u16::from_le_bytes([d[o], d[o + 1]]) as usize;
         for j in 0..e.splits as u64 {
             let split = e.first_split as u64 + j;
             let bad = |msg: String| JpmError::BadSplit { split, msg };
-            if at + SPLIT_FIXED_BYTES > d.len() {
+            if o + SPLIT_FIXED_BYTES > d.len() {
                 return Err(bad(format!("record runs past its page ({} bytes)", d.len())));
             }
-            let vertex = u32_at(d, at);
-            let nm = u16::from_le_bytes([d[at + 4], d[at + 5]]) as usize;
-            let nt = u16::from_le_bytes([d[at + 6], d[at + 7]]) as usize;
-            let f = |k: usize| f32_at(d, at + 8 + 4 * k);
+            let vertex = u32_at(d, o);
+            let (nm, nt, nr, nw) = (u16_at(o + 4), u16_at(o + 6), u16_at(o + 8), u16_at(o + 10));
+            let f = |i: usize| f32_at(d, o + 12 + 4 * i);
             let (vertex_at, new_at) = ([f(0), f(1), f(2)], [f(3), f(4), f(5)]);
             let (error, split_distance, radius) = (f(6), f(7), f(8));
-            let body = at + SPLIT_FIXED_BYTES;
-            let end = body + 4 * nm + 12 * nt;
+            if k == 0 && (nr != 0 || nw != 0) {
+                return Err(bad(format!("{nr} ring triangles and {nw} wedges in a file without attributes")));
+            }
+            let wedge_refs = if k == 0 { 0 } else { nm + nr + 3 * nt };
+            let end = o + SPLIT_FIXED_BYTES + 4 * (nm + 3 * nt + nr + nw * k + wedge_refs);
             if end > d.len() {
-                return Err(bad(format!("{nm} moved and {nt} new triangles run past the page")));
+                return Err(bad(format!("{nm} moved, {nt} new and {nr} ring triangles and {nw} wedges run past the page")));
             }
-            if vertex as u64 >= vertices {
-                return Err(bad(format!("splits vertex {vertex} of {vertices}")));
+            let mut cur = o + SPLIT_FIXED_BYTES;
+            let mut u32s = |n: usize| {
+                let v: Vec<u32> = (0..n).map(|i| u32_at(d, cur + 4 * i)).collect();
+                cur += 4 * n;
+                v
+            };
+            let moved = u32s(nm);
+            let new_flat = u32s(3 * nt);
+            let ring = u32s(nr);
+            let new_wedges: Vec<f32> = u32s(nw * k).into_iter().map(f32::from_bits).collect();
+            let moved_wedges = u32s(if k == 0 { 0 } else { nm });
+            let ring_wedges = u32s(if k == 0 { 0 } else { nr });
+            let tri_wedges_flat = u32s(if k == 0 { 0 } else { 3 * nt });
+            let triples = |v: Vec<u32>| -> Vec<[u32; 3]> { v.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect() };
+            let (new_triangles, new_triangle_wedges) = (triples(new_flat), triples(tri_wedges_flat));
+            if vertex as u64 >= at.vertices {
+                return Err(bad(format!("splits vertex {vertex} of {}", at.vertices)));
             }
-            let moved: Vec<u32> = (0..nm).map(|k| u32_at(d, body + 4 * k)).collect();
-            if let Some(m) = moved.iter().find(|&&m| m as u64 >= triangles) {
-                return Err(bad(format!("moves triangle {m} of {triangles}")));
+            if let Some(m) = moved.iter().chain(ring.iter()).find(|&&m| m as u64 >= at.triangles) {
+                return Err(bad(format!("names triangle {m} of {}", at.triangles)));
             }
-            let new_triangles: Vec<[u32; 3]> = (0..nt).map(|k| { let o = body + 4 * nm + 12 * k; [u32_at(d, o), u32_at(d, o + 4), u32_at(d, o + 8)] }).collect();
-            if let Some(t) = new_triangles.iter().find(|t| t.iter().any(|&v| v as u64 > vertices)) {
-                return Err(bad(format!("new triangle {t:?} names a vertex past {vertices}")));
+            if let Some(t) = new_triangles.iter().find(|t| t.iter().any(|&v| v as u64 > at.vertices)) {
+                return Err(bad(format!("new triangle {t:?} names a vertex past {}", at.vertices)));
             }
-            if ![vertex_at, new_at].iter().flatten().all(|c| c.is_finite()) {
-                return Err(bad("non-finite position".into()));
+            let wedges_now = at.wedges + nw as u64;
+            if let Some(w) = moved_wedges.iter().chain(ring_wedges.iter()).chain(new_triangle_wedges.iter().flatten()).find(|&&w| w as u64 >= wedges_now) {
+                return Err(bad(format!("names wedge {w} of {wedges_now}")));
             }
-            vertices += 1;
-            triangles += nt as u64;
-            out.push(Split { vertex, vertex_at, new_at, moved, new_triangles, error, split_distance, radius });
-            at = end;
+            if ![vertex_at, new_at].iter().flatten().chain(new_wedges.iter()).all(|c| c.is_finite()) {
+                return Err(bad("non-finite position or attribute".into()));
+            }
+            at.vertices += 1;
+            at.triangles += nt as u64;
+            at.wedges = wedges_now;
+            out.push(Split { vertex, vertex_at, new_at, moved, new_triangles, error, split_distance, radius, ring, new_wedges, moved_wedges, ring_wedges, new_triangle_wedges });
+            o = end;
         }
-        if at != d.len() {
-            return Err(JpmError::Invalid(format!("page {i} has {} bytes after its last split", d.len() - at)));
+        if o != d.len() {
+            return Err(JpmError::Invalid(format!("page {i} has {} bytes after its last split", d.len() - o)));
         }
         Ok(out)
     }
@@ -488,21 +710,18 @@ impl<'a> JpmReader<'a> {
     /// Everything, checked: the whole progressive mesh.
     pub fn read_all(&self) -> Result<ProgressiveMesh, JpmError> {
         let (base_positions, base_triangles) = self.base_mesh()?;
-        let (mut v, mut t) = (self.base_vertices as u64, self.base_triangles as u64);
+        let (base_wedges, base_corner_wedges) = self.base_wedges()?;
+        let mut at = self.base_counts();
         let mut splits = Vec::with_capacity(self.splits.min(1 << 20) as usize);
         for i in 0..self.pages.len() {
-            let page = self.page(i, v, t)?;
-            for s in &page {
-                v += 1;
-                t += s.new_triangles.len() as u64;
-            }
-            splits.extend(page);
+            splits.extend(self.page(i, &mut at)?);
         }
-        if (v, t) != (self.order_counts[0] as u64, self.order_counts[1] as u64) {
-            return Err(JpmError::Invalid(format!("splits give {v} vertices and {t} triangles, the header says {:?}", self.order_counts)));
+        let full = MeshCounts { vertices: self.full[0] as u64, triangles: self.full[1] as u64, wedges: self.full[2] as u64 };
+        if at != full {
+            return Err(JpmError::Invalid(format!("splits give {at:?}, the header says {full:?}")));
         }
         let (vertex_order, triangle_order) = self.orders()?;
-        Ok(ProgressiveMesh { base_positions, base_triangles, splits, vertex_order, triangle_order, bbox: self.bbox })
+        Ok(ProgressiveMesh { base_positions, base_triangles, splits, vertex_order, triangle_order, bbox: self.bbox, layout: self.layout, base_wedges, base_corner_wedges })
     }
 }
 
@@ -516,13 +735,53 @@ mod tests {
             base_positions: vec![[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]],
             base_triangles: vec![[0, 1, 2]],
             splits: vec![
-                Split { vertex: 0, vertex_at: [0.0, 0.0, 0.0], new_at: [0.5, 0.5, 0.0], moved: vec![], new_triangles: vec![[1, 3, 2]], error: 0.5, split_distance: 800.0, radius: 1.0 },
-                Split { vertex: 3, vertex_at: [0.5, 0.5, 0.0], new_at: [1.0, 1.0, 0.0], moved: vec![1], new_triangles: vec![[1, 4, 3]], error: 0.2, split_distance: 300.0, radius: 0.7 },
+                Split { vertex: 0, vertex_at: [0.0, 0.0, 0.0], new_at: [0.5, 0.5, 0.0], new_triangles: vec![[1, 3, 2]], error: 0.5, split_distance: 800.0, radius: 1.0, ..Default::default() },
+                Split { vertex: 3, vertex_at: [0.5, 0.5, 0.0], new_at: [1.0, 1.0, 0.0], moved: vec![1], new_triangles: vec![[1, 4, 3]], error: 0.2, split_distance: 300.0, radius: 0.7, ..Default::default() },
             ],
             vertex_order: vec![0, 1, 2, 3, 4],
             triangle_order: vec![0, 1, 2],
             bbox: [[0.0; 3], [1.0, 1.0, 0.0]],
+            layout: AttributeLayout::default(),
+            base_wedges: vec![],
+            base_corner_wedges: vec![],
         }
+    }
+
+    /// The toy with a uv per corner: the second split re-wedges a ring
+    /// corner, and the base triangle's corner at vertex 0 changes wedge.
+    fn toy_with_uv() -> ProgressiveMesh {
+        let mut pm = toy();
+        pm.layout = AttributeLayout(AttributeLayout::UV);
+        pm.base_wedges = vec![0.0, 0.0, 1.0, 0.0, 0.0, 1.0];
+        pm.base_corner_wedges = vec![[0, 1, 2]];
+        let s = &mut pm.splits[0];
+        s.ring = vec![0];
+        s.new_wedges = vec![0.1, 0.1, 0.5, 0.5];
+        s.ring_wedges = vec![3];
+        s.new_triangle_wedges = vec![[1, 4, 2]];
+        let s = &mut pm.splits[1];
+        s.new_wedges = vec![0.9, 0.9];
+        s.moved_wedges = vec![5];
+        s.new_triangle_wedges = vec![[1, 5, 4]];
+        pm
+    }
+
+    #[test]
+    fn attributes_round_trip_and_refine_per_corner() {
+        let pm = toy_with_uv();
+        for page in [1, 64 << 10] {
+            let bytes = pm.to_bytes(page);
+            assert_eq!(JpmReader::new(&bytes).unwrap().read_all().unwrap(), pm);
+        }
+        let m = pm.refined(2);
+        assert_eq!(m.triangles, vec![[0, 1, 2], [1, 4, 2], [1, 4, 3]]);
+        assert_eq!(m.corner(0, 0), &[0.1, 0.1]);
+        assert_eq!(m.corner(1, 1), &[0.9, 0.9]);
+        assert_eq!(m.corner(2, 2), &[0.5, 0.5]);
+        // A wedge list that does not match the triangles is refused.
+        let mut broken = pm.clone();
+        broken.splits[1].moved_wedges.clear();
+        assert!(write_jpm(&mut Vec::new(), &broken.parts(), &broken.splits, 1 << 16).is_err());
     }
 
     #[test]
@@ -542,7 +801,13 @@ mod tests {
 
     #[test]
     fn every_truncation_and_corruption_is_an_error() {
-        let bytes = toy().to_bytes(60);
+        for pm in [toy(), toy_with_uv()] {
+            truncations_and_flips(&pm.to_bytes(60));
+        }
+    }
+
+    fn truncations_and_flips(bytes: &[u8]) {
+        let bytes = bytes.to_vec();
         for len in 0..bytes.len() {
             let cut = &bytes[..len];
             let ok = JpmReader::new(cut).and_then(|r| r.read_all());
