@@ -1,7 +1,8 @@
 //! GLB (binary glTF 2.0) writer: one mesh, one primitive, under one node.
 //!
-//! Writes POSITION (with the min/max glTF requires), NORMAL when given, and
-//! u32 indices; the file opens in Blender and three.js. glTF's triangles are
+//! Writes POSITION (with the min/max glTF requires), NORMAL, TEXCOORD_0
+//! (v flipped to glTF's downward axis) and COLOR_0 when given, and u32
+//! indices; the file opens in Blender and three.js. glTF's triangles are
 //! counter-clockwise like the store's. Layout: 12-byte header, JSON chunk
 //! (space-padded to 4 bytes), BIN chunk (zero-padded).
 
@@ -10,33 +11,50 @@ use std::io::Write;
 use std::path::Path;
 
 use crate::error::StoreError;
+use crate::ply::MeshArrays;
 
-pub fn write_glb(path: &Path, positions: &[[f32; 3]], normals: Option<&[[f32; 3]]>, triangles: &[[u32; 3]]) -> Result<(), StoreError> {
-    let mut bin: Vec<u8> = Vec::with_capacity(positions.len() * 24 + triangles.len() * 12);
-    bin.extend_from_slice(bytemuck::cast_slice(positions));
-    let normals_offset = bin.len();
-    if let Some(n) = normals {
-        bin.extend_from_slice(bytemuck::cast_slice(n));
+pub fn write_glb(path: &Path, m: &MeshArrays<'_>) -> Result<(), StoreError> {
+    let (positions, triangles) = (m.positions, m.triangles);
+    let n = positions.len();
+    let mut bin: Vec<u8> = Vec::with_capacity(n * 40 + triangles.len() * 12);
+    let bbox = crate::store::bbox_of(positions.iter().copied());
+    let f = |v: f32| if v.is_finite() { format!("{v}") } else { "0".into() };
+    let mut attributes = String::new();
+    let mut accessors = String::new();
+    let mut views = String::new();
+    let mut next = 0;
+    // One buffer view and accessor per vertex attribute.
+    let mut add = |bin: &mut Vec<u8>, name: &str, bytes: &[u8], accessor: String| {
+        if next > 0 {
+            attributes.push(',');
+            accessors.push(',');
+            views.push(',');
+        }
+        attributes += &format!("\"{name}\":{next}");
+        accessors += &format!(r#"{{"bufferView":{next},{accessor}}}"#);
+        views += &format!(r#"{{"buffer":0,"byteOffset":{},"byteLength":{},"target":34962}}"#, bin.len(), bytes.len());
+        bin.extend_from_slice(bytes);
+        next += 1;
+    };
+    add(&mut bin, "POSITION", bytemuck::cast_slice(positions), format!(
+        r#""componentType":5126,"count":{n},"type":"VEC3","min":[{},{},{}],"max":[{},{},{}]"#,
+        f(bbox[0][0]), f(bbox[0][1]), f(bbox[0][2]), f(bbox[1][0]), f(bbox[1][1]), f(bbox[1][2])
+    ));
+    if let Some(nr) = m.normals {
+        add(&mut bin, "NORMAL", bytemuck::cast_slice(nr), format!(r#""componentType":5126,"count":{n},"type":"VEC3""#));
+    }
+    if let Some(uv) = m.uvs {
+        // glTF's v runs down the image; the store's (OBJ, PLY) up.
+        let flipped: Vec<[f32; 2]> = uv.iter().map(|t| [t[0], 1.0 - t[1]]).collect();
+        add(&mut bin, "TEXCOORD_0", bytemuck::cast_slice(&flipped), format!(r#""componentType":5126,"count":{n},"type":"VEC2""#));
+    }
+    if let Some(c) = m.colors {
+        add(&mut bin, "COLOR_0", bytemuck::cast_slice(c), format!(r#""componentType":5121,"normalized":true,"count":{n},"type":"VEC4""#));
     }
     let indices_offset = bin.len();
     bin.extend_from_slice(bytemuck::cast_slice(triangles));
     while bin.len() % 4 != 0 {
         bin.push(0);
-    }
-    let bbox = crate::store::bbox_of(positions.iter().copied());
-    let f = |v: f32| if v.is_finite() { format!("{v}") } else { "0".into() };
-    let mut attributes = String::from("\"POSITION\":0");
-    let mut accessors = format!(
-        r#"{{"bufferView":0,"componentType":5126,"count":{},"type":"VEC3","min":[{},{},{}],"max":[{},{},{}]}}"#,
-        positions.len(), f(bbox[0][0]), f(bbox[0][1]), f(bbox[0][2]), f(bbox[1][0]), f(bbox[1][1]), f(bbox[1][2])
-    );
-    let mut views = format!(r#"{{"buffer":0,"byteOffset":0,"byteLength":{},"target":34962}}"#, positions.len() * 12);
-    let mut next = 1;
-    if normals.is_some() {
-        attributes += &format!(",\"NORMAL\":{next}");
-        accessors += &format!(r#",{{"bufferView":{next},"componentType":5126,"count":{},"type":"VEC3"}}"#, positions.len());
-        views += &format!(r#",{{"buffer":0,"byteOffset":{normals_offset},"byteLength":{},"target":34962}}"#, positions.len() * 12);
-        next += 1;
     }
     accessors += &format!(r#",{{"bufferView":{next},"componentType":5125,"count":{},"type":"SCALAR"}}"#, triangles.len() * 3);
     views += &format!(r#",{{"buffer":0,"byteOffset":{indices_offset},"byteLength":{},"target":34963}}"#, triangles.len() * 12);
@@ -70,5 +88,5 @@ pub fn write_glb(path: &Path, positions: &[[f32; 3]], normals: Option<&[[f32; 3]
 /// (per-corner normals are left out), triangles.
 pub fn export_glb(store: &crate::store::MeshStore, path: &Path) -> Result<(), StoreError> {
     let normals = store.attribute(crate::store::AttributeKind::Normal).filter(|a| !a.meta.per_corner).and_then(|a| a.normals());
-    write_glb(path, store.positions(), normals, store.triangles())
+    write_glb(path, &MeshArrays { positions: store.positions(), normals, uvs: None, colors: None, triangles: store.triangles() })
 }

@@ -475,7 +475,7 @@ pub(crate) fn add_polygon(b: &mut MeshBuilder, poly: &[Corner], material: u32) -
 }
 
 /// Per-vertex arrays to write as binary little-endian PLY.
-pub struct PlyArrays<'a> {
+pub struct MeshArrays<'a> {
     pub positions: &'a [[f32; 3]],
     pub normals: Option<&'a [[f32; 3]]>,
     pub uvs: Option<&'a [[f32; 2]]>,
@@ -484,7 +484,7 @@ pub struct PlyArrays<'a> {
 }
 
 /// Write per-vertex arrays as binary little-endian PLY (fsynced).
-pub fn write_ply(path: &Path, m: &PlyArrays<'_>) -> Result<(), StoreError> {
+pub fn write_ply(path: &Path, m: &MeshArrays<'_>) -> Result<(), StoreError> {
     let io = |e: std::io::Error| StoreError::io(path, e);
     let mut w = BufWriter::with_capacity(1 << 20, File::create(path).map_err(io)?);
     let mut h = String::from("ply\nformat binary_little_endian 1.0\ncomment written by jnd\n");
@@ -567,5 +567,5 @@ pub fn export_ply(store: &MeshStore, path: &Path) -> Result<(), StoreError> {
     let n: Option<Vec<[f32; 3]>> = normals.and_then(|a| a.normals()).map(|t| out_vertices.iter().map(|&(_, i)| t[i[0] as usize]).collect());
     let u: Option<Vec<[f32; 2]>> = uvs.and_then(|a| a.uvs()).map(|t| out_vertices.iter().map(|&(_, i)| t[i[1] as usize]).collect());
     let c: Option<Vec<[u8; 4]>> = colors.and_then(|a| a.colors()).map(|t| out_vertices.iter().map(|&(_, i)| t[i[2] as usize]).collect());
-    write_ply(path, &PlyArrays { positions: &positions, normals: n.as_deref(), uvs: u.as_deref(), colors: c.as_deref(), triangles: &out_tris })
+    write_ply(path, &MeshArrays { positions: &positions, normals: n.as_deref(), uvs: u.as_deref(), colors: c.as_deref(), triangles: &out_tris })
 }
