@@ -6,6 +6,7 @@
 //! Data comes in as slices (usually mapped from a `jnd-storage` store); no
 //! file formats, folders or configuration are known here.
 
+pub mod attribute_quadric;
 pub mod collapse_windows;
 pub mod error_bound;
 pub mod generate;
@@ -20,5 +21,6 @@ pub mod simplify;
 pub mod spectral;
 pub mod stats;
 pub mod vec3;
+pub mod wedges;
 
 pub use order::{compute_order, order_memory_estimate_bytes, OrderKind, Ordering};

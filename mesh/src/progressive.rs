@@ -8,7 +8,9 @@
 //! its collapse) in file order. Triangles alive at the end come first, in
 //! input order, then the ones each split restores. Applying all splits
 //! to the base mesh gives the input exactly (bit-identical positions, the
-//! same triangles with the same corner order); the orders map back.
+//! same triangles with the same corner order, every corner's attributes);
+//! the orders map back. Wedges are numbered base first (in base-triangle
+//! corner order), then in the order the splits first name them.
 //!
 //! Split distance until the perceptual test lands: the distance at which
 //! the split's geometric error subtends 1/30° of visual angle,
@@ -16,7 +18,7 @@
 
 use std::path::Path;
 
-use jnd_storage::jpm::{write_jpm_file, JpmParts, ProgressiveMesh, Split, SplitSource};
+use jnd_storage::jpm::{write_jpm_file, AttributeLayout, JpmParts, ProgressiveMesh, Split, SplitSource};
 use jnd_storage::scratch::{Residency, ScratchVec};
 use jnd_storage::StoreError;
 
@@ -194,7 +196,29 @@ pub struct Numbered<'a> {
     pub vertex_order: ScratchVec<u32>,
     pub triangle_order: ScratchVec<u32>,
     pub bbox: [[f32; 3]; 2],
+    pub wedges: Option<NumberedWedges>,
     guard: Residency,
+}
+
+/// Wedges in file numbering.
+pub struct NumberedWedges {
+    pub layout: AttributeLayout,
+    /// Simplification wedge → file wedge.
+    fid: ScratchVec<u32>,
+    /// File wedge → simplification wedge.
+    order: ScratchVec<u32>,
+    /// The wedges split `i` introduces: file ids `start[i] .. start[i + 1]`.
+    start: ScratchVec<u32>,
+    pub base_wedges: Vec<f32>,
+    pub base_corner_wedges: Vec<[u32; 3]>,
+}
+
+impl NumberedWedges {
+    fn release(&self) {
+        self.fid.release();
+        self.order.release();
+        self.start.release();
+    }
 }
 
 /// Number the result of `simplify` for the file: base vertices and
@@ -290,7 +314,51 @@ pub fn number<'a>(positions: &[[f32; 3]], tris: &[[u32; 3]], result: &'a Simplif
             triangle_order.release();
         });
     }
-    Ok(Numbered { result, order, vid, tid, base_positions, base_triangles, vertex_order, triangle_order, bbox, guard })
+    let wedges = match &result.wedges {
+        None => None,
+        Some(log) => {
+            let mut fid = ScratchVec::filled(scratch, "number.wedge_fid", log.count(), NONE)?;
+            let mut worder: ScratchVec<u32> = ScratchVec::new(scratch, "number.wedge_order")?;
+            // A wedge's file id: the next one when first named.
+            fn assign(w: u32, fid: &mut ScratchVec<u32>, worder: &mut ScratchVec<u32>) -> Result<u32, StoreError> {
+                if fid[w as usize] == NONE {
+                    fid[w as usize] = worder.len() as u32;
+                    worder.push(w)?;
+                }
+                Ok(fid[w as usize])
+            }
+            let mut base_corner_wedges = Vec::with_capacity(base_triangles.len());
+            for t in (0..tris.len()).filter(|&t| removed_tri[t] == 0) {
+                let mut c = [0u32; 3];
+                for k in 0..3 {
+                    c[k] = assign(log.final_wedge(t, k), &mut fid, &mut worder)?;
+                }
+                base_corner_wedges.push(c);
+            }
+            let mut start: ScratchVec<u32> = ScratchVec::new(scratch, "number.wedge_start")?;
+            start.reserve(order.len() + 1)?;
+            let base_count = worder.len();
+            start.push(base_count as u32)?;
+            for i in 0..order.len() {
+                let c = collapse_at(i);
+                let named = result.moved_wedges(c).iter().chain(result.ring_wedges(c)).chain(c.removed_wedges().iter().flatten());
+                for &w in named {
+                    assign(w, &mut fid, &mut worder)?;
+                }
+                start.push(worder.len() as u32)?;
+                guard.tick(|| {
+                    result.release();
+                    order.release();
+                    fid.release();
+                    worder.release();
+                    start.release();
+                });
+            }
+            let base_wedges = worder[..base_count].iter().flat_map(|&w| log.value(w).iter().copied()).collect();
+            Some(NumberedWedges { layout: log.layout, fid, order: worder, start, base_wedges, base_corner_wedges })
+        }
+    };
+    Ok(Numbered { result, order, vid, tid, base_positions, base_triangles, vertex_order, triangle_order, bbox, wedges, guard })
 }
 
 impl SplitSource for Numbered<'_> {
@@ -311,6 +379,21 @@ impl SplitSource for Numbered<'_> {
         out.error = c.error as f32;
         out.split_distance = geometric_split_distance(c.error) as f32;
         out.radius = c.radius as f32;
+        out.ring.clear();
+        out.new_wedges.clear();
+        out.moved_wedges.clear();
+        out.ring_wedges.clear();
+        out.new_triangle_wedges.clear();
+        if let (Some(w), Some(log)) = (&self.wedges, &self.result.wedges) {
+            let fid = |x: u32| w.fid[x as usize];
+            out.ring.extend(self.result.ring(c).iter().map(|&f| self.tid[f as usize]));
+            out.moved_wedges.extend(self.result.moved_wedges(c).iter().map(|&x| fid(x)));
+            out.ring_wedges.extend(self.result.ring_wedges(c).iter().map(|&x| fid(x)));
+            out.new_triangle_wedges.extend(c.removed_wedges().iter().map(|t| t.map(fid)));
+            for &x in &w.order[w.start[i] as usize..w.start[i + 1] as usize] {
+                out.new_wedges.extend_from_slice(log.value(x));
+            }
+        }
         self.guard.tick(|| {
             self.result.release();
             self.release();
@@ -319,10 +402,23 @@ impl SplitSource for Numbered<'_> {
 }
 
 impl Numbered<'_> {
+    fn parts(&self) -> JpmParts<'_> {
+        let w = self.wedges.as_ref();
+        JpmParts {
+            base_positions: &self.base_positions,
+            base_triangles: &self.base_triangles,
+            vertex_order: &self.vertex_order,
+            triangle_order: &self.triangle_order,
+            bbox: self.bbox,
+            layout: w.map_or(AttributeLayout::default(), |w| w.layout),
+            base_wedges: w.map_or(&[], |w| &w.base_wedges),
+            base_corner_wedges: w.map_or(&[], |w| &w.base_corner_wedges),
+        }
+    }
+
     /// Write the `.jpm` (atomically) without holding its splits in memory.
     pub fn write(&self, path: &Path, page_bytes: usize) -> Result<(), StoreError> {
-        let parts = JpmParts { base_positions: &self.base_positions, base_triangles: &self.base_triangles, vertex_order: &self.vertex_order, triangle_order: &self.triangle_order, bbox: self.bbox };
-        write_jpm_file(path, &parts, self, page_bytes)
+        write_jpm_file(path, &self.parts(), self, page_bytes)
     }
 
     /// Drop the scratch arrays' pages from the resident set.
@@ -332,6 +428,9 @@ impl Numbered<'_> {
         self.tid.release();
         self.vertex_order.release();
         self.triangle_order.release();
+        if let Some(w) = &self.wedges {
+            w.release();
+        }
     }
 }
 
@@ -345,6 +444,7 @@ pub fn build(positions: &[[f32; 3]], tris: &[[u32; 3]], result: &SimplifyResult,
             s
         })
         .collect();
+    let parts = nb.parts();
     Ok(ProgressiveMesh {
         base_positions: nb.base_positions.clone(),
         base_triangles: nb.base_triangles.clone(),
@@ -352,6 +452,9 @@ pub fn build(positions: &[[f32; 3]], tris: &[[u32; 3]], result: &SimplifyResult,
         vertex_order: nb.vertex_order.to_vec(),
         triangle_order: nb.triangle_order.to_vec(),
         bbox,
+        layout: parts.layout,
+        base_wedges: parts.base_wedges.to_vec(),
+        base_corner_wedges: parts.base_corner_wedges.to_vec(),
     })
 }
 
@@ -364,7 +467,7 @@ mod tests {
     fn pm_of(m: &GeneratedMesh, opts: SimplifyOptions) -> ProgressiveMesh {
         let dir = tempfile::tempdir().unwrap();
         let bbox = jnd_storage::store::bbox_of(m.positions.iter().copied());
-        let r = simplify(&m.positions, &m.triangles, bbox, &opts, dir.path()).unwrap();
+        let r = simplify(&m.positions, &m.triangles, bbox, &opts, None, dir.path()).unwrap();
         build(&m.positions, &m.triangles, &r, bbox, dir.path()).unwrap()
     }
 
@@ -398,12 +501,11 @@ mod tests {
 
     /// Apply the splits one by one, checking the stats of every prefix.
     fn each_prefix(pm: &ProgressiveMesh, check: impl Fn(usize, &crate::stats::MeshStats)) {
-        let mut pos = pm.base_positions.clone();
-        let mut tris = pm.base_triangles.clone();
+        let mut m = pm.base();
         for (k, s) in pm.splits.iter().enumerate() {
-            jnd_storage::jpm::apply_split(&mut pos, &mut tris, s);
-            let bbox = jnd_storage::store::bbox_of(pos.iter().copied());
-            check(k, &crate::stats::mesh_stats(&pos, &tris, bbox));
+            m.apply(s);
+            let bbox = jnd_storage::store::bbox_of(m.positions.iter().copied());
+            check(k, &crate::stats::mesh_stats(&m.positions, &m.triangles, bbox));
         }
     }
 

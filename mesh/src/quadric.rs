@@ -85,6 +85,16 @@ impl Quadric {
         Quadric { w: 0.0, ..Quadric::plane(m, -dot(m, a), BOUNDARY_WEIGHT * dot(e, e)) }
     }
 
+    /// The face area the quadric stands for.
+    pub fn w(&self) -> f64 {
+        self.w
+    }
+
+    /// Set the face area the quadric stands for.
+    pub fn set_weight(&mut self, w: f64) {
+        self.w = w;
+    }
+
     pub fn add(&mut self, o: &Quadric) {
         for k in 0..10 {
             self.a[k] += o.a[k];

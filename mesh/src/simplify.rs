@@ -20,9 +20,20 @@
 //!
 //! A collapse is valid when it keeps the mesh manifold where it was
 //! (link condition: the endpoints share exactly the one or two vertices
-//! opposite their edge), collapses boundaries only along themselves, flips
-//! no triangle (normals turn by less than `MAX_NORMAL_TURN_COS`), and
-//! creates no sliver (`quality ≥ MIN_QUALITY` or no worse than before).
+//! opposite their edge), collapses boundaries and seams only along
+//! themselves, flips no triangle (normals turn by less than
+//! `MAX_NORMAL_TURN_COS`), and creates no sliver (`quality ≥ MIN_QUALITY` or
+//! no worse than before).
+//!
+//! Attributes (`wedges`): each corner names a wedge; a collapse merges the
+//! source's wedges into the target's across the removed triangles, and
+//! each merged wedge gets the value its attribute quadric
+//! (`attribute_quadric`) gives at the new place; the attribute error adds
+//! to the priority. A seam vertex (two or more wedges) keeps its place
+//! like a boundary vertex: a non-seam neighbour merges onto it, and two
+//! seam vertices merge only along the seam (every source wedge pairs with
+//! exactly one target wedge and none is left over); a vertex where three
+//! or more wedges meet never goes away.
 //!
 //! Output: the sequence of [`Collapse`]es, from which `progressive` builds
 //! the base mesh and vertex splits. Memory: the mesh state (143 bytes per
@@ -35,7 +46,9 @@
 use rayon::prelude::*;
 use smallvec::SmallVec;
 
+use crate::attribute_quadric::{AttributeQuadrics, AttributeWeights};
 use crate::error_bound::ErrorBound;
+use crate::wedges::Wedges;
 use crate::vec3::{cross, dot, sub};
 use crate::quadric::{vertex_quadrics, Normalizer, Quadric};
 use jnd_storage::collapse_queue::CollapseRecord;
@@ -69,11 +82,13 @@ pub struct SimplifyOptions {
     /// Spatial windows of the collapse queue (`collapse_windows`); 0: as
     /// many as the budget needs (1 when the state fits).
     pub windows: usize,
+    /// How attribute deviations weigh against distances.
+    pub attribute_weights: AttributeWeights,
 }
 
 impl Default for SimplifyOptions {
     fn default() -> Self {
-        SimplifyOptions { target_triangles: 0, max_error: f64::INFINITY, block: 16384, memory_budget: None, windows: 0 }
+        SimplifyOptions { target_triangles: 0, max_error: f64::INFINITY, block: 16384, memory_budget: None, windows: 0, attribute_weights: AttributeWeights::default() }
     }
 }
 
@@ -98,6 +113,8 @@ pub struct Collapse {
     removed: [u32; 2],
     /// Corners of the removed triangles at the time of the collapse.
     removed_tris: [[u32; 3]; 2],
+    /// Their corners' wedges (with attributes).
+    removed_wedges: [[u32; 3]; 2],
     removed_len: u32,
     pub source_at: [f32; 3],
     pub target_from: [f32; 3],
@@ -113,6 +130,43 @@ impl Collapse {
     pub fn removed_tris(&self) -> &[[u32; 3]] {
         &self.removed_tris[..self.removed_len as usize]
     }
+    /// Their corners' wedges then (with attributes).
+    pub fn removed_wedges(&self) -> &[[u32; 3]] {
+        &self.removed_wedges[..self.removed_len as usize]
+    }
+}
+
+/// The attribute side of a simplification: wedges before each collapse and
+/// every wedge's value.
+pub struct WedgeLog {
+    pub layout: jnd_storage::jpm::AttributeLayout,
+    /// Parallel to the moved and ring lists: the wedge each listed
+    /// triangle's corner had before the collapse.
+    pool: ScratchVec<u32>,
+    /// Values of the input wedges, then of each merged one.
+    values: ScratchVec<f32>,
+    /// Per corner of the input triangles, its wedge at the end.
+    corners: ScratchVec<u32>,
+}
+
+impl WedgeLog {
+    pub fn value(&self, w: u32) -> &[f32] {
+        let k = self.layout.components();
+        &self.values[w as usize * k..(w as usize + 1) * k]
+    }
+    /// All wedges, input and merged.
+    pub fn count(&self) -> usize {
+        self.values.len() / self.layout.components()
+    }
+    /// The wedge of corner `k` of input triangle `t` when simplification ended.
+    pub fn final_wedge(&self, t: usize, k: usize) -> u32 {
+        self.corners[3 * t + k]
+    }
+    fn release(&self) {
+        self.pool.release();
+        self.values.release();
+        self.corners.release();
+    }
 }
 
 /// The collapses in the order they were applied; the moved-triangle and
@@ -123,11 +177,17 @@ pub struct SimplifyResult {
     moved: ScratchVec<u32>,
     /// Triangles alive at the end (input indices).
     pub remaining_triangles: usize,
+    pub wedges: Option<WedgeLog>,
 }
 
 impl PartialEq for SimplifyResult {
     fn eq(&self, o: &Self) -> bool {
-        self.collapses[..] == o.collapses[..] && self.moved[..] == o.moved[..] && self.remaining_triangles == o.remaining_triangles
+        let wedges = match (&self.wedges, &o.wedges) {
+            (None, None) => true,
+            (Some(a), Some(b)) => a.pool[..] == b.pool[..] && a.values[..] == b.values[..] && a.corners[..] == b.corners[..],
+            _ => false,
+        };
+        self.collapses[..] == o.collapses[..] && self.moved[..] == o.moved[..] && self.remaining_triangles == o.remaining_triangles && wedges
     }
 }
 
@@ -151,10 +211,27 @@ impl SimplifyResult {
         &self.moved[a..a + c.ring_len as usize]
     }
 
+    /// Wedges the moved triangles' source corners had before `c`.
+    pub fn moved_wedges(&self, c: &Collapse) -> &[u32] {
+        let w = self.wedges.as_ref().expect("a simplification with attributes");
+        let a = c.moved_start as usize;
+        &w.pool[a..a + c.moved_len as usize]
+    }
+
+    /// Wedges the ring triangles' target corners had before `c`.
+    pub fn ring_wedges(&self, c: &Collapse) -> &[u32] {
+        let w = self.wedges.as_ref().expect("a simplification with attributes");
+        let a = c.moved_start as usize + c.moved_len as usize;
+        &w.pool[a..a + c.ring_len as usize]
+    }
+
     /// Drop the log's pages from the resident set (the values stay).
     pub fn release(&self) {
         self.collapses.release();
         self.moved.release();
+        if let Some(w) = &self.wedges {
+            w.release();
+        }
     }
 }
 
@@ -177,10 +254,57 @@ struct Mesh {
     alive: ScratchVec<u8>,
     quadric: ScratchVec<Quadric>,
     generation: ScratchVec<u32>,
-    /// Vertices on a boundary edge. Valid collapses never change it: a
-    /// boundary vertex only merges along a boundary edge into another.
-    boundary: ScratchVec<u8>,
+    /// `BOUNDARY` for vertices on a boundary edge, `SEAM` for those with
+    /// two or more wedges. Valid collapses never change them: a boundary
+    /// (seam) vertex only merges along a boundary (seam) into another.
+    flags: ScratchVec<u8>,
     norm: Normalizer,
+    attrs: Option<Attrs>,
+}
+
+const BOUNDARY: u8 = 1;
+const SEAM: u8 = 2;
+
+/// The attribute state while simplifying.
+struct Attrs {
+    quadrics: AttributeQuadrics,
+    /// Per corner (`3 t + k`), its wedge.
+    wedge: ScratchVec<u32>,
+    /// Values per wedge: the input's, then each merged wedge's.
+    values: ScratchVec<f32>,
+    /// The log's wedge pool (see `WedgeLog`).
+    pool: ScratchVec<u32>,
+}
+
+/// How a collapse merges wedges: classes of the endpoints' wedges, joined
+/// across the removed triangles and where values are alike (`alike`).
+struct WedgeMerge {
+    classes: SmallVec<[SmallVec<[u32; 4]>; 4]>,
+    valid: bool,
+    /// A source on three or more sides of seams never merges.
+    locked: bool,
+}
+
+/// Corners whose normals differ by less than this (and whose other
+/// attributes agree) are one side of a seam: faceted normals merge, hard
+/// edges stay. Degrees.
+pub const CREASE_ANGLE_DEG: f64 = 30.0;
+
+/// Whether two wedges' values may merge: normals within the crease angle,
+/// uv and colours equal (to 1e-5 and half a colour step).
+fn alike(layout: jnd_storage::jpm::AttributeLayout, a: &[f32], b: &[f32]) -> bool {
+    let mut ok = true;
+    if let Some(o) = layout.normal_at() {
+        let d: f32 = (0..3).map(|j| a[o + j] * b[o + j]).sum();
+        ok &= d as f64 >= CREASE_ANGLE_DEG.to_radians().cos();
+    }
+    if let Some(o) = layout.uv_at() {
+        ok &= (0..2).all(|j| (a[o + j] - b[o + j]).abs() <= 1e-5 * a[o + j].abs().max(1.0));
+    }
+    if let Some(o) = layout.color_at() {
+        ok &= (0..4).all(|j| (a[o + j] - b[o + j]).abs() <= 0.5 / 255.0);
+    }
+    ok
 }
 
 fn quality(p: [[f64; 3]; 3]) -> f64 {
@@ -273,34 +397,146 @@ impl Mesh {
     }
 
     fn is_boundary_vertex(&self, v: u32) -> bool {
-        self.boundary[v as usize] != 0
+        self.flags[v as usize] & BOUNDARY != 0
+    }
+
+    fn is_seam_vertex(&self, v: u32) -> bool {
+        self.flags[v as usize] & SEAM != 0
+    }
+
+    /// The distinct wedges of `v`'s corners.
+    fn wedges_of(&self, a: &Attrs, v: u32) -> SmallVec<[u32; 4]> {
+        let mut w = SmallVec::new();
+        for c in self.corners(v) {
+            let x = a.wedge[c as usize];
+            if !w.contains(&x) {
+                w.push(x);
+            }
+        }
+        w
+    }
+
+    /// The wedge of `v`'s corner in triangle `f`.
+    fn wedge_at(&self, a: &Attrs, f: u32, v: u32) -> u32 {
+        let k = self.tris[f as usize].iter().position(|&u| u == v).expect("vertex of its triangle");
+        a.wedge[3 * f as usize + k]
+    }
+
+    /// The values of wedge `w`.
+    fn wedge_value<'a>(&self, a: &'a Attrs, w: u32) -> &'a [f32] {
+        let k = a.quadrics.layout().components();
+        &a.values[w as usize * k..(w as usize + 1) * k]
+    }
+
+    /// How many sides of seams `v`'s wedges make (classes of alike wedges).
+    fn seam_sides(&self, a: &Attrs, v: u32) -> usize {
+        let w = self.wedges_of(a, v);
+        let layout = a.quadrics.layout();
+        let mut root: SmallVec<[usize; 8]> = (0..w.len()).collect();
+        for i in 0..w.len() {
+            for j in 0..i {
+                if alike(layout, self.wedge_value(a, w[i]), self.wedge_value(a, w[j])) {
+                    root[i] = root[j];
+                    break;
+                }
+            }
+        }
+        (0..w.len()).filter(|&i| root[i] == i).count()
+    }
+
+    /// Which wedges collapsing `s` into `t` merges. Valid when every
+    /// source wedge joins a target wedge and two wedges of one vertex join
+    /// only where they are alike, so no seam is crossed.
+    fn wedge_merge(&self, a: &Attrs, s: u32, t: u32) -> WedgeMerge {
+        let layout = a.quadrics.layout();
+        let tw = self.wedges_of(a, t);
+        let nt = tw.len();
+        let mut nodes: SmallVec<[u32; 8]> = tw.into_iter().collect();
+        nodes.extend(self.wedges_of(a, s));
+        let mut root: SmallVec<[usize; 8]> = (0..nodes.len()).collect();
+        fn find(root: &mut [usize], mut i: usize) -> usize {
+            while root[i] != i {
+                root[i] = root[root[i]];
+                i = root[i];
+            }
+            i
+        }
+        let join = |root: &mut SmallVec<[usize; 8]>, i: usize, j: usize| {
+            let (ri, rj) = (find(root, i), find(root, j));
+            if ri != rj {
+                root[ri.max(rj)] = ri.min(rj);
+            }
+        };
+        for f in self.edge_tris(s, t) {
+            let (ws, wt) = (self.wedge_at(a, f, s), self.wedge_at(a, f, t));
+            let i = nodes.iter().position(|&w| w == wt).expect("target wedge");
+            let j = nt + nodes[nt..].iter().position(|&w| w == ws).expect("source wedge");
+            join(&mut root, i, j);
+        }
+        for i in 0..nodes.len() {
+            for j in 0..i {
+                if alike(layout, self.wedge_value(a, nodes[i]), self.wedge_value(a, nodes[j])) {
+                    join(&mut root, i, j);
+                }
+            }
+        }
+        let mut valid = true;
+        let mut classes: SmallVec<[SmallVec<[u32; 4]>; 4]> = SmallVec::new();
+        for r in 0..nodes.len() {
+            if find(&mut root, r) != r {
+                continue;
+            }
+            let members: SmallVec<[usize; 4]> = (0..nodes.len()).filter(|&i| find(&mut root, i) == r).collect();
+            // A source-only class would move a seam; two unlike wedges of
+            // one vertex joined would erase one.
+            valid &= members.iter().any(|&i| i < nt);
+            for (x, &i) in members.iter().enumerate() {
+                for &j in &members[..x] {
+                    if (i < nt) == (j < nt) && !alike(layout, self.wedge_value(a, nodes[i]), self.wedge_value(a, nodes[j])) {
+                        valid = false;
+                    }
+                }
+            }
+            classes.push(members.iter().map(|&i| nodes[i]).collect());
+        }
+        WedgeMerge { classes, valid, locked: self.seam_sides(a, s) >= 3 }
+    }
+
+    /// Attribute error of collapsing `s` into `t` at `p`.
+    fn attribute_error(&self, s: u32, t: u32, p: [f64; 3]) -> f64 {
+        let Some(a) = &self.attrs else { return 0.0 };
+        self.wedge_merge(a, s, t).classes.iter().map(|c| a.quadrics.error(c, p)).sum()
     }
 
     /// The best collapse of edge `a`–`b` and its error, without validity checks.
     fn price(&self, a: u32, b: u32) -> Candidate {
         let q = self.quadric[a as usize].sum(&self.quadric[b as usize]);
         let (ba, bb) = (self.is_boundary_vertex(a), self.is_boundary_vertex(b));
+        let (sa, sb) = (self.is_seam_vertex(a), self.is_seam_vertex(b));
         let (pa, pb) = (self.unit[a as usize], self.unit[b as usize]);
-        let (source, target, place) = if ba && !bb {
-            (b, a, pa)
-        } else if bb && !ba {
-            (a, b, pb)
+        // The higher index goes away unless one endpoint must stay: a
+        // boundary vertex, else a seam vertex, keeps its place.
+        let (hi, lo) = if a > b { (a, b) } else { (b, a) };
+        let (source, target, place) = if ba != bb {
+            if ba { (b, a, pa) } else { (a, b, pb) }
+        } else if sa != sb {
+            if sa { (b, a, pa) } else { (a, b, pb) }
+        } else if (ba && self.is_boundary_edge(a, b)) || sa {
+            // Along a boundary or seam the survivor takes one endpoint's
+            // place, so such vertices never leave their original polyline
+            // and corners (zero error for their own planes) stay put.
+            let cost = |s: u32, t: u32, p: [f64; 3]| q.error(p) + self.attribute_error(s, t, p);
+            let (at_lo, at_hi) = (if lo == a { pa } else { pb }, if hi == a { pa } else { pb });
+            // Keep the lower index where both places cost the same.
+            if cost(hi, lo, at_lo) <= cost(lo, hi, at_hi) { (hi, lo, at_lo) } else { (lo, hi, at_hi) }
         } else {
-            // Along a boundary the survivor takes one endpoint's place, so
-            // boundary vertices never leave the original boundary polyline
-            // and corners (zero error for their own two planes) stay put.
-            let (p, _) = if ba && bb && self.is_boundary_edge(a, b) {
-                let (ea, eb) = (q.error(pa), q.error(pb));
-                if ea <= eb { (pa, ea) } else { (pb, eb) }
-            } else {
-                q.placement(pa, pb)
-            };
-            // The higher index goes away; ties cannot happen (a ≠ b).
-            if a > b { (a, b, p) } else { (b, a, p) }
+            (hi, lo, q.placement(pa, pb).0)
         };
         // A mean squared distance (quadric error over its weight), so
         // small and large triangles compete on distance.
-        Candidate { source, target, place, error: q.mean_error(place) }
+        let attr = self.attribute_error(source, target, place);
+        let error = if q.w() > 0.0 { (q.error(place) + attr) / q.w() } else { 0.0 };
+        Candidate { source, target, place, error }
     }
 
     /// Whether `c` may be applied to the current mesh, and if not, whether
@@ -332,6 +568,14 @@ impl Mesh {
         }
         if common != shared.len() {
             return Check::Retry;
+        }
+        // Seams only along themselves (seam flags never change either).
+        if let Some(a) = &self.attrs {
+            let m = self.wedge_merge(a, s, t);
+            if !m.valid {
+                let settled = m.locked || (self.is_seam_vertex(s) && !self.is_seam_vertex(t));
+                return if settled { Check::Never } else { Check::Retry };
+            }
         }
         // Boundaries only along themselves.
         let boundary_edge = shared.len() == 1;
@@ -443,12 +687,17 @@ impl Mesh {
         let (s, t) = (c.source, c.target);
         let mut removed = [NONE; 2];
         let mut removed_tris = [[NONE; 3]; 2];
+        let mut removed_wedges = [[NONE; 3]; 2];
         let mut removed_len = 0u8;
         for f in self.edge_tris(s, t).take(2) {
             removed[removed_len as usize] = f;
             removed_tris[removed_len as usize] = self.tris[f as usize];
+            if let Some(a) = &self.attrs {
+                removed_wedges[removed_len as usize] = [0, 1, 2].map(|k| a.wedge[3 * f as usize + k]);
+            }
             removed_len += 1;
         }
+        let merge = self.attrs.as_ref().map(|a| self.wedge_merge(a, s, t));
         for &f in &removed[..removed_len as usize] {
             self.tri_alive[f as usize] = 0;
         }
@@ -457,27 +706,35 @@ impl Mesh {
                 self.prune(v);
             }
         }
-        // Rename the source's corners and splice its list onto the target's.
+        // Rename the source's corners and splice its list onto the target's;
+        // log the moved triangles (ascending), then the target's own that
+        // stay, each with its corner's wedge so far.
         let moved_start = moved_pool.len();
+        let mut listed: SmallVec<[(u32, u32); 32]> = SmallVec::new();
+        let wedge_of = |m: &Mesh, c: u32| m.attrs.as_ref().map_or(NONE, |a| a.wedge[c as usize]);
         let mut c_at = self.head[s as usize];
         let mut tail = NONE;
         while c_at != NONE {
             let f = c_at / 3;
             self.tris[f as usize][(c_at % 3) as usize] = t;
-            moved_pool.push(f)?;
+            listed.push((f, wedge_of(self, c_at)));
             tail = c_at;
             c_at = self.next[c_at as usize];
         }
-        moved_pool[moved_start..].sort_unstable();
-        let moved_len = moved_pool.len() - moved_start;
-        // The target's own triangles that stay: the rest of its ring.
-        let ring_start = moved_pool.len();
+        listed.sort_unstable();
+        let moved_len = listed.len();
         let mut c_at = self.head[t as usize];
         while c_at != NONE {
-            moved_pool.push(c_at / 3)?;
+            listed.push((c_at / 3, wedge_of(self, c_at)));
             c_at = self.next[c_at as usize];
         }
-        let ring_len = moved_pool.len() - ring_start;
+        let ring_len = listed.len() - moved_len;
+        for &(f, w) in &listed {
+            moved_pool.push(f)?;
+            if let Some(a) = &mut self.attrs {
+                a.pool.push(w)?;
+            }
+        }
         if tail != NONE {
             self.next[tail as usize] = self.head[t as usize];
             self.head[t as usize] = self.head[s as usize];
@@ -489,6 +746,29 @@ impl Mesh {
         self.unit[t as usize] = c.place;
         self.pos[t as usize] = target_to;
         self.alive[s as usize] = 0;
+        if let (Some(a), Some(merge)) = (&mut self.attrs, merge) {
+            // Each target wedge and its partner become one new wedge, valued
+            // by their merged quadric at the new place.
+            let mut renamed: SmallVec<[(u32, u32); 8]> = SmallVec::new();
+            for ids in &merge.classes {
+                let x = ids[0];
+                let id = a.quadrics.push_merged(ids)?;
+                let k = a.quadrics.layout().components();
+                let fallback: SmallVec<[f32; 9]> = a.values[x as usize * k..(x as usize + 1) * k].iter().copied().collect();
+                let mut v: Vec<f32> = Vec::with_capacity(k);
+                a.quadrics.value(id, c.place, &fallback, &mut v);
+                a.values.extend_from_slice(&v)?;
+                renamed.extend(ids.iter().map(|&w| (w, id)));
+            }
+            let mut c_at = self.head[t as usize];
+            while c_at != NONE {
+                let w = &mut a.wedge[c_at as usize];
+                if let Some(&(_, id)) = renamed.iter().find(|r| r.0 == *w) {
+                    *w = id;
+                }
+                c_at = self.next[c_at as usize];
+            }
+        }
         let qs = self.quadric[s as usize];
         self.quadric[t as usize].add(&qs);
         self.generation[s as usize] = self.generation[s as usize].wrapping_add(1);
@@ -509,6 +789,7 @@ impl Mesh {
             target_to,
             removed,
             removed_tris,
+            removed_wedges,
             removed_len: removed_len as u32,
             moved_start: moved_start as u64,
             moved_len: moved_len as u32,
@@ -529,18 +810,26 @@ impl Mesh {
         self.alive.release();
         self.quadric.release();
         self.generation.release();
-        self.boundary.release();
+        self.flags.release();
+        if let Some(a) = &self.attrs {
+            a.quadrics.release();
+            a.wedge.release();
+            a.values.release();
+            a.pool.release();
+        }
     }
 }
 
-/// Simplify `tris` over `positions`. The collapse queue, the mesh state and
-/// the collapse log live in scratch files in `scratch` (removed with the
-/// queue and the returned log).
+/// Simplify `tris` over `positions`, keeping the seams of `wedges` and
+/// merging their attributes. The collapse queue, the mesh state and the
+/// collapse log live in scratch files in `scratch` (removed with the queue
+/// and the returned log).
 pub fn simplify(
     positions: &[[f32; 3]],
     tris: &[[u32; 3]],
     bbox: [[f32; 3]; 2],
     opts: &SimplifyOptions,
+    wedges: Option<&Wedges>,
     scratch: &std::path::Path,
 ) -> Result<SimplifyResult, StoreError> {
     let norm = Normalizer::new(bbox);
@@ -574,19 +863,34 @@ pub fn simplify(
         alive: ScratchVec::filled(scratch, "alive.u8", n, 1)?,
         quadric: ScratchVec::filled(scratch, "quadric.f64x11", n, Quadric::default())?,
         generation: ScratchVec::filled(scratch, "generation.u32", n, 0)?,
-        boundary: ScratchVec::filled(scratch, "boundary.u8", n, 0)?,
+        flags: ScratchVec::filled(scratch, "flags.u8", n, 0)?,
         norm,
+        attrs: None,
     };
     if over_budget() {
         m.release();
     }
     for lo in (0..n).step_by(CHUNK) {
         let hi = (lo + CHUNK).min(n);
-        let flags: Vec<u8> = (lo as u32..hi as u32).into_par_iter().map(|v| m.neighbors(v).into_iter().any(|u| m.is_boundary_edge(v, u)) as u8).collect();
-        m.boundary[lo..hi].copy_from_slice(&flags);
+        let flags: Vec<u8> = (lo as u32..hi as u32).into_par_iter().map(|v| if m.neighbors(v).into_iter().any(|u| m.is_boundary_edge(v, u)) { BOUNDARY } else { 0 }).collect();
+        m.flags[lo..hi].copy_from_slice(&flags);
         if over_budget() {
             m.release();
         }
+    }
+    if let Some(w) = wedges {
+        let a = Attrs {
+            quadrics: AttributeQuadrics::build(&m.unit, tris, w, opts.attribute_weights, scratch)?,
+            wedge: ScratchVec::from_slice(scratch, "wedge.u32", bytemuck::cast_slice(&w.corners))?,
+            values: ScratchVec::from_slice(scratch, "wedge_values.f32", &w.values)?,
+            pool: ScratchVec::new(scratch, "wedge_pool.u32")?,
+        };
+        for v in 0..n as u32 {
+            if m.seam_sides(&a, v) >= 2 {
+                m.flags[v as usize] |= SEAM;
+            }
+        }
+        m.attrs = Some(a);
     }
     let mut quadric = std::mem::replace(&mut m.quadric, ScratchVec::new(scratch, "quadric.swap")?);
     for chunk in tris.chunks(CHUNK) {
@@ -775,7 +1079,8 @@ pub fn simplify(
         queue.push(&mut requeue)?;
         shed_if_over_budget!();
     }
-    Ok(SimplifyResult { collapses, moved: moved_pool, remaining_triangles: live_tris })
+    let wedges = m.attrs.take().map(|a| WedgeLog { layout: a.quadrics.layout(), pool: a.pool, values: a.values, corners: a.wedge });
+    Ok(SimplifyResult { collapses, moved: moved_pool, remaining_triangles: live_tris, wedges })
 }
 
 #[cfg(test)]
@@ -786,7 +1091,7 @@ mod tests {
     fn run(positions: &[[f32; 3]], tris: &[[u32; 3]], opts: SimplifyOptions) -> SimplifyResult {
         let dir = tempfile::tempdir().unwrap();
         let bbox = jnd_storage::store::bbox_of(positions.iter().copied());
-        simplify(positions, tris, bbox, &opts, dir.path()).unwrap()
+        simplify(positions, tris, bbox, &opts, None, dir.path()).unwrap()
     }
 
     #[test]

@@ -11,7 +11,7 @@ use jnd_storage::jpm::ProgressiveMesh;
 fn run(m: &GeneratedMesh, target: usize) -> ProgressiveMesh {
     let dir = tempfile::tempdir().unwrap();
     let bbox = jnd_storage::store::bbox_of(m.positions.iter().copied());
-    let r = simplify(&m.positions, &m.triangles, bbox, &SimplifyOptions { target_triangles: target, ..Default::default() }, dir.path()).unwrap();
+    let r = simplify(&m.positions, &m.triangles, bbox, &SimplifyOptions { target_triangles: target, ..Default::default() }, None, dir.path()).unwrap();
     let pm = build(&m.positions, &m.triangles, &r, bbox, dir.path()).unwrap();
     assert!(pm.base_positions.iter().flatten().all(|c| c.is_finite()), "finite base positions");
     assert!(pm.splits.iter().all(|s| s.error.is_finite() && s.split_distance.is_finite() && s.radius.is_finite()));
@@ -98,7 +98,7 @@ fn error_limit_holds_under_independent_measurement() {
         for e in [0.002, 0.01] {
             let limit = e * diag;
             let dir = tempfile::tempdir().unwrap();
-            let r = simplify(&m.positions, &m.triangles, bbox, &SimplifyOptions { max_error: limit, ..Default::default() }, dir.path()).unwrap();
+            let r = simplify(&m.positions, &m.triangles, bbox, &SimplifyOptions { max_error: limit, ..Default::default() }, None, dir.path()).unwrap();
             let pm = build(&m.positions, &m.triangles, &r, bbox, dir.path()).unwrap();
             let d = jnd_mesh::hausdorff::symmetric(&m.positions, &m.triangles, &pm.base_positions, &pm.base_triangles);
             eprintln!("{name} E={e}: {} → {} triangles, measured {:.5} of limit {:.5}", m.triangles.len(), pm.base_triangles.len(), d.max, limit);
