@@ -131,7 +131,7 @@ pub fn run(a: &BenchArgs, cfg: &Config) -> Result<Value> {
     for &n in a.sizes.as_deref().unwrap_or(&[1_000_000]) {
         let m = jnd_mesh::generate::terrain(n);
         let p = work.path().join(format!("terrain-{n}.ply"));
-        jnd_storage::ply::write_ply(&p, &jnd_storage::ply::PlyArrays { positions: &m.positions, normals: None, uvs: None, colors: None, triangles: &m.triangles })?;
+        jnd_storage::ply::write_ply(&p, &jnd_storage::ply::MeshArrays { positions: &m.positions, normals: None, uvs: None, colors: None, triangles: &m.triangles })?;
         inputs.push((p, format!("terrain {} (binary ply)", m.triangles.len())));
     }
     let mut rows = Vec::new();

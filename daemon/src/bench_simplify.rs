@@ -59,7 +59,7 @@ fn measure(name: &str, pos: &[[f32; 3]], tris: &[[u32; 3]], work: &Path, memory_
         let base = peak_rss_bytes();
         let t = Instant::now();
         let out = work.join("bench.jpm");
-        let pm = simplify_to_jpm(pos, tris, bbox, &SimplifyOptions { target_triangles: target, memory_budget, ..Default::default() }, &out, None)?;
+        let pm = simplify_to_jpm(pos, tris, bbox, &SimplifyOptions { target_triangles: target, memory_budget, ..Default::default() }, None, &out, None)?;
         let seconds = t.elapsed().as_secs_f64();
         let rss = peak_rss_bytes().saturating_sub(base);
         let (bp, bt) = (pm.base_positions, pm.base_triangles);

@@ -157,28 +157,27 @@ pub fn gen(a: &GenArgs) -> Result<Value> {
     if let Some(dir) = a.output.parent().filter(|p| !p.as_os_str().is_empty()) {
         std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
     }
-    write_mesh_file(&a.output, &m.positions, &m.triangles)?;
+    write_mesh_file(&a.output, &jnd_storage::ply::MeshArrays { positions: &m.positions, normals: None, uvs: None, colors: None, triangles: &m.triangles })?;
     eprintln!("wrote {} ({} vertices, {} triangles)", a.output.display(), m.positions.len(), m.triangles.len());
     Ok(json!({"kind": a.kind, "vertices": m.positions.len(), "triangles": m.triangles.len(), "output": a.output}))
 }
 
 /// Write positions and triangles as .ply (binary), .obj, .off or .glb, by way of
 /// a temporary name, so a reader never sees half a file.
-pub fn write_mesh_file(path: &Path, positions: &[[f32; 3]], triangles: &[[u32; 3]]) -> Result<()> {
+pub fn write_mesh_file(path: &Path, arrays: &jnd_storage::ply::MeshArrays<'_>) -> Result<()> {
     if let Some(dir) = path.parent().filter(|p| !p.as_os_str().is_empty()) {
         std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
     }
     let ext = path.extension().and_then(|e| e.to_str()).unwrap_or("").to_ascii_lowercase();
     let tmp = path.with_file_name(format!(".{}.tmp", path.file_name().and_then(|n| n.to_str()).unwrap_or("mesh")));
-    let arrays = jnd_storage::ply::PlyArrays { positions, normals: None, uvs: None, colors: None, triangles };
     match ext.as_str() {
-        "ply" => jnd_storage::ply::write_ply(&tmp, &arrays)?,
-        "glb" => jnd_storage::glb_export::write_glb(&tmp, positions, None, triangles)?,
+        "ply" => jnd_storage::ply::write_ply(&tmp, arrays)?,
+        "glb" => jnd_storage::glb_export::write_glb(&tmp, arrays)?,
         "obj" | "off" => {
             // Through a store, so the text writers stay the only ones.
             let dir = tempfile::tempdir()?;
             let ply = dir.path().join("m.ply");
-            jnd_storage::ply::write_ply(&ply, &arrays)?;
+            jnd_storage::ply::write_ply(&ply, arrays)?;
             let store_dir = dir.path().join("s");
             jnd_storage::import_mesh(&ply, &store_dir, u64::MAX)?;
             jnd_storage::export_mesh(&MeshStore::open(&store_dir)?, &tmp.with_extension(&ext))?;

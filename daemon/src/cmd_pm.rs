@@ -10,7 +10,8 @@ use serde_json::{json, Value};
 
 use jnd_mesh::hausdorff;
 use jnd_mesh::simplify::{simplify as run_simplify, SimplifyOptions};
-use jnd_storage::jpm::{JpmReader, ProgressiveMesh, DEFAULT_PAGE_BYTES};
+use jnd_mesh::wedges::Wedges;
+use jnd_storage::jpm::{AttributeLayout, JpmReader, ProgressiveMesh, Refined, DEFAULT_PAGE_BYTES};
 use jnd_storage::store::bbox_diagonal;
 
 use crate::cmd::{open_or_import, write_mesh_file};
@@ -38,6 +39,10 @@ pub struct SimplifyArgs {
     /// mesh by dense sampling (slow on very large meshes).
     #[arg(long)]
     pub measure: bool,
+    /// Simplify positions only: drop normals, uv and colours instead of
+    /// keeping their seams and merging their values.
+    #[arg(long)]
+    pub no_attributes: bool,
     #[arg(long)]
     pub memory_budget: Option<String>,
     #[arg(long)]
@@ -64,7 +69,9 @@ pub fn simplify(a: &SimplifyArgs, cfg: &Config) -> Result<Value> {
         memory_budget: Some(budget),
         ..SimplifyOptions::default()
     };
-    let pm = simplify_to_jpm(pos, tris, store.meta.bbox, &opts, &a.output, Some(&|| store.release()))?;
+    let wedges = if a.no_attributes { None } else { Wedges::from_store(&store) };
+    let attributes = wedges.as_ref().map_or(vec![], |w| attribute_names(w.layout));
+    let pm = simplify_to_jpm(pos, tris, store.meta.bbox, &opts, wedges.as_ref(), &a.output, Some(&|| store.release()))?;
     let seconds = t.elapsed().as_secs_f64();
     let error_bound = pm.error;
     let measured = a.measure.then(|| {
@@ -89,8 +96,13 @@ pub fn simplify(a: &SimplifyArgs, cfg: &Config) -> Result<Value> {
         "error_estimate": if a.error.is_some() { Value::Null } else { json!(error_bound) },
         "hausdorff_measured": measured,
         "metric": a.metric,
+        "attributes": attributes,
         "output": a.output,
     }))
+}
+
+fn attribute_names(layout: AttributeLayout) -> Vec<&'static str> {
+    [(AttributeLayout::NORMAL, "normal"), (AttributeLayout::UV, "uv"), (AttributeLayout::COLOR, "color")].into_iter().filter(|&(f, _)| layout.has(f)).map(|(_, n)| n).collect()
 }
 
 /// What `simplify_to_jpm` made.
@@ -106,7 +118,7 @@ pub struct Simplified {
 /// streaming; the scratch state (collapse queue, mesh, log) lives in a
 /// folder beside the output while this runs.
 /// `release_input` drops the input's mapped pages (under a memory budget).
-pub fn simplify_to_jpm(pos: &[[f32; 3]], tris: &[[u32; 3]], bbox: [[f32; 3]; 2], opts: &SimplifyOptions, output: &Path, release_input: Option<&dyn Fn()>) -> Result<Simplified> {
+pub fn simplify_to_jpm(pos: &[[f32; 3]], tris: &[[u32; 3]], bbox: [[f32; 3]; 2], opts: &SimplifyOptions, wedges: Option<&Wedges>, output: &Path, release_input: Option<&dyn Fn()>) -> Result<Simplified> {
     let out_dir = match output.parent() {
         Some(p) if !p.as_os_str().is_empty() => p.to_path_buf(),
         _ => PathBuf::from("."),
@@ -114,7 +126,7 @@ pub fn simplify_to_jpm(pos: &[[f32; 3]], tris: &[[u32; 3]], bbox: [[f32; 3]; 2],
     std::fs::create_dir_all(&out_dir).with_context(|| format!("creating {}", out_dir.display()))?;
     let scratch = tempfile::Builder::new().prefix(".jnd-simplify-").tempdir_in(&out_dir)?;
     let t = Instant::now();
-    let r = run_simplify(pos, tris, bbox, opts, scratch.path())?;
+    let r = run_simplify(pos, tris, bbox, opts, wedges, scratch.path())?;
     let collapse_s = t.elapsed().as_secs_f64();
     if opts.memory_budget.is_some() {
         r.release();
@@ -187,9 +199,10 @@ pub fn extract(a: &ExtractArgs) -> Result<Value> {
     } else {
         pm.splits.len()
     };
-    let (pos, tris) = pm.refine(k);
-    let o = crate::vertex_cache::optimize(&pos, &tris);
-    write_mesh_file(&a.output, &o.positions, &o.triangles)?;
+    let level = pm.refined(k);
+    let (vertices, tris) = unweld(&level);
+    let o = crate::vertex_cache::optimize(&vertices, &tris);
+    write_level(&a.output, level.layout, &o.positions, &o.triangles)?;
     // The level's error and distance: the largest over the splits left out.
     let error = pm.splits[k..].iter().map(|s| s.error).fold(0.0f32, f32::max);
     let distance = pm.splits[k..].iter().map(|s| s.split_distance).fold(0.0f32, f32::max);
@@ -199,8 +212,47 @@ pub fn extract(a: &ExtractArgs) -> Result<Value> {
     );
     Ok(json!({
         "vertices": o.positions.len(), "triangles": o.triangles.len(), "splits_applied": k, "error": error, "distance": distance,
-        "acmr_before": o.acmr_before, "acmr": o.acmr_after, "output": a.output,
+        "acmr_before": o.acmr_before, "acmr": o.acmr_after, "attributes": attribute_names(level.layout), "output": a.output,
     }))
+}
+
+/// An output vertex: position, then the wedge's values (up to 9).
+type Vertex = [f32; 12];
+
+/// One output vertex per (vertex, wedge) pair a corner uses, so seams
+/// split vertices as renderers need.
+fn unweld(m: &Refined) -> (Vec<Vertex>, Vec<[u32; 3]>) {
+    let k = m.layout.components();
+    if k == 0 {
+        let v = m.positions.iter().map(|p| { let mut x = [0f32; 12]; x[..3].copy_from_slice(p); x }).collect();
+        return (v, m.triangles.clone());
+    }
+    let mut id: std::collections::HashMap<(u32, u32), u32> = std::collections::HashMap::new();
+    let mut vertices: Vec<Vertex> = Vec::new();
+    let tris = m.triangles.iter().enumerate().map(|(t, tri)| {
+        [0, 1, 2].map(|c| {
+            let key = (tri[c], m.corner_wedges[t][c]);
+            *id.entry(key).or_insert_with(|| {
+                let mut x = [0f32; 12];
+                x[..3].copy_from_slice(&m.positions[tri[c] as usize]);
+                x[3..3 + k].copy_from_slice(m.corner(t, c));
+                vertices.push(x);
+                (vertices.len() - 1) as u32
+            })
+        })
+    }).collect();
+    (vertices, tris)
+}
+
+/// Write an extracted level with the attributes it carries.
+fn write_level(path: &Path, layout: AttributeLayout, vertices: &[Vertex], tris: &[[u32; 3]]) -> Result<()> {
+    let positions: Vec<[f32; 3]> = vertices.iter().map(|v| [v[0], v[1], v[2]]).collect();
+    let at = |o: Option<usize>| o.map(|o| 3 + o);
+    let normals: Option<Vec<[f32; 3]>> = at(layout.normal_at()).map(|o| vertices.iter().map(|v| [v[o], v[o + 1], v[o + 2]]).collect());
+    let uvs: Option<Vec<[f32; 2]>> = at(layout.uv_at()).map(|o| vertices.iter().map(|v| [v[o], v[o + 1]]).collect());
+    let colors: Option<Vec<[u8; 4]>> = at(layout.color_at()).map(|o| vertices.iter().map(|v| [0, 1, 2, 3].map(|j| (v[o + j] * 255.0).round().clamp(0.0, 255.0) as u8)).collect());
+    let arrays = jnd_storage::ply::MeshArrays { positions: &positions, normals: normals.as_deref(), uvs: uvs.as_deref(), colors: colors.as_deref(), triangles: tris };
+    write_mesh_file(path, &arrays)
 }
 
 /// `jnd stats FILE.jpm`.

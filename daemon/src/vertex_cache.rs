@@ -9,18 +9,19 @@
 
 use jnd_mesh::layout::{acmr_fifo, ACMR_CACHE};
 
-pub struct Optimized {
-    pub positions: Vec<[f32; 3]>,
+pub struct Optimized<V> {
+    /// Vertices (positions, or positions with attributes) in fetch order.
+    pub positions: Vec<V>,
     pub triangles: Vec<[u32; 3]>,
     pub acmr_before: f64,
     pub acmr_after: f64,
 }
 
-pub fn optimize(positions: &[[f32; 3]], triangles: &[[u32; 3]]) -> Optimized {
-    let acmr_before = acmr_fifo(positions.len(), triangles, ACMR_CACHE);
+pub fn optimize<V: Clone + Default>(vertices: &[V], triangles: &[[u32; 3]]) -> Optimized<V> {
+    let acmr_before = acmr_fifo(vertices.len(), triangles, ACMR_CACHE);
     let flat: Vec<u32> = triangles.iter().flatten().copied().collect();
-    let mut indices = meshopt::optimize_vertex_cache(&flat, positions.len());
-    let mut positions = meshopt::optimize_vertex_fetch(&mut indices, positions);
+    let mut indices = meshopt::optimize_vertex_cache(&flat, vertices.len());
+    let mut positions = meshopt::optimize_vertex_fetch(&mut indices, vertices);
     let triangles: Vec<[u32; 3]> = indices.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect();
     let used = triangles.iter().flatten().map(|&v| v as usize + 1).max().unwrap_or(0);
     positions.truncate(used);

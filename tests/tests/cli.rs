@@ -175,3 +175,51 @@ fn simplify_extract_and_jpm_stats() {
     assert!(err.contains("cut.jpm") && err.contains("outside"), "{err}");
     assert!(!dir.path().join("x.ply").exists());
 }
+
+#[test]
+fn attributes_survive_simplify_and_extract() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = |n: &str| dir.path().join(n).to_str().unwrap().to_string();
+    // A 24 × 24 grid whose uv has a seam down the middle: the right half's
+    // chart is shifted by 2 in u, so its vertices on x = 12 carry two uvs.
+    let n = 24;
+    let mut obj = String::new();
+    for y in 0..=n {
+        for x in 0..=n {
+            obj += &format!("v {x} {y} {}\n", ((x * 7 + y * 3) % 5) as f32 * 0.01);
+        }
+    }
+    for y in 0..=n {
+        for x in 0..=n {
+            obj += &format!("vt {} {}\n", x as f32 / n as f32, y as f32 / n as f32);
+        }
+    }
+    for y in 0..=n {
+        for x in 0..=n {
+            obj += &format!("vt {} {}\n", 2.0 + x as f32 / n as f32, y as f32 / n as f32);
+        }
+    }
+    let id = |x: usize, y: usize| y * (n + 1) + x + 1;
+    for y in 0..n {
+        for x in 0..n {
+            let shift = if x >= n / 2 { (n + 1) * (n + 1) } else { 0 };
+            let c = |x: usize, y: usize| format!("{}/{}", id(x, y), id(x, y) + shift);
+            obj += &format!("f {} {} {}\nf {} {} {}\n", c(x, y), c(x + 1, y), c(x + 1, y + 1), c(x, y), c(x + 1, y + 1), c(x, y + 1));
+        }
+    }
+    std::fs::write(d("grid.obj"), obj).unwrap();
+    let j = json_of(&jnd(&["simplify", &d("grid.obj"), "-o", &d("grid.jpm"), "--triangles", "200", "--json"], &[]));
+    assert_eq!(j["attributes"], serde_json::json!(["uv"]), "{j}");
+    assert!(j["output_triangles"].as_u64().unwrap() <= 400, "{j}");
+    // The full level has one vertex per (position, uv): 25 × 25 plus the seam's 25.
+    let e = json_of(&jnd(&["extract", &d("grid.jpm"), "-o", &d("full.ply"), "--json"], &[]));
+    assert_eq!(e["vertices"], 25 * 25 + 25, "{e}");
+    // The coarse level keeps the seam and comes out as GLB with TEXCOORD_0.
+    let e = json_of(&jnd(&["extract", &d("grid.jpm"), "-o", &d("base.glb"), "--triangles", "0", "--json"], &[]));
+    assert_eq!(e["attributes"], serde_json::json!(["uv"]));
+    let g = json_of(&jnd(&["import", &d("base.glb"), "-o", &d("base.store"), "--json"], &[]));
+    assert_eq!(g["attributes"][0]["kind"], "uv", "{g}");
+    // Positions only on request.
+    let j = json_of(&jnd(&["simplify", &d("grid.obj"), "-o", &d("plain.jpm"), "--triangles", "200", "--no-attributes", "--json"], &[]));
+    assert_eq!(j["attributes"], serde_json::json!([]));
+}
