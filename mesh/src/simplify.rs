@@ -37,7 +37,7 @@
 //!
 //! Output: the sequence of [`Collapse`]es, from which `progressive` builds
 //! the base mesh and vertex splits. Memory: the mesh state (143 bytes per
-//! vertex, 25 per triangle), the log (112 bytes per collapse plus its
+//! vertex, 25 per triangle), the log (136 bytes per collapse plus its
 //! lists) and the queue are memory-mapped scratch files; under a memory
 //! budget the queue is cut into spatial windows (`collapse_windows`) and
 //! the mapped pages are released whenever the resident set passes 75 % of
