@@ -254,9 +254,10 @@ struct Mesh {
     alive: ScratchVec<u8>,
     quadric: ScratchVec<Quadric>,
     generation: ScratchVec<u32>,
-    /// `BOUNDARY` for vertices on a boundary edge, `SEAM` for those with
-    /// two or more wedges. Valid collapses never change them: a boundary
-    /// (seam) vertex only merges along a boundary (seam) into another.
+    /// `BOUNDARY` for vertices on a boundary edge, `SEAM` for those on two
+    /// or more sides of seams (classes of alike wedges). Valid collapses
+    /// never change them: a boundary (seam) vertex only merges along a
+    /// boundary (seam) into another.
     flags: ScratchVec<u8>,
     norm: Normalizer,
     attrs: Option<Attrs>,
@@ -295,8 +296,9 @@ pub const CREASE_ANGLE_DEG: f64 = 30.0;
 fn alike(layout: jnd_storage::jpm::AttributeLayout, a: &[f32], b: &[f32]) -> bool {
     let mut ok = true;
     if let Some(o) = layout.normal_at() {
-        let d: f32 = (0..3).map(|j| a[o + j] * b[o + j]).sum();
-        ok &= d as f64 >= CREASE_ANGLE_DEG.to_radians().cos();
+        let dot = |x: &[f32], y: &[f32]| (0..3).map(|j| x[o + j] as f64 * y[o + j] as f64).sum::<f64>();
+        // Input normals need not be unit length.
+        ok &= dot(a, b) >= CREASE_ANGLE_DEG.to_radians().cos() * (dot(a, a) * dot(b, b)).sqrt();
     }
     if let Some(o) = layout.uv_at() {
         ok &= (0..2).all(|j| (a[o + j] - b[o + j]).abs() <= 1e-5 * a[o + j].abs().max(1.0));
