@@ -519,25 +519,27 @@ impl Mesh {
         // The higher index goes away unless one endpoint must stay: a
         // boundary vertex, else a seam vertex, keeps its place.
         let (hi, lo) = if a > b { (a, b) } else { (b, a) };
-        let (source, target, place) = if ba != bb {
-            if ba { (b, a, pa) } else { (a, b, pb) }
-        } else if sa != sb {
-            if sa { (b, a, pa) } else { (a, b, pb) }
+        let attr = |s: u32, t: u32, p: [f64; 3]| self.attribute_error(s, t, p);
+        // (source, target, place, attribute error at the place)
+        let (source, target, place, attr_error) = if ba != bb || sa != sb {
+            let keep_a = if ba != bb { ba } else { sa };
+            let (s, t, p) = if keep_a { (b, a, pa) } else { (a, b, pb) };
+            (s, t, p, attr(s, t, p))
         } else if (ba && self.is_boundary_edge(a, b)) || sa {
             // Along a boundary or seam the survivor takes one endpoint's
             // place, so such vertices never leave their original polyline
             // and corners (zero error for their own planes) stay put.
-            let cost = |s: u32, t: u32, p: [f64; 3]| q.error(p) + self.attribute_error(s, t, p);
             let (at_lo, at_hi) = (if lo == a { pa } else { pb }, if hi == a { pa } else { pb });
+            let (e_lo, e_hi) = (attr(hi, lo, at_lo), attr(lo, hi, at_hi));
             // Keep the lower index where both places cost the same.
-            if cost(hi, lo, at_lo) <= cost(lo, hi, at_hi) { (hi, lo, at_lo) } else { (lo, hi, at_hi) }
+            if q.error(at_lo) + e_lo <= q.error(at_hi) + e_hi { (hi, lo, at_lo, e_lo) } else { (lo, hi, at_hi, e_hi) }
         } else {
-            (hi, lo, q.placement(pa, pb).0)
+            let p = q.placement(pa, pb).0;
+            (hi, lo, p, attr(hi, lo, p))
         };
         // A mean squared distance (quadric error over its weight), so
         // small and large triangles compete on distance.
-        let attr = self.attribute_error(source, target, place);
-        let error = if q.w() > 0.0 { (q.error(place) + attr) / q.w() } else { 0.0 };
+        let error = if q.w() > 0.0 { (q.error(place) + attr_error) / q.w() } else { 0.0 };
         Candidate { source, target, place, error }
     }
 
