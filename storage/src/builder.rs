@@ -288,10 +288,18 @@ impl MeshBuilder {
         Ok(ids)
     }
 
+    /// Add a normal (finite, or an error the caller places).
     pub fn add_normal(&mut self, n: [f32; 3]) -> Result<u32, ImportErrorKind> {
+        if !n.iter().all(|c| c.is_finite()) {
+            return Err(ImportErrorKind::NonFiniteAttribute { attribute: "normal" });
+        }
         self.normals.add(n.map(f32::to_bits), &mut self.budget)
     }
+    /// Add a texture coordinate (finite, or an error the caller places).
     pub fn add_uv(&mut self, uv: [f32; 2]) -> Result<u32, ImportErrorKind> {
+        if !uv.iter().all(|c| c.is_finite()) {
+            return Err(ImportErrorKind::NonFiniteAttribute { attribute: "texture coordinate" });
+        }
         self.uvs.add(uv.map(f32::to_bits), &mut self.budget)
     }
     pub fn add_color(&mut self, c: [u8; 4]) -> Result<u32, ImportErrorKind> {

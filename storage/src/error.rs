@@ -39,6 +39,8 @@ pub enum ImportErrorKind {
     IndexOutOfRange { index: i64, vertices: u64 },
     /// A coordinate is NaN or infinite.
     NonFinite { vertex: u64 },
+    /// A normal or texture coordinate is NaN or infinite.
+    NonFiniteAttribute { attribute: &'static str },
     /// The text is not valid UTF-8 where text was expected.
     NotUtf8,
     /// A malformed token, keyword or header line.
@@ -68,6 +70,7 @@ impl fmt::Display for ImportErrorKind {
                 write!(f, "vertex index {index} out of range (mesh has {vertices} vertices)")
             }
             NonFinite { vertex } => write!(f, "vertex {vertex} has a NaN or infinite coordinate"),
+            NonFiniteAttribute { attribute } => write!(f, "a {attribute} has a NaN or infinite component"),
             NotUtf8 => write!(f, "text is not valid UTF-8"),
             Syntax(msg) => write!(f, "{msg}"),
             Unsupported(msg) => write!(f, "unsupported: {msg}"),

@@ -191,6 +191,20 @@ fn nan_and_inf_coordinates_are_rejected() {
     // A coordinate that overflows f32 is infinite too.
     let e = err(dir.path(), "big.obj", b"v 0 0 0\nv 1e39 0 0\nv 0 1 0\nf 1 2 3\n");
     assert!(matches!(e.kind, ImportErrorKind::NonFinite { .. }), "{e}");
+    // Normals and uv are carried through simplification into the .jpm,
+    // whose reader refuses non-finite values: refused here, with the place.
+    let e = err(dir.path(), "nan_normal.obj", b"v 0 0 0\nv 1 0 0\nv 0 1 0\nvn 0 nan 1\nf 1//1 2//1 3//1\n");
+    assert_eq!(e.kind, ImportErrorKind::NonFiniteAttribute { attribute: "normal" });
+    assert_eq!(e.location, Location::Line(4));
+    let e = err(dir.path(), "inf_uv.obj", b"v 0 0 0\nv 1 0 0\nv 0 1 0\nvt inf 0\nf 1/1 2/1 3/1\n");
+    assert_eq!(e.kind, ImportErrorKind::NonFiniteAttribute { attribute: "texture coordinate" });
+    // PLY and glTF skip a non-finite normal instead; a normal some corners
+    // lack is dropped as a whole, so none reaches simplification.
+    let text = "ply\nformat ascii 1.0\nelement vertex 3\nproperty float x\nproperty float y\nproperty float z\nproperty float nx\nproperty float ny\nproperty float nz\nelement face 1\nproperty list uchar int vertex_indices\nend_header\n0 0 0 0 0 1\n1 0 0 nan 0 1\n0 1 0 0 0 1\n3 0 1 2\n";
+    std::fs::write(dir.path().join("nan_normal.ply"), text).unwrap();
+    jnd_storage::import_mesh(&dir.path().join("nan_normal.ply"), &dir.path().join("nn.store"), u64::MAX).unwrap();
+    let store = jnd_storage::store::MeshStore::open(dir.path().join("nn.store")).unwrap();
+    assert!(store.attribute(jnd_storage::store::AttributeKind::Normal).is_none());
 }
 
 #[test]
