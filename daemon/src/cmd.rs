@@ -136,20 +136,39 @@ pub fn stats(a: &StatsArgs, cfg: &Config) -> Result<Value> {
 
 #[derive(Args)]
 pub struct GenArgs {
-    /// sphere, torus, terrain or noisy-scan.
-    #[arg(value_parser = jnd_mesh::generate::KINDS)]
+    /// sphere, torus, terrain, noisy-scan (meshes) or reflectance-field (a
+    /// folder of HDR images under N lights, with a sidecar).
+    #[arg(value_parser = gen_kinds())]
     pub kind: String,
     /// Triangles wanted (the generator's grid rounds it).
     #[arg(long, default_value_t = 100_000)]
     pub triangles: usize,
-    /// Output file: .ply (binary), .obj, .off or .glb.
+    /// Output file: .ply (binary), .obj, .off or .glb; a folder for reflectance-field.
     #[arg(short, long)]
     pub output: PathBuf,
+    /// reflectance-field: number of light directions (upper hemisphere).
+    #[arg(long, default_value_t = 64)]
+    pub lights: usize,
+    /// reflectance-field: image size WxH.
+    #[arg(long, default_value = "256x256", value_parser = crate::cmd_lightfield::parse_size)]
+    pub size: (usize, usize),
+    /// reflectance-field: scene seed.
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
     #[arg(long)]
     pub json: bool,
 }
 
+fn gen_kinds() -> clap::builder::PossibleValuesParser {
+    let mut kinds: Vec<&'static str> = jnd_mesh::generate::KINDS.to_vec();
+    kinds.push("reflectance-field");
+    clap::builder::PossibleValuesParser::new(kinds)
+}
+
 pub fn gen(a: &GenArgs) -> Result<Value> {
+    if a.kind == "reflectance-field" {
+        return crate::cmd_lightfield::gen_reflectance_field(&a.output, a.lights, a.size, a.seed);
+    }
     if a.triangles == 0 || a.triangles > 1 << 31 {
         bail!("--triangles must be between 1 and 2^31");
     }

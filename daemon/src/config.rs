@@ -16,6 +16,17 @@ pub struct Config {
     pub gpu: String,
     pub import: ImportConfig,
     pub spectral: SpectralConfig,
+    pub lightfield: LightfieldConfig,
+}
+
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct LightfieldConfig {
+    pub terms: usize,
+    pub transform: String,
+    pub delta: f64,
+    pub cube_size: u32,
+    pub error_lights: usize,
 }
 
 #[derive(Debug, Clone, Deserialize)]
@@ -85,6 +96,12 @@ impl Config {
         }
         if jnd_mesh::OrderKind::parse(&cfg.import.order).is_none() {
             bail!("import.order = \"{}\": expected \"spectral\", \"morton\" or \"input\"", cfg.import.order);
+        }
+        if !matches!(cfg.lightfield.transform.as_str(), "log" | "linear") {
+            bail!("lightfield.transform = \"{}\": expected \"log\" or \"linear\"", cfg.lightfield.transform);
+        }
+        if !(cfg.lightfield.delta > 0.0 && cfg.lightfield.delta.is_finite()) || cfg.lightfield.terms == 0 || cfg.lightfield.cube_size == 0 || cfg.lightfield.cube_size > 4096 {
+            bail!("lightfield: delta must be > 0, terms ≥ 1 and cube_size in 1..=4096");
         }
         Ok(cfg)
     }

@@ -8,6 +8,7 @@
 mod bench;
 mod bench_simplify;
 mod cmd;
+mod cmd_lightfield;
 mod cmd_pm;
 mod config;
 mod pipeline;
@@ -45,6 +46,10 @@ enum Command {
     Simplify(cmd_pm::SimplifyArgs),
     /// Write one level of a .jpm as a mesh file.
     Extract(cmd_pm::ExtractArgs),
+    /// Build a light-field pack from a folder of directional HDR images.
+    Lightfield(cmd_lightfield::LightfieldArgs),
+    /// Reconstruct a light-field pack under a light direction.
+    Relight(cmd_lightfield::RelightArgs),
     /// Run-time-versus-quality tables for a stage.
     Bench(bench::BenchArgs),
 }
@@ -77,6 +82,8 @@ fn main() -> ExitCode {
         Command::Export(a) => (a.json, cmd::export(a)),
         Command::Simplify(a) => (a.json, cmd_pm::simplify(a, &cfg)),
         Command::Extract(a) => (a.json, cmd_pm::extract(a)),
+        Command::Lightfield(a) => (a.json, cmd_lightfield::lightfield(a, &cfg)),
+        Command::Relight(a) => (a.json, cmd_lightfield::relight(a, &cfg)),
         Command::Bench(a) => (a.json, bench::run(a, &cfg)),
     };
     match result {

@@ -140,19 +140,7 @@ impl LaplacianKernel {
         }
         enc.copy_buffer_to_buffer(&y, 0, &staging, 0, out_bytes);
         ctx.queue.submit([enc.finish()]);
-        // map_async's callback fires during poll; waiting makes this synchronous.
-        let (tx, rx) = std::sync::mpsc::channel();
-        staging.slice(..).map_async(wgpu::MapMode::Read, move |r| {
-            let _ = tx.send(r);
-        });
-        dev.poll(wgpu::PollType::wait_indefinitely()).map_err(|e| GpuError::Readback(e.to_string()))?;
-        rx.recv().map_err(|e| GpuError::Readback(e.to_string()))?.map_err(|e| GpuError::Readback(e.to_string()))?;
-        let out = {
-            let view = staging.slice(..).get_mapped_range().map_err(|e| GpuError::Readback(format!("{e:?}")))?;
-            bytemuck::cast_slice::<u8, f32>(&view).to_vec()
-        };
-        staging.unmap();
-        Ok(out)
+        crate::device::read_back(ctx, &staging)
     }
 }
 

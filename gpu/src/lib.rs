@@ -1,12 +1,15 @@
 //! jnd-gpu: the headless wgpu device and compute kernels.
 //!
 //! Knows buffers, not meshes. Getting a device ([`device::GpuContext`]) is
-//! separate from the work ([`laplacian::LaplacianKernel`]); pipelines are
-//! built once and reused. Every kernel has a CPU twin in the same module,
-//! and tests compare the two. WGSL sources live in the workspace `shaders/`
+//! separate from the work ([`laplacian::LaplacianKernel`],
+//! [`relight::RelightKernel`]); pipelines are
+//! built once and reused. Every kernel has a CPU twin (in the same module,
+//! or, for relight, beside the format it decodes in `jnd-texture`), and
+//! tests compare the two. WGSL sources live in the workspace `shaders/`
 //! folder, one kernel per file.
 
 pub mod device;
 pub mod laplacian;
+pub mod relight;
 
 pub use device::{GpuContext, GpuError, GpuMode};

@@ -16,6 +16,8 @@ pub enum Location {
     Byte(u64),
     /// The whole file (e.g. it is empty or unreadable).
     File,
+    /// A pixel of an image, 0-based column and row from the top left.
+    Pixel { x: u32, y: u32 },
 }
 
 impl fmt::Display for Location {
@@ -24,6 +26,7 @@ impl fmt::Display for Location {
             Location::Line(l) => write!(f, "line {l}"),
             Location::Byte(b) => write!(f, "byte {b}"),
             Location::File => write!(f, "file"),
+            Location::Pixel { x, y } => write!(f, "pixel ({x}, {y})"),
         }
     }
 }
@@ -41,6 +44,8 @@ pub enum ImportErrorKind {
     NonFinite { vertex: u64 },
     /// A normal or texture coordinate is NaN or infinite.
     NonFiniteAttribute { attribute: &'static str },
+    /// An image sample is NaN or infinite.
+    NonFinitePixel { channel: &'static str },
     /// The text is not valid UTF-8 where text was expected.
     NotUtf8,
     /// A malformed token, keyword or header line.
@@ -71,6 +76,7 @@ impl fmt::Display for ImportErrorKind {
             }
             NonFinite { vertex } => write!(f, "vertex {vertex} has a NaN or infinite coordinate"),
             NonFiniteAttribute { attribute } => write!(f, "a {attribute} has a NaN or infinite component"),
+            NonFinitePixel { channel } => write!(f, "the {channel} sample is NaN or infinite"),
             NotUtf8 => write!(f, "text is not valid UTF-8"),
             Syntax(msg) => write!(f, "{msg}"),
             Unsupported(msg) => write!(f, "unsupported: {msg}"),

@@ -356,23 +356,17 @@ pub fn write_jpm(w: &mut impl Write, parts: &JpmParts, splits: &dyn SplitSource,
 /// [`write_jpm`] to `path` atomically: temporary name, fsync, rename,
 /// fsync the folder.
 pub fn write_jpm_file(path: &Path, parts: &JpmParts, splits: &dyn SplitSource, page_bytes: usize) -> Result<(), StoreError> {
-    let dir = match path.parent() {
-        Some(p) if !p.as_os_str().is_empty() => p.to_path_buf(),
-        _ => std::path::PathBuf::from("."),
-    };
-    let tmp = dir.join(format!(".{}.tmp-{}", path.file_name().and_then(|n| n.to_str()).unwrap_or("pm"), std::process::id()));
-    let io = |e: std::io::Error| StoreError::io(path, e);
+    let tmp = crate::store::temp_sibling(path);
     let written = (|| {
         let mut w = BufWriter::with_capacity(1 << 20, File::create(&tmp)?);
         write_jpm(&mut w, parts, splits, page_bytes)?;
-        w.into_inner().map_err(|e| e.into_error())?.sync_all()
+        w.into_inner().map_err(|e| e.into_error()).map(drop)
     })();
     if let Err(e) = written {
         let _ = std::fs::remove_file(&tmp);
-        return Err(io(e));
+        return Err(StoreError::io(path, e));
     }
-    std::fs::rename(&tmp, path).map_err(io)?;
-    crate::store::sync_dir(&dir)
+    crate::store::commit_file(&tmp, path)
 }
 
 impl ProgressiveMesh {

@@ -5,6 +5,8 @@
 //! [`gltf_import`]) that fill it through the welding [`builder`], the exporters,
 //! and permuted rewrites of a store ([`reorder`]). Nothing here knows about
 //! jobs, folders or configuration; nothing here does geometry beyond welding.
+//! Images ([`hdr_image`]: EXR, Radiance HDR, PNG) and KTX2 textures
+//! ([`ktx2_file`]) are read and written here too.
 //!
 //! Architecture invariant: no reader allocates from a count it has not first
 //! checked against the bytes that can back it.
@@ -15,8 +17,12 @@ pub mod byte_stream;
 pub mod error;
 pub mod glb_export;
 pub mod gltf_import;
+pub mod hdr_image;
 pub mod import;
 pub mod jpm;
+pub mod ktx2_file;
+pub mod lightfield_input;
+pub mod lightfield_pack;
 pub mod obj;
 pub mod off;
 pub mod ply;

@@ -418,6 +418,42 @@ impl Drop for StagedDir {
     }
 }
 
+/// The folder a file lives in (`.` for a bare name).
+pub fn parent_dir(path: &Path) -> PathBuf {
+    match path.parent() {
+        Some(p) if !p.as_os_str().is_empty() => p.to_path_buf(),
+        _ => PathBuf::from("."),
+    }
+}
+
+/// A hidden temporary name beside `path`, on the same file system, for
+/// writing a file that [`commit_file`] then renames into place.
+pub fn temp_sibling(path: &Path) -> PathBuf {
+    let name = path.file_name().and_then(|n| n.to_str()).unwrap_or("out");
+    parent_dir(path).join(format!(".{name}.tmp-{}", std::process::id()))
+}
+
+/// fsync `tmp`, rename it to `path` and fsync the folder: a reader sees the
+/// whole old file or the whole new one. `tmp` is removed on failure.
+pub fn commit_file(tmp: &Path, path: &Path) -> Result<(), StoreError> {
+    let done = File::open(tmp).and_then(|f| f.sync_all()).and_then(|_| fs::rename(tmp, path));
+    if let Err(e) = done {
+        let _ = fs::remove_file(tmp);
+        return Err(StoreError::io(path, e));
+    }
+    sync_dir(&parent_dir(path))
+}
+
+/// Write `bytes` to `path` atomically ([`temp_sibling`] + [`commit_file`]).
+pub fn write_file_atomic(path: &Path, bytes: &[u8]) -> Result<(), StoreError> {
+    let tmp = temp_sibling(path);
+    if let Err(e) = fs::write(&tmp, bytes) {
+        let _ = fs::remove_file(&tmp);
+        return Err(StoreError::io(path, e));
+    }
+    commit_file(&tmp, path)
+}
+
 pub fn sync_dir(dir: &Path) -> Result<(), StoreError> {
     File::open(dir).and_then(|d| d.sync_all()).map_err(|e| StoreError::io(dir, e))
 }

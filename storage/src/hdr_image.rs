@@ -1,0 +1,322 @@
+//! Reading and writing the images of a reflectance field: OpenEXR, Radiance
+//! HDR and PNG (16-bit treated as linear HDR, 8-bit as sRGB LDR).
+//!
+//! Every image comes back as linear RGB in f32, row-major from the top left,
+//! three samples per pixel. [`probe_image`] reads only the header, so a set of
+//! images can be checked for equal sizes and the memory it needs can be
+//! bounded before any pixel is decoded; [`read_rgb_into`] then decodes into a
+//! caller-owned slice of exactly `width × height × 3` values.
+//!
+//! Bad samples: NaN or infinite values are an error naming the file and the
+//! pixel; negative values (possible in EXR) are clamped to 0 and counted.
+//! 8-bit PNGs are linearized with the sRGB transfer function and reported as
+//! LDR, so the caller can warn.
+
+use std::path::Path;
+
+use crate::error::{ImportError, ImportErrorKind, Location, StoreError};
+
+/// Images larger than this many pixels are refused before decoding.
+pub const MAX_IMAGE_PIXELS: u64 = 1 << 28;
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum ImageFormat {
+    Exr,
+    Hdr,
+    Png,
+}
+
+impl ImageFormat {
+    /// The format an extension names (`.exr`, `.hdr`/`.pic`, `.png`).
+    pub fn from_path(path: &Path) -> Option<ImageFormat> {
+        match path.extension()?.to_str()?.to_ascii_lowercase().as_str() {
+            "exr" => Some(ImageFormat::Exr),
+            "hdr" | "pic" => Some(ImageFormat::Hdr),
+            "png" => Some(ImageFormat::Png),
+            _ => None,
+        }
+    }
+}
+
+/// What the header of an image says.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct ImageInfo {
+    pub width: u32,
+    pub height: u32,
+    pub format: ImageFormat,
+    /// False for 8-bit PNG (display-referred, linearized on reading).
+    pub hdr: bool,
+}
+
+impl ImageInfo {
+    pub fn samples(&self) -> usize {
+        self.width as usize * self.height as usize * 3
+    }
+}
+
+/// What reading one image repaired.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct ReadReport {
+    /// Negative samples set to 0.
+    pub clamped_negative: u64,
+}
+
+fn err(path: &Path, location: Location, kind: ImportErrorKind) -> ImportError {
+    ImportError::new(path, location, kind)
+}
+
+fn io_kind(e: impl std::fmt::Display) -> ImportErrorKind {
+    ImportErrorKind::Io(e.to_string())
+}
+
+fn check_size(path: &Path, width: u64, height: u64) -> Result<(u32, u32), ImportError> {
+    if width == 0 || height == 0 {
+        return Err(err(path, Location::File, ImportErrorKind::Syntax(format!("image is {width} × {height} pixels"))));
+    }
+    if width * height > MAX_IMAGE_PIXELS || width > u32::MAX as u64 || height > u32::MAX as u64 {
+        return Err(err(
+            path,
+            Location::File,
+            ImportErrorKind::Unsupported(format!("image of {width} × {height} pixels (at most {MAX_IMAGE_PIXELS} pixels)")),
+        ));
+    }
+    Ok((width as u32, height as u32))
+}
+
+fn image_reader(path: &Path) -> Result<image::ImageReader<std::io::BufReader<std::fs::File>>, ImportError> {
+    let mut r = image::ImageReader::open(path)
+        .map_err(|e| err(path, Location::File, io_kind(e)))?
+        .with_guessed_format()
+        .map_err(|e| err(path, Location::File, io_kind(e)))?;
+    let mut limits = image::Limits::default();
+    limits.max_image_width = Some(1 << 20);
+    limits.max_image_height = Some(1 << 20);
+    limits.max_alloc = Some(MAX_IMAGE_PIXELS * 16);
+    r.limits(limits);
+    Ok(r)
+}
+
+/// Read only the header of an image.
+pub fn probe_image(path: &Path) -> Result<ImageInfo, ImportError> {
+    let format = ImageFormat::from_path(path).ok_or_else(|| {
+        err(path, Location::File, ImportErrorKind::Unsupported("image format (expected .exr, .hdr or .png)".into()))
+    })?;
+    match format {
+        ImageFormat::Exr => {
+            let meta = exr::meta::MetaData::read_from_file(path, false)
+                .map_err(|e| err(path, Location::File, ImportErrorKind::Syntax(format!("not a readable OpenEXR file: {e}"))))?;
+            let header = meta
+                .headers
+                .first()
+                .ok_or_else(|| err(path, Location::File, ImportErrorKind::Syntax("OpenEXR file has no layer".into())))?;
+            let names: Vec<String> = header.channels.list.iter().map(|c| c.name.to_string()).collect();
+            for want in ["R", "G", "B"] {
+                if !names.iter().any(|n| n == want) {
+                    return Err(err(
+                        path,
+                        Location::File,
+                        ImportErrorKind::Unsupported(format!("OpenEXR without an {want} channel (channels: {})", names.join(", "))),
+                    ));
+                }
+            }
+            let (width, height) = check_size(path, header.layer_size.0 as u64, header.layer_size.1 as u64)?;
+            Ok(ImageInfo { width, height, format, hdr: true })
+        }
+        ImageFormat::Hdr | ImageFormat::Png => {
+            let decoder = image_reader(path)?
+                .into_decoder()
+                .map_err(|e| err(path, Location::File, ImportErrorKind::Syntax(format!("not a readable image: {e}"))))?;
+            use image::ImageDecoder;
+            let (w, h) = decoder.dimensions();
+            let (width, height) = check_size(path, w as u64, h as u64)?;
+            let bits = decoder.color_type().bits_per_pixel() / decoder.color_type().channel_count() as u16;
+            let hdr = format == ImageFormat::Hdr || bits > 8;
+            Ok(ImageInfo { width, height, format, hdr })
+        }
+    }
+}
+
+/// The sRGB transfer function's inverse: display value in [0, 1] → linear.
+pub fn srgb_to_linear(v: f32) -> f32 {
+    if v <= 0.04045 {
+        v / 12.92
+    } else {
+        ((v + 0.055) / 1.055).powf(2.4)
+    }
+}
+
+/// Decode `path` (whose header [`probe_image`] returned `info`) into `out`,
+/// which holds exactly `info.samples()` values.
+pub fn read_rgb_into(path: &Path, info: &ImageInfo, out: &mut [f32]) -> Result<ReadReport, ImportError> {
+    assert_eq!(out.len(), info.samples(), "output slice must hold width × height × 3 samples");
+    let (w, h) = (info.width as usize, info.height as usize);
+    match info.format {
+        ImageFormat::Exr => {
+            use exr::prelude::*;
+            // The reader's callbacks must own their state: decode into a
+            // buffer of the probed size, then copy.
+            let image = read()
+                .no_deep_data()
+                .largest_resolution_level()
+                .rgb_channels(
+                    move |resolution, _| (resolution.width(), vec![0f32; resolution.width() * resolution.height() * 3]),
+                    move |px: &mut (usize, Vec<f32>), pos, (r, g, b): (f32, f32, f32)| {
+                        let i = (pos.y() * px.0 + pos.x()) * 3;
+                        px.1[i..i + 3].copy_from_slice(&[r, g, b]);
+                    },
+                )
+                .first_valid_layer()
+                .all_attributes()
+                .non_parallel()
+                .from_file(path)
+                .map_err(|e| err(path, Location::File, ImportErrorKind::Syntax(format!("OpenEXR decoding failed: {e}"))))?;
+            let (_, pixels) = image.layer_data.channel_data.pixels;
+            if pixels.len() != out.len() {
+                return Err(err(path, Location::File, ImportErrorKind::Syntax("OpenEXR layer size changed between reads".into())));
+            }
+            out.copy_from_slice(&pixels);
+        }
+        ImageFormat::Hdr | ImageFormat::Png => {
+            let img = image_reader(path)?
+                .decode()
+                .map_err(|e| err(path, Location::File, ImportErrorKind::Syntax(format!("image decoding failed: {e}"))))?;
+            if img.width() as usize != w || img.height() as usize != h {
+                return Err(err(path, Location::File, ImportErrorKind::Syntax("image size changed between reads".into())));
+            }
+            let rgb = img.to_rgb32f();
+            out.copy_from_slice(rgb.as_raw());
+            if !info.hdr {
+                for v in out.iter_mut() {
+                    *v = srgb_to_linear(*v);
+                }
+            }
+        }
+    }
+    let mut report = ReadReport::default();
+    for (i, v) in out.iter_mut().enumerate() {
+        if !v.is_finite() {
+            let p = (i / 3) as u32;
+            let channel = ["red", "green", "blue"][i % 3];
+            return Err(err(path, Location::Pixel { x: p % info.width, y: p / info.width }, ImportErrorKind::NonFinitePixel { channel }));
+        }
+        if *v < 0.0 {
+            *v = 0.0;
+            report.clamped_negative += 1;
+        }
+    }
+    Ok(report)
+}
+
+/// Read a whole image (probe + decode).
+pub fn read_rgb(path: &Path) -> Result<(ImageInfo, Vec<f32>, ReadReport), ImportError> {
+    let info = probe_image(path)?;
+    let mut data = vec![0.0f32; info.samples()];
+    let report = read_rgb_into(path, &info, &mut data)?;
+    Ok((info, data, report))
+}
+
+/// Sample precision of a written OpenEXR file.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ExrPrecision {
+    /// 32-bit float samples, uncompressed (exact; relit outputs).
+    Float,
+    /// 16-bit half samples, ZIP-compressed (48 bits per pixel, the usual
+    /// capture format; generated test sets).
+    Half,
+}
+
+/// Write linear RGB as an OpenEXR file, atomically (a temporary name in the
+/// same folder, fsynced, renamed).
+pub fn write_exr_rgb(path: &Path, width: u32, height: u32, rgb: &[f32]) -> Result<(), StoreError> {
+    write_exr(path, width, height, rgb, ExrPrecision::Float)
+}
+
+pub fn write_exr(path: &Path, width: u32, height: u32, rgb: &[f32], precision: ExrPrecision) -> Result<(), StoreError> {
+    use exr::prelude::*;
+    assert_eq!(rgb.len(), width as usize * height as usize * 3);
+    let w = width as usize;
+    let tmp = crate::store::temp_sibling(path);
+    let size = (width as usize, height as usize);
+    let result = match precision {
+        ExrPrecision::Float => {
+            let pixels = SpecificChannels::rgb(|pos: Vec2<usize>| {
+                let i = (pos.y() * w + pos.x()) * 3;
+                (rgb[i], rgb[i + 1], rgb[i + 2])
+            });
+            Image::from_encoded_channels(size, Encoding::UNCOMPRESSED, pixels).write().non_parallel().to_file(&tmp)
+        }
+        ExrPrecision::Half => {
+            let pixels = SpecificChannels::rgb(|pos: Vec2<usize>| {
+                let i = (pos.y() * w + pos.x()) * 3;
+                (f16::from_f32(rgb[i]), f16::from_f32(rgb[i + 1]), f16::from_f32(rgb[i + 2]))
+            });
+            Image::from_encoded_channels(size, Encoding::SMALL_LOSSLESS, pixels).write().non_parallel().to_file(&tmp)
+        }
+    };
+    if let Err(e) = result {
+        let _ = std::fs::remove_file(&tmp);
+        return Err(StoreError::invalid(path, format!("writing OpenEXR failed: {e}")));
+    }
+    crate::store::commit_file(&tmp, path)
+}
+
+/// Write 8-bit sRGB RGB as PNG, atomically. `rgb` holds display values in [0, 255].
+pub fn write_png_rgb8(path: &Path, width: u32, height: u32, rgb: Vec<u8>) -> Result<(), StoreError> {
+    let tmp = crate::store::temp_sibling(path);
+    let img = image::RgbImage::from_raw(width, height, rgb).ok_or_else(|| StoreError::invalid(path, "pixel count does not match the size"))?;
+    img.save_with_format(&tmp, image::ImageFormat::Png).map_err(|e| StoreError::invalid(path, format!("writing PNG failed: {e}")))?;
+    crate::store::commit_file(&tmp, path)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn exr_round_trip_is_exact_and_nan_is_placed() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("a.exr");
+        let (w, h) = (7u32, 5u32);
+        let rgb: Vec<f32> = (0..w * h * 3).map(|i| (i as f32 * 0.37).exp() * 1e-3).collect();
+        write_exr_rgb(&p, w, h, &rgb).unwrap();
+        let (info, back, rep) = read_rgb(&p).unwrap();
+        assert_eq!((info.width, info.height, info.hdr), (w, h, true));
+        assert_eq!(back, rgb);
+        assert_eq!(rep.clamped_negative, 0);
+
+        let mut bad = rgb.clone();
+        bad[(2 * w as usize + 3) * 3 + 1] = f32::NAN;
+        bad[0] = -1.0;
+        write_exr_rgb(&p, w, h, &bad).unwrap();
+        let e = read_rgb(&p).unwrap_err();
+        assert_eq!(e.location, Location::Pixel { x: 3, y: 2 });
+        assert!(e.to_string().contains("green"), "{e}");
+    }
+
+    #[test]
+    fn ldr_png_is_linearized_and_negative_exr_clamped() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("a.png");
+        write_png_rgb8(&p, 2, 1, vec![0, 128, 255, 255, 255, 255]).unwrap();
+        let (info, v, _) = read_rgb(&p).unwrap();
+        assert!(!info.hdr);
+        assert!((v[1] - srgb_to_linear(128.0 / 255.0)).abs() < 1e-6 && v[2] == 1.0);
+
+        let e = dir.path().join("n.exr");
+        write_exr_rgb(&e, 1, 1, &[-0.5, 1.0, 2.0]).unwrap();
+        let (_, v, rep) = read_rgb(&e).unwrap();
+        assert_eq!((v, rep.clamped_negative), (vec![0.0, 1.0, 2.0], 1));
+    }
+
+    #[test]
+    fn garbage_is_a_file_error() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("x.exr");
+        std::fs::write(&p, b"v/1\x01 not an exr").unwrap();
+        assert!(probe_image(&p).is_err());
+        let q = dir.path().join("x.txt");
+        std::fs::write(&q, b"hello").unwrap();
+        assert!(probe_image(&q).unwrap_err().to_string().contains("image format"));
+    }
+}

@@ -1,0 +1,153 @@
+//! Reconstruction of a light-field pack under any light direction (thesis
+//! ch. 4 §4): `m = T⁻¹(Σ_i w_i · E_i)`, with `E_i` the BC1-decoded,
+//! dequantized eigenimage and `w_i` the term's weight for that direction.
+//!
+//! Weights: for a captured direction (within [`CAPTURED_COS`]) the 8-bit
+//! weights of that light; otherwise the bilinear lookup of the RBF cube map.
+//! [`reconstruct`] is the CPU twin of `shaders/relight.wgsl`: per pixel and
+//! channel, `acc += w_i · (min_ic + q · step_ic)` over the terms in order,
+//! then the inverse transform, all in f32.
+
+use rayon::prelude::*;
+
+use jnd_storage::lightfield_pack::Pack;
+
+use crate::bc1::decode_block;
+use crate::quantize::Range;
+use crate::rbf_cube::{normalize, sample};
+use crate::transform::Transform;
+
+/// cos of 0.05°: a requested direction this close to a captured one uses its weights.
+pub const CAPTURED_COS: f64 = 0.999_999_62;
+
+/// Where the weights for a direction came from.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum WeightSource {
+    /// The weights of captured light `j`.
+    Captured(usize),
+    /// The RBF cube map.
+    Cube,
+}
+
+pub fn transform_of(pack: &Pack) -> Transform {
+    if pack.meta.transform == "log" {
+        Transform::Log { delta: pack.meta.delta }
+    } else {
+        Transform::Linear
+    }
+}
+
+/// Per term and channel, the dequantization range.
+pub fn term_ranges(pack: &Pack) -> Vec<[Range; 3]> {
+    pack.meta.term_ranges.iter().map(|t| t.map(|[min, max]| Range { min, max })).collect()
+}
+
+/// The weight of every term for light direction `d`.
+pub fn weights_for(pack: &Pack, d: [f32; 3]) -> (Vec<f32>, WeightSource) {
+    let d = normalize(d);
+    let k = pack.meta.terms;
+    let nearest = pack
+        .meta
+        .lights
+        .iter()
+        .enumerate()
+        .map(|(j, l)| {
+            let c = normalize(l.direction);
+            (j, c[0] * d[0] + c[1] * d[1] + c[2] * d[2])
+        })
+        .fold((0, f64::NEG_INFINITY), |b, x| if x.1 > b.1 { x } else { b });
+    if nearest.1 >= CAPTURED_COS {
+        let j = nearest.0;
+        let n = pack.meta.lights.len();
+        let w = (0..k)
+            .map(|i| {
+                let [min, max] = pack.meta.weight_ranges[i];
+                Range { min, max }.dequantize(pack.weights.data[i * n + j])
+            })
+            .collect();
+        return (w, WeightSource::Captured(j));
+    }
+    let size = pack.meta.cube_size as usize;
+    let w = (0..k)
+        .map(|i| {
+            let [min, max] = pack.meta.cube_ranges[i];
+            let r = Range { min, max };
+            let layer: Vec<f32> = (0..6).flat_map(|f| pack.cube.face(i as u32, f).iter().map(|&q| r.dequantize(q))).collect();
+            sample(&layer, size, d)
+        })
+        .collect();
+    (w, WeightSource::Cube)
+}
+
+/// `T⁻¹(Σ_i w_i E_i)` for a `width × height` image from BC1 blocks per term.
+pub fn reconstruct(width: usize, height: usize, blocks: &[&[u8]], ranges: &[[Range; 3]], weights: &[f32], t: Transform) -> Vec<f32> {
+    let bw = width.div_ceil(4);
+    let mut out = vec![0f32; width * height * 3];
+    out.par_chunks_mut(width * 3 * 4).enumerate().for_each(|(by, rows)| {
+        let lines = rows.len() / (width * 3);
+        for (i, term) in blocks.iter().enumerate() {
+            let (w, r) = (weights[i], &ranges[i]);
+            let step = [r[0].step(), r[1].step(), r[2].step()];
+            for bx in 0..bw {
+                let texels = decode_block(&term[(by * bw + bx) * 8..(by * bw + bx) * 8 + 8]);
+                for (ti, q) in texels.iter().enumerate() {
+                    let (x, y) = (bx * 4 + ti % 4, ti / 4);
+                    if x < width && y < lines {
+                        let o = (y * width + x) * 3;
+                        for c in 0..3 {
+                            rows[o + c] += w * (r[c].min + q[c] as f32 * step[c]);
+                        }
+                    }
+                }
+            }
+        }
+        for v in rows.iter_mut() {
+            *v = t.inverse(*v);
+        }
+    });
+    out
+}
+
+/// Relight a pack on the CPU: the image for light direction `d`.
+pub fn relight_cpu(pack: &Pack, d: [f32; 3]) -> (Vec<f32>, WeightSource) {
+    let (w, source) = weights_for(pack, d);
+    let blocks: Vec<&[u8]> = pack.terms.iter().map(|t| t.data.as_slice()).collect();
+    (reconstruct(pack.meta.width as usize, pack.meta.height as usize, &blocks, &term_ranges(pack), &w, transform_of(pack)), source)
+}
+
+/// A relit image and how it was made.
+#[derive(Debug, Clone)]
+pub struct Relit {
+    pub rgb: Vec<f32>,
+    pub source: WeightSource,
+    /// "cpu" or the GPU adapter's description.
+    pub device: String,
+}
+
+/// The GPU kernel's inputs for a pack and weights.
+pub fn gpu_terms(pack: &Pack, weights: &[f32]) -> (Vec<u8>, Vec<jnd_gpu::relight::TermParams>) {
+    let blocks: Vec<u8> = pack.terms.iter().flat_map(|t| t.data.iter().copied()).collect();
+    let params = term_ranges(pack)
+        .iter()
+        .zip(weights)
+        .map(|(r, &weight)| jnd_gpu::relight::TermParams { min: r.map(|c| c.min), step: r.map(|c| c.step()), weight })
+        .collect();
+    (blocks, params)
+}
+
+/// Relight on the GPU when a context is given, else on the CPU.
+pub fn relight(pack: &Pack, d: [f32; 3], gpu: Option<&jnd_gpu::GpuContext>) -> Result<Relit, jnd_gpu::GpuError> {
+    let Some(ctx) = gpu else {
+        let (rgb, source) = relight_cpu(pack, d);
+        return Ok(Relit { rgb, source, device: "cpu".into() });
+    };
+    let (w, source) = weights_for(pack, d);
+    let (blocks, params) = gpu_terms(pack, &w);
+    let delta = match transform_of(pack) {
+        Transform::Log { delta } => Some(delta),
+        Transform::Linear => None,
+    };
+    let kernel = jnd_gpu::relight::RelightKernel::new(ctx);
+    let rgb = kernel.run(ctx, pack.meta.width, pack.meta.height, &blocks, &params, delta)?;
+    Ok(Relit { rgb, source, device: ctx.describe() })
+}

@@ -1,0 +1,64 @@
+//! The error measure of thesis ch. 4 §6: RMS of 8-bit display values after
+//! a global tone mapping, "adaptive exposure followed by gamma 2.2".
+//!
+//! Adaptive exposure (Reinhard et al. 2002's key): `s = 0.18 / L̄`, with
+//! `L̄ = exp(mean(ln(ε + L)))` the log-average luminance of the *reference*
+//! image (`L = 0.2126 R + 0.7152 G + 0.0722 B`, ε = 1e−6). Display value:
+//! `255 · clamp(s·v, 0, 1)^(1/2.2)` per channel. The same exposure is
+//! applied to the reference and to the reconstruction, so the RMS compares
+//! what one display shows of both. Units: 8-bit display levels.
+
+pub const KEY: f64 = 0.18;
+const EPS: f64 = 1e-6;
+
+/// The exposure `s` of an RGB image.
+pub fn exposure(rgb: &[f32]) -> f32 {
+    let n = rgb.len() / 3;
+    if n == 0 {
+        return 1.0;
+    }
+    let mean_log = rgb
+        .chunks_exact(3)
+        .map(|p| (EPS + 0.2126 * p[0] as f64 + 0.7152 * p[1] as f64 + 0.0722 * p[2] as f64).ln())
+        .sum::<f64>()
+        / n as f64;
+    (KEY / mean_log.exp()) as f32
+}
+
+#[inline]
+pub fn display(v: f32, exposure: f32) -> f32 {
+    255.0 * (v * exposure).clamp(0.0, 1.0).powf(1.0 / 2.2)
+}
+
+/// Sum of squared display differences and the sample count, so callers can
+/// pool several images.
+pub fn squared_error(reference: &[f32], test: &[f32], exposure: f32) -> (f64, usize) {
+    let se = reference.iter().zip(test).map(|(&a, &b)| ((display(a, exposure) - display(b, exposure)) as f64).powi(2)).sum();
+    (se, reference.len())
+}
+
+/// Tone-mapped RMS of one image against its reference.
+pub fn rms(reference: &[f32], test: &[f32]) -> f64 {
+    let (se, n) = squared_error(reference, test, exposure(reference));
+    (se / n.max(1) as f64).sqrt()
+}
+
+/// RGB8 display image (for previews).
+pub fn to_srgb8(rgb: &[f32], exposure: f32) -> Vec<u8> {
+    rgb.iter().map(|&v| display(v, exposure).round() as u8).collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn exposure_maps_log_average_to_key() {
+        let img = vec![2.0f32; 30];
+        let s = exposure(&img);
+        assert!((s as f64 * 2.0 - KEY).abs() < 1e-5);
+        assert_eq!(rms(&img, &img), 0.0);
+        let brighter: Vec<f32> = img.iter().map(|v| v * 1.1).collect();
+        assert!(rms(&img, &brighter) > 1.0);
+    }
+}
