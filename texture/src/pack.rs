@@ -276,9 +276,9 @@ pub fn build(lights: &[LightImage], out: &Path, opts: &BuildOptions, progress: P
     drop(eig);
     drop(m);
     let mut pack = Pack { meta, terms, weights: weights_tex, cube: cube_tex };
-    seconds.insert("write".to_string(), 0.0);
     pack.meta.seconds = seconds;
     pack.write(out)?;
+    // Known only once written: in the returned report, not in pack.json.
     pack.meta.seconds.insert("write".to_string(), t.elapsed().as_secs_f64());
     Ok(pack.meta)
 }
