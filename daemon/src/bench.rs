@@ -25,8 +25,9 @@ use crate::rss::{peak_rss_bytes, reset_peak_rss};
 
 #[derive(Args)]
 pub struct BenchArgs {
-    /// Stage to measure: import, or simplify (side by side with meshopt).
-    #[arg(value_parser = ["import", "simplify"])]
+    /// Stage to measure: import, simplify (side by side with meshopt) or
+    /// lightfield (pack stages, RMS against terms, BC1 encoders).
+    #[arg(value_parser = ["import", "simplify", "lightfield"])]
     pub stage: String,
     /// Generated terrain sizes in triangles, comma-separated [default:
     /// 1000000 for import; 1000000,4000000,16000000 for simplify].
@@ -42,6 +43,18 @@ pub struct BenchArgs {
     /// mesh state in scratch files released when over it.
     #[arg(long)]
     pub memory_budget: Option<String>,
+    /// lightfield: a folder of directional images instead of a generated set.
+    #[arg(long)]
+    pub input: Option<PathBuf>,
+    /// lightfield: lights of the generated set.
+    #[arg(long, default_value_t = 253)]
+    pub lights: usize,
+    /// lightfield: image size of the generated set, WxH.
+    #[arg(long, default_value = "1024x1024", value_parser = crate::cmd_lightfield::parse_size)]
+    pub size: (usize, usize),
+    /// lightfield: terms of the measured pack [default: 16].
+    #[arg(long)]
+    pub terms: Option<usize>,
     #[arg(long)]
     pub json: bool,
 }
@@ -108,6 +121,13 @@ fn measure(path: &Path, name: &str, cfg: &Config, work: &Path) -> Result<Row> {
 
 pub fn run(a: &BenchArgs, cfg: &Config) -> Result<Value> {
     let work = tempfile::Builder::new().prefix("jnd-bench-").tempdir().context("temporary directory")?;
+    if a.stage == "lightfield" {
+        let budget = match &a.memory_budget {
+            Some(s) => Some(crate::config::parse_bytes(s)?),
+            None => Some(cfg.memory_budget_bytes()?),
+        };
+        return crate::bench_lightfield::run(a, work.path(), budget);
+    }
     let mut inputs: Vec<(PathBuf, String)> = Vec::new();
     if !a.no_scans {
         let dir = a.data.clone().unwrap_or_else(|| PathBuf::from("../shared/data/meshes"));

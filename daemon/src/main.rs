@@ -6,6 +6,7 @@
 //! configuration; the work itself lives in the library crates.
 
 mod bench;
+mod bench_lightfield;
 mod bench_simplify;
 mod cmd;
 mod cmd_lightfield;

@@ -149,19 +149,38 @@ pub fn srgb_to_linear(v: f32) -> f32 {
 /// Decode `path` (whose header [`probe_image`] returned `info`) into `out`,
 /// which holds exactly `info.samples()` values.
 pub fn read_rgb_into(path: &Path, info: &ImageInfo, out: &mut [f32]) -> Result<ReadReport, ImportError> {
+    read_rgb_mapped(path, info, out, |v| v)
+}
+
+thread_local! {
+    /// One decoding buffer per thread, reused from image to image (a fresh
+    /// 12 MB buffer per megapixel image costs its page faults every time).
+    static EXR_BUFFER: std::cell::RefCell<Vec<f32>> = const { std::cell::RefCell::new(Vec::new()) };
+}
+
+/// [`read_rgb_into`], storing `map(v)` for every checked, clamped sample `v`
+/// (one pass over the decoded data, e.g. a log transform).
+pub fn read_rgb_mapped(path: &Path, info: &ImageInfo, out: &mut [f32], map: impl Fn(f32) -> f32) -> Result<ReadReport, ImportError> {
     assert_eq!(out.len(), info.samples(), "output slice must hold width × height × 3 samples");
     let (w, h) = (info.width as usize, info.height as usize);
     match info.format {
         ImageFormat::Exr => {
             use exr::prelude::*;
-            // The reader's callbacks must own their state: decode into a
-            // buffer of the probed size, then copy.
+            // The reader's callbacks must own their state: decode into this
+            // thread's buffer (sized from the file's own header), then map.
+            let buffer = EXR_BUFFER.with(|b| std::mem::take(&mut *b.borrow_mut()));
+            let cell = std::cell::Cell::new(Some(buffer));
             let image = read()
                 .no_deep_data()
                 .largest_resolution_level()
                 .rgb_channels(
-                    move |resolution, _| (resolution.width(), vec![0f32; resolution.width() * resolution.height() * 3]),
-                    move |px: &mut (usize, Vec<f32>), pos, (r, g, b): (f32, f32, f32)| {
+                    |resolution, _| {
+                        let mut v = cell.take().unwrap_or_default();
+                        v.clear();
+                        v.resize(resolution.width() * resolution.height() * 3, 0.0);
+                        (resolution.width(), v)
+                    },
+                    |px: &mut (usize, Vec<f32>), pos, (r, g, b): (f32, f32, f32)| {
                         let i = (pos.y() * px.0 + pos.x()) * 3;
                         px.1[i..i + 3].copy_from_slice(&[r, g, b]);
                     },
@@ -172,10 +191,13 @@ pub fn read_rgb_into(path: &Path, info: &ImageInfo, out: &mut [f32]) -> Result<R
                 .from_file(path)
                 .map_err(|e| err(path, Location::File, ImportErrorKind::Syntax(format!("OpenEXR decoding failed: {e}"))))?;
             let (_, pixels) = image.layer_data.channel_data.pixels;
-            if pixels.len() != out.len() {
-                return Err(err(path, Location::File, ImportErrorKind::Syntax("OpenEXR layer size changed between reads".into())));
-            }
-            out.copy_from_slice(&pixels);
+            let result = if pixels.len() != out.len() {
+                Err(err(path, Location::File, ImportErrorKind::Syntax("OpenEXR layer size changed between reads".into())))
+            } else {
+                finish(path, info, &pixels, out, map)
+            };
+            EXR_BUFFER.with(|b| *b.borrow_mut() = pixels);
+            result
         }
         ImageFormat::Hdr | ImageFormat::Png => {
             let img = image_reader(path)?
@@ -185,24 +207,31 @@ pub fn read_rgb_into(path: &Path, info: &ImageInfo, out: &mut [f32]) -> Result<R
                 return Err(err(path, Location::File, ImportErrorKind::Syntax("image size changed between reads".into())));
             }
             let rgb = img.to_rgb32f();
-            out.copy_from_slice(rgb.as_raw());
-            if !info.hdr {
-                for v in out.iter_mut() {
-                    *v = srgb_to_linear(*v);
-                }
+            if info.hdr {
+                finish(path, info, rgb.as_raw(), out, map)
+            } else {
+                finish(path, info, rgb.as_raw(), out, |v| map(srgb_to_linear(v)))
             }
         }
     }
+}
+
+/// Check, clamp and map decoded samples into `out`, a chunk at a time (the
+/// checks are branch-free reductions, so the common case vectorizes).
+fn finish(path: &Path, info: &ImageInfo, src: &[f32], out: &mut [f32], map: impl Fn(f32) -> f32) -> Result<ReadReport, ImportError> {
+    const CHUNK: usize = 3 * 1024;
     let mut report = ReadReport::default();
-    for (i, v) in out.iter_mut().enumerate() {
-        if !v.is_finite() {
+    for (c, (s, d)) in src.chunks(CHUNK).zip(out.chunks_mut(CHUNK)).enumerate() {
+        let finite = s.iter().fold(true, |ok, v| ok & v.is_finite());
+        if !finite {
+            let i = c * CHUNK + s.iter().position(|v| !v.is_finite()).unwrap_or(0);
             let p = (i / 3) as u32;
             let channel = ["red", "green", "blue"][i % 3];
             return Err(err(path, Location::Pixel { x: p % info.width, y: p / info.width }, ImportErrorKind::NonFinitePixel { channel }));
         }
-        if *v < 0.0 {
-            *v = 0.0;
-            report.clamped_negative += 1;
+        report.clamped_negative += s.iter().filter(|&&v| v < 0.0).count() as u64;
+        for (d, &v) in d.iter_mut().zip(s) {
+            *d = map(v.max(0.0));
         }
     }
     Ok(report)

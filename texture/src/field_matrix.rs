@@ -15,7 +15,7 @@ use std::path::{Path, PathBuf};
 use faer::MatRef;
 use rayon::prelude::*;
 
-use jnd_storage::hdr_image::{read_rgb_into, ImageInfo};
+use jnd_storage::hdr_image::{read_rgb_mapped, ImageInfo};
 use jnd_storage::scratch::{over_budget, ScratchVec};
 use jnd_storage::{ImportError, StoreError};
 
@@ -83,10 +83,8 @@ impl FieldMatrix {
                 .par_iter()
                 .zip(cols)
                 .map(|((path, info), col)| {
-                    let r = read_rgb_into(path, info, col)?;
-                    for v in col.iter_mut() {
-                        *v = t.forward(*v);
-                    }
+                    crate::simd_state::clear_upper();
+                    let r = read_rgb_mapped(path, info, col, |v| t.forward(v))?;
                     Ok(r.clamped_negative)
                 })
                 .collect();

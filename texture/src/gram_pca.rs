@@ -3,14 +3,15 @@
 //! eigenimage and `v_i` as the weights).
 //!
 //! `G = M̃ᵀ M̃` (N × N, N = number of images) is accumulated over blocks of
-//! [`BLOCK_ROWS`] rows: each block's product in f32, summed into f64. The
+//! [`BLOCK_ROWS`] rows: each block's product (its lower triangle) in f32,
+//! summed into f64. The
 //! blocks are split into [`TASKS`] fixed contiguous ranges, summed in order
 //! inside and across ranges, so the result does not depend on the number of
 //! threads. Its eigenvectors are the weights; the eigenimages are `M̃ v_i`,
 //! computed in a second streaming pass. No centering: as the thesis notes,
 //! the first term then carries the mean image.
 //!
-//! Cost: `rows · N²` multiply-adds for G, `rows · N · k` for the eigenimages;
+//! Cost: `rows · N² / 2` multiply-adds for G, `rows · N · k` for the eigenimages;
 //! memory beyond the matrix itself: `TASKS` Gram accumulators (N² f64 each)
 //! and one `N × N` f32 block product per thread.
 //!
@@ -20,6 +21,7 @@
 
 use std::path::Path;
 
+use faer::linalg::matmul::triangular::{self, BlockStructure};
 use faer::linalg::matmul::matmul;
 use faer::{Accum, Mat, Par, Side};
 use rayon::prelude::*;
@@ -56,7 +58,19 @@ pub fn gram(m: &FieldMatrix, budget: Option<u64>) -> Mat<f64> {
             let mut prod = Mat::<f32>::zeros(n, n);
             for b in (t * blocks / TASKS)..((t + 1) * blocks / TASKS) {
                 let a = m.block(b * BLOCK_ROWS, ((b + 1) * BLOCK_ROWS).min(m.rows));
-                matmul(prod.as_mut(), Accum::Replace, a.transpose(), a, 1.0f32, Par::Seq);
+                // Lower triangle only: G is symmetric, half the work.
+                triangular::matmul(
+                    prod.as_mut(),
+                    BlockStructure::TriangularLower,
+                    Accum::Replace,
+                    a.transpose(),
+                    BlockStructure::Rectangular,
+                    a,
+                    BlockStructure::Rectangular,
+                    1.0f32,
+                    Par::Seq,
+                );
+                crate::simd_state::clear_upper();
                 for j in 0..n {
                     for i in j..n {
                         acc[(i, j)] += prod[(i, j)] as f64;
@@ -99,6 +113,7 @@ impl Pca {
             // G is symmetric positive semi-definite by construction; faer's
             // solver returns ascending eigenvalues.
             let e = g.self_adjoint_eigen(Side::Lower).expect("the eigensolver converges on a symmetric matrix");
+            crate::simd_state::clear_upper_everywhere();
             for c in (0..n).rev() {
                 eigenvalues.push(e.S()[c].max(0.0));
                 let mut v: Vec<f64> = (0..n).map(|r| e.U()[(r, c)]).collect();
@@ -149,6 +164,7 @@ impl Pca {
                 let a = m.block(r0, r1);
                 let mut dst = e.as_mut().subrows_mut(0, r1 - r0);
                 matmul(dst.as_mut(), Accum::Replace, a, v.as_ref(), 1.0f32, Par::Seq);
+                crate::simd_state::clear_upper();
                 for (i, s) in slices.iter_mut().enumerate() {
                     for (r, x) in s.iter_mut().enumerate() {
                         *x = dst[(r, i)];

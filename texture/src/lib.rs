@@ -20,6 +20,8 @@ pub mod pack;
 pub mod quantize;
 pub mod rbf_cube;
 pub mod reflectance_gen;
+pub mod rms_curve;
+pub mod simd_state;
 pub mod relight;
 pub mod tonemap;
 pub mod transform;

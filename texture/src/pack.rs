@@ -14,6 +14,8 @@ use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
+use rayon::prelude::*;
+
 use jnd_storage::hdr_image::{probe_image, ImageInfo};
 use jnd_storage::ktx2_file::{Ktx2Format, Ktx2Texture};
 use jnd_storage::lightfield_input::LightImage;
@@ -25,7 +27,7 @@ use crate::field_matrix::{FieldError, FieldMatrix};
 use crate::gram_pca::Pca;
 use crate::quantize::{quantize_rgb_padded, rgb_ranges, Range};
 use crate::rbf_cube::{resample, Rbf};
-use crate::relight::reconstruct;
+use crate::relight::reconstruct_decoded_into;
 use crate::tonemap;
 use crate::transform::Transform;
 
@@ -163,15 +165,22 @@ pub fn build(lights: &[LightImage], out: &Path, opts: &BuildOptions, progress: P
 
     let t = Instant::now();
     let rows = m.rows;
+    let encoded: Vec<([Range; 3], Vec<u8>, f64)> = (0..k)
+        .into_par_iter()
+        .map(|i| {
+            let img = &eig[i * rows..(i + 1) * rows];
+            let ranges = rgb_ranges(img);
+            let (rgba, w4, h4) = quantize_rgb_padded(img, w, h, &ranges);
+            let blocks = bc1::encode(&rgba, w4, h4);
+            let psnr = bc1::psnr(&bc1::rgb_of_rgba(&rgba, w4, w, h), &bc1::decode(&blocks, w, h));
+            (ranges, blocks, psnr)
+        })
+        .collect();
     let mut term_ranges = Vec::with_capacity(k);
     let mut terms = Vec::with_capacity(k);
     let mut bc1_psnr = Vec::with_capacity(k);
-    for i in 0..k {
-        let img = &eig[i * rows..(i + 1) * rows];
-        let ranges = rgb_ranges(img);
-        let (rgba, w4, h4) = quantize_rgb_padded(img, w, h, &ranges);
-        let blocks = bc1::encode(&rgba, w4, h4);
-        bc1_psnr.push(bc1::psnr(&bc1::rgb_of_rgba(&rgba, w4, w, h), &bc1::decode(&blocks, w, h)));
+    for (i, (ranges, blocks, psnr)) in encoded.into_iter().enumerate() {
+        bc1_psnr.push(psnr);
         term_ranges.push(ranges.map(|r| [r.min, r.max]));
         terms.push(Ktx2Texture {
             format: Ktx2Format::Bc1Rgb,
@@ -185,9 +194,10 @@ pub fn build(lights: &[LightImage], out: &Path, opts: &BuildOptions, progress: P
                 ("jndTerm".into(), i.to_string()),
             ],
         });
-        progress("bc1", i + 1, k);
     }
+    progress("bc1", k, k);
     seconds.insert("quantize_bc1".to_string(), t.elapsed().as_secs_f64());
+    drop(eig);
 
     let t = Instant::now();
     let n = images.len();
@@ -199,6 +209,7 @@ pub fn build(lights: &[LightImage], out: &Path, opts: &BuildOptions, progress: P
     }
     let directions: Vec<[f32; 3]> = lights.iter().map(|l| l.direction).collect();
     let rbf = Rbf::fit(&directions, &weights);
+    crate::simd_state::clear_upper_everywhere();
     let size = opts.cube_size.max(1) as usize;
     let cube_values = resample(&rbf, size);
     let cube_ranges: Vec<Range> = cube_values.iter().map(|c| Range::of(c.iter().copied())).collect();
@@ -211,19 +222,28 @@ pub fn build(lights: &[LightImage], out: &Path, opts: &BuildOptions, progress: P
     // The error of what a reader reconstructs, on a spread of captured lights.
     let t = Instant::now();
     let sampled = spread(n, opts.error_lights);
-    let blocks: Vec<&[u8]> = terms.iter().map(|t| t.data.as_slice()).collect();
+    let texels: Vec<Vec<u8>> = terms.par_iter().map(|t| bc1::decode(&t.data, w, h)).collect();
     let ranges: Vec<[Range; 3]> = term_ranges.iter().map(|t| t.map(|[min, max]| Range { min, max })).collect();
     let (mut se_log, mut se_tm, mut count, mut worst) = (0f64, 0f64, 0usize, 0f64);
+    let (mut rec, mut reference) = (vec![0f32; rows], vec![0f32; rows]);
     for (s, &j) in sampled.iter().enumerate() {
         let wj: Vec<f32> = (0..k).map(|i| weight_ranges[i].dequantize(weight_texels[i * n + j])).collect();
-        let rec = reconstruct(w, h, &blocks, &ranges, &wj, opts.transform);
+        reconstruct_decoded_into(&texels, &ranges, &wj, opts.transform, &mut rec);
         let col = m.column(j);
-        let reference: Vec<f32> = col.iter().map(|&v| opts.transform.inverse(v)).collect();
-        se_log += rec.iter().zip(col).map(|(&r, &c)| (opts.transform.forward(r) as f64 - c as f64).powi(2)).sum::<f64>();
+        reference.par_iter_mut().zip(col.par_iter()).for_each(|(r, &v)| *r = opts.transform.inverse(v));
+        let partial: Vec<f64> = rec
+            .par_chunks(1 << 14)
+            .zip(col.par_chunks(1 << 14))
+            .map(|(r, c)| r.iter().zip(c).map(|(&r, &c)| (opts.transform.forward(r) as f64 - c as f64).powi(2)).sum::<f64>())
+            .collect();
+        se_log += partial.iter().sum::<f64>();
         let (se, c) = tonemap::squared_error(&reference, &rec, tonemap::exposure(&reference));
         worst = worst.max((se / c.max(1) as f64).sqrt());
         se_tm += se;
         count += c;
+        if jnd_storage::scratch::over_budget(opts.memory_budget) {
+            m.release();
+        }
         progress("error", s + 1, sampled.len());
     }
     let error = ErrorReport {
@@ -273,7 +293,6 @@ pub fn build(lights: &[LightImage], out: &Path, opts: &BuildOptions, progress: P
         data: cube_texels,
         key_values: vec![("jndContent".into(), "RBF-resampled weights: one cube-map layer per term".into())],
     };
-    drop(eig);
     drop(m);
     let mut pack = Pack { meta, terms, weights: weights_tex, cube: cube_tex };
     pack.meta.seconds = seconds;

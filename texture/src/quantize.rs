@@ -46,7 +46,15 @@ impl Range {
 
 /// Ranges of the three channels of interleaved RGB values.
 pub fn rgb_ranges(rgb: &[f32]) -> [Range; 3] {
-    [0, 1, 2].map(|c| Range::of(rgb.iter().skip(c).step_by(3).copied()))
+    let init = ([f32::INFINITY; 3], [f32::NEG_INFINITY; 3]);
+    let (lo, hi) = rgb.chunks_exact(3).fold(init, |(mut lo, mut hi), p| {
+        for c in 0..3 {
+            lo[c] = lo[c].min(p[c]);
+            hi[c] = hi[c].max(p[c]);
+        }
+        (lo, hi)
+    });
+    [0, 1, 2].map(|c| if lo[c] > hi[c] { Range { min: 0.0, max: 0.0 } } else { Range { min: lo[c], max: hi[c] } })
 }
 
 /// Quantize an RGB image to RGBA8 padded to whole 4 × 4 blocks by repeating

@@ -12,7 +12,6 @@ use rayon::prelude::*;
 
 use jnd_storage::lightfield_pack::Pack;
 
-use crate::bc1::decode_block;
 use crate::quantize::Range;
 use crate::rbf_cube::{normalize, sample};
 use crate::transform::Transform;
@@ -81,31 +80,38 @@ pub fn weights_for(pack: &Pack, d: [f32; 3]) -> (Vec<f32>, WeightSource) {
 
 /// `T⁻¹(Σ_i w_i E_i)` for a `width × height` image from BC1 blocks per term.
 pub fn reconstruct(width: usize, height: usize, blocks: &[&[u8]], ranges: &[[Range; 3]], weights: &[f32], t: Transform) -> Vec<f32> {
-    let bw = width.div_ceil(4);
-    let mut out = vec![0f32; width * height * 3];
-    out.par_chunks_mut(width * 3 * 4).enumerate().for_each(|(by, rows)| {
-        let lines = rows.len() / (width * 3);
-        for (i, term) in blocks.iter().enumerate() {
+    let texels: Vec<Vec<u8>> = blocks.par_iter().map(|b| crate::bc1::decode(b, width, height)).collect();
+    reconstruct_decoded(&texels, ranges, weights, t)
+}
+
+/// [`reconstruct`] from BC1-decoded RGB8 texels per term (decode once,
+/// relight many times).
+pub fn reconstruct_decoded(texels: &[Vec<u8>], ranges: &[[Range; 3]], weights: &[f32], t: Transform) -> Vec<f32> {
+    let mut out = vec![0f32; texels.first().map_or(0, |x| x.len())];
+    reconstruct_decoded_into(texels, ranges, weights, t, &mut out);
+    out
+}
+
+/// [`reconstruct_decoded`] into a caller's buffer (reused across lights:
+/// freeing and re-faulting 12 MB per image costs more than the arithmetic).
+pub fn reconstruct_decoded_into(texels: &[Vec<u8>], ranges: &[[Range; 3]], weights: &[f32], t: Transform, out: &mut [f32]) {
+    const CHUNK: usize = 3 * 4096;
+    out.par_chunks_mut(CHUNK).enumerate().for_each(|(c, acc)| {
+        acc.fill(0.0);
+        let (at, len) = (c * CHUNK, acc.len());
+        for (i, term) in texels.iter().enumerate() {
             let (w, r) = (weights[i], &ranges[i]);
-            let step = [r[0].step(), r[1].step(), r[2].step()];
-            for bx in 0..bw {
-                let texels = decode_block(&term[(by * bw + bx) * 8..(by * bw + bx) * 8 + 8]);
-                for (ti, q) in texels.iter().enumerate() {
-                    let (x, y) = (bx * 4 + ti % 4, ti / 4);
-                    if x < width && y < lines {
-                        let o = (y * width + x) * 3;
-                        for c in 0..3 {
-                            rows[o + c] += w * (r[c].min + q[c] as f32 * step[c]);
-                        }
-                    }
+            let (min, step) = ([r[0].min, r[1].min, r[2].min], [r[0].step(), r[1].step(), r[2].step()]);
+            for (a, q) in acc.chunks_exact_mut(3).zip(term[at..at + len].chunks_exact(3)) {
+                for ch in 0..3 {
+                    a[ch] += w * (min[ch] + q[ch] as f32 * step[ch]);
                 }
             }
         }
-        for v in rows.iter_mut() {
+        for v in acc.iter_mut() {
             *v = t.inverse(*v);
         }
     });
-    out
 }
 
 /// Relight a pack on the CPU: the image for light direction `d`.
