@@ -228,7 +228,7 @@ pub fn export(a: &ExportArgs) -> Result<Value> {
 
 #[derive(Args)]
 pub struct ProcessArgs {
-    /// Mesh files to process.
+    /// Mesh files, or folders of directional HDR images (reflectance fields).
     #[arg(required = true)]
     pub inputs: Vec<PathBuf>,
     #[arg(long, default_value = "outbox")]
@@ -253,17 +253,34 @@ pub fn process(a: &ProcessArgs, cfg: &Config) -> Result<Value> {
         let dir = a.outbox.join(&stem);
         let result = (|| -> Result<Value> {
             let staging = tempfile::Builder::new().prefix(&format!(".{stem}.")).tempdir_in(&a.outbox)?;
-            let r = ingest(input, &staging.path().join("store"), order, budget, &cfg.spectral_options())?;
-            let mut skipped = serde_json::Map::new();
-            if r.meta.attributes.is_empty() && r.meta.materials.iter().all(|m| m.diffuse_texture.is_none()) {
-                skipped.insert("texture".into(), json!("no textures"));
-            }
-            let entry = json!({
-                "input": input, "outputs": [dir.join("store")], "skipped": skipped,
-                "seconds": t.elapsed().as_secs_f64(), "error": null,
-                "stages": {"import": r.import_seconds, "order": r.order_seconds},
-                "order": order.name(), "vertices": r.meta.vertices, "triangles": r.meta.triangles,
-            });
+            let entry = match crate::pipeline::plan(input)? {
+                crate::pipeline::Plan::Lightfield(lights) => {
+                    let name = format!("{stem}.lightfield");
+                    let opts = crate::cmd_lightfield::build_options(cfg, false, None, None, None, None, budget)?;
+                    let meta = jnd_texture::pack::build(&lights, &staging.path().join(&name), &opts, &crate::cmd_lightfield::progress_line)?;
+                    json!({
+                        "input": input, "plan": "lightfield", "outputs": [dir.join(&name)],
+                        "skipped": {"mesh": "a folder of directional images, no mesh"},
+                        "seconds": t.elapsed().as_secs_f64(), "error": null,
+                        "stages": meta.seconds, "images": lights.len(), "terms": meta.terms,
+                        "tonemapped_rms": meta.error.tonemapped_rms, "warnings": meta.warnings,
+                    })
+                }
+                crate::pipeline::Plan::Mesh => {
+                    let r = ingest(input, &staging.path().join("store"), order, budget, &cfg.spectral_options())?;
+                    let mut skipped = serde_json::Map::new();
+                    if r.meta.attributes.is_empty() && r.meta.materials.iter().all(|m| m.diffuse_texture.is_none()) {
+                        skipped.insert("texture".into(), json!("no textures"));
+                    }
+                    skipped.insert("lightfield".into(), json!("a mesh, not a folder of directional images"));
+                    json!({
+                        "input": input, "plan": "mesh", "outputs": [dir.join("store")], "skipped": skipped,
+                        "seconds": t.elapsed().as_secs_f64(), "error": null,
+                        "stages": {"import": r.import_seconds, "order": r.order_seconds},
+                        "order": order.name(), "vertices": r.meta.vertices, "triangles": r.meta.triangles,
+                    })
+                }
+            };
             write_atomic(&staging.path().join("manifest.json"), serde_json::to_string_pretty(&entry)?.as_bytes())?;
             let staged = staging.keep();
             if dir.exists() {

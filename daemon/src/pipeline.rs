@@ -1,5 +1,6 @@
-//! Ingest: import a mesh file into a store and put it in the configured
-//! order. Shared by `jnd import` and `jnd process`.
+//! The planner (which stages an input needs) and ingest (import a mesh file
+//! into a store and put it in the configured order). Shared by `jnd import`
+//! and `jnd process`.
 //!
 //! The input-order store is built in a temporary directory beside the
 //! destination, reordered into the destination, and removed; the destination
@@ -11,6 +12,29 @@ use std::time::Instant;
 use anyhow::{bail, Context, Result};
 use jnd_mesh::{compute_order, order_memory_estimate_bytes, OrderKind};
 use jnd_storage::{import_mesh, MeshStore, StoreMeta};
+
+/// What an input is, and so which stages it gets.
+pub enum Plan {
+    /// A mesh file: import, order (and later simplify).
+    Mesh,
+    /// A folder of directional images: a light-field pack, no mesh stages.
+    Lightfield(Vec<jnd_storage::lightfield_input::LightImage>),
+}
+
+/// Inspect an input without processing it: a folder is a reflectance field
+/// (its images and directions must be complete, or this says why not); a
+/// file is a mesh.
+pub fn plan(input: &Path) -> Result<Plan> {
+    if input.is_dir() {
+        let lights = jnd_storage::lightfield_input::scan_folder(input)
+            .context("a folder is taken as a reflectance field (directional HDR images)")?;
+        return Ok(Plan::Lightfield(lights));
+    }
+    if !input.is_file() {
+        bail!("no such file or folder");
+    }
+    Ok(Plan::Mesh)
+}
 
 pub struct Ingested {
     pub meta: StoreMeta,

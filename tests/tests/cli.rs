@@ -223,3 +223,62 @@ fn attributes_survive_simplify_and_extract() {
     let j = json_of(&jnd(&["simplify", &d("grid.obj"), "-o", &d("plain.jpm"), "--triangles", "200", "--no-attributes", "--json"], &[]));
     assert_eq!(j["attributes"], serde_json::json!([]));
 }
+
+/// A generated reflectance field through `jnd lightfield`, `jnd relight`
+/// (HDR and tone-mapped, captured and interpolated directions) and
+/// `jnd process` of the folder; bad usage and bad input fail clearly.
+#[test]
+fn lightfield_pack_relight_and_process() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = |n: &str| dir.path().join(n).to_str().unwrap().to_string();
+    let out = jnd(&["gen", "reflectance-field", "--lights", "20", "--size", "40x32", "-o", &d("field"), "--json"], &[]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let g = json_of(&out);
+    assert!(g["max"].as_f64().unwrap() / g["min"].as_f64().unwrap() > 1e4, "HDR range {g}");
+
+    let out = jnd(&["lightfield", &d("field"), "-o", &d("f.lightfield"), "--terms", "5", "--json"], &[]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let j = json_of(&out);
+    assert_eq!((j["images"].as_u64(), j["terms"].as_u64(), j["transform"].as_str()), (Some(20), Some(5), Some("log")));
+    assert!(j["error"]["tonemapped_rms"].as_f64().unwrap().is_finite());
+    assert!(j["compression_ratio_48bpp"].as_f64().unwrap() > 1.0);
+    for f in ["pack.json", "term_000.ktx2", "term_004.ktx2", "weights.ktx2", "weights_cube.ktx2"] {
+        assert!(dir.path().join("f.lightfield").join(f).is_file(), "{f}");
+    }
+    let out = jnd(&["lightfield", &d("field"), "-o", &d("r.lightfield"), "--rms", "10", "--json"], &[]);
+    assert_eq!(json_of(&out)["terms"], 1, "a loose --rms keeps one term");
+
+    let sidecar: serde_json::Value = serde_json::from_slice(&std::fs::read(dir.path().join("field/lights.jnd.json")).unwrap()).unwrap();
+    let l = &sidecar["lights"][7]["direction"];
+    let light = format!("{},{},{}", l[0], l[1], l[2]);
+    let out = jnd(&["relight", &d("f.lightfield"), &format!("--light={light}"), "-o", &d("r.exr"), "--gpu", "off", "--json"], &[]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert_eq!(json_of(&out)["weights"]["captured"], "light_0007.exr");
+    let (info, rgb, _) = jnd_storage::hdr_image::read_rgb(&dir.path().join("r.exr")).unwrap();
+    assert_eq!((info.width, info.height), (40, 32));
+    assert!(rgb.iter().all(|v| v.is_finite() && *v >= 0.0));
+    let out = jnd(&["relight", &d("f.lightfield"), "--light=0.1,0.2,0.9", "-o", &d("r.png"), "--gpu", "off", "--json"], &[]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert_eq!(json_of(&out)["weights"], "cube map");
+    assert!(dir.path().join("r.png").is_file());
+
+    let out = jnd(&["relight", &d("f.lightfield"), "--light=0,0,0", "-o", &d("z.exr")], &[]);
+    assert_eq!(out.status.code(), Some(2), "a zero direction is bad usage");
+    let out = jnd(&["lightfield", &d("field"), "-o", &d("x.lightfield"), "--terms", "21"], &[]);
+    assert_eq!(out.status.code(), Some(1));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("21 terms asked for 20 images"));
+    assert!(!dir.path().join("x.lightfield").exists());
+    std::fs::write(dir.path().join("f.lightfield/weights.ktx2"), b"not ktx2").unwrap();
+    let out = jnd(&["relight", &d("f.lightfield"), "--light=0,0,1", "-o", &d("y.exr")], &[]);
+    assert_eq!(out.status.code(), Some(1));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("weights.ktx2: byte 0: not a KTX 2.0 file"), "{}", String::from_utf8_lossy(&out.stderr));
+
+    // The planner takes a folder of directional images as a light field.
+    let out = jnd(&["process", &d("field"), "--outbox", &d("outbox"), "--json"], &[]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let a = &json_of(&out)["assets"][0];
+    assert_eq!(a["plan"], "lightfield");
+    assert_eq!(a["skipped"]["mesh"], "a folder of directional images, no mesh");
+    assert!(dir.path().join("outbox/field/field.lightfield/pack.json").is_file());
+    assert!(dir.path().join("outbox/field/manifest.json").is_file());
+}
