@@ -8,7 +8,9 @@
 //! 2. tone-mapped RMS (adaptive exposure + gamma 2.2) against terms k for
 //!    log and linear PCA (unquantized, thesis figure 4.2), and the decoded
 //!    pack's error and compression ratio against 48-bpp input;
-//! 3. BC1 encoders side by side on the same quantized eigenimages, one
+//! 3. the Gram-matrix PCA against Lanczos bidiagonalization (time, and how
+//!    far apart their components are);
+//! 4. BC1 encoders side by side on the same quantized eigenimages, one
 //!    thread each: PSNR against the 8-bit image and Mpix/s.
 //!
 //! Input: `--input DIR`, or a generated set (`--lights`, `--size`).
@@ -113,10 +115,23 @@ pub fn run(a: &BenchArgs, work: &Path, budget: Option<u64>) -> Result<Value> {
     let sampled = spread(n, 16);
     let mut curves = Vec::new();
     let mut eig_rgba: Vec<(Vec<u8>, usize, usize)> = Vec::new();
+    let mut solvers = Vec::new();
     for t in [Transform::Log { delta: jnd_texture::transform::DEFAULT_DELTA }, Transform::Linear] {
         let scratch = tempfile::Builder::new().prefix("field-").tempdir_in(work)?;
         let (m, _) = FieldMatrix::from_images(scratch.path(), &images, t, budget, &|_, _| {})?;
+        let t0 = Instant::now();
         let pca = Pca::of(&m, budget);
+        let gram_s = t0.elapsed().as_secs_f64();
+        if solvers.is_empty() {
+            // The same components by Lanczos (4k steps from the white image).
+            let t0 = Instant::now();
+            let lz = jnd_texture::lanczos::lanczos_pca(&m, 4 * terms);
+            let lanczos_s = t0.elapsed().as_secs_f64();
+            let sigma_err = (0..terms).map(|i| (pca.eigenvalues[i].sqrt() - lz.eigenvalues[i].sqrt()).abs()).fold(0.0, f64::max) / pca.eigenvalues[0].sqrt();
+            let min_cos = (0..terms).map(|i| pca.vectors[i].iter().zip(&lz.vectors[i]).map(|(a, b)| a * b).sum::<f64>().abs()).fold(1.0, f64::min);
+            solvers.push(json!({"solver": "gram", "seconds": gram_s}));
+            solvers.push(json!({"solver": "lanczos", "steps": 4 * terms, "seconds": lanczos_s, "max_sigma_error_rel": sigma_err, "min_abs_cos": min_cos}));
+        }
         let kmax = *ks.last().unwrap_or(&1);
         let e = pca.eigenimages(&m, kmax, scratch.path(), budget)?;
         curves.push((t.name(), tonemapped_rms_curve(&m, &pca, &e, t, &ks, &sampled)));
@@ -139,6 +154,13 @@ pub fn run(a: &BenchArgs, work: &Path, budget: Option<u64>) -> Result<Value> {
             print!("{v:>9.2}");
         }
         println!();
+    }
+
+    if let [g, l] = solvers.as_slice() {
+        println!("\nPCA solvers for {terms} terms (log field): Gram matrix {:.3} s; Lanczos, {} steps from the white image, {:.3} s, \
+                  σ within {:.1e} of σ₁, weights |cos| ≥ {:.6}",
+            g["seconds"].as_f64().unwrap_or(0.0), l["steps"], l["seconds"].as_f64().unwrap_or(0.0),
+            l["max_sigma_error_rel"].as_f64().unwrap_or(0.0), l["min_abs_cos"].as_f64().unwrap_or(0.0));
     }
 
     // 3. BC1 encoders, one thread each, on the first eigenimages.
@@ -196,5 +218,6 @@ pub fn run(a: &BenchArgs, work: &Path, budget: Option<u64>) -> Result<Value> {
         "error": meta.error,
         "rms_curve": curves.iter().map(|(name, c)| json!({"transform": name, "k": ks, "tonemapped_rms": c})).collect::<Vec<_>>(),
         "bc1_encoders": encoders,
+        "pca_solvers": solvers,
     }))
 }

@@ -16,6 +16,7 @@
 pub mod bc1;
 pub mod field_matrix;
 pub mod gram_pca;
+pub mod lanczos;
 pub mod pack;
 pub mod quantize;
 pub mod rbf_cube;
