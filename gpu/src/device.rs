@@ -93,6 +93,69 @@ impl GpuContext {
     }
 }
 
+/// Workgroups for `items` invocations of `workgroup` each, split over x and
+/// y when more than 65 535 are needed: `(x, y, items per y step)`.
+pub fn groups_2d(items: u32, workgroup: u32) -> (u32, u32, u32) {
+    let groups = items.div_ceil(workgroup);
+    let gx = groups.clamp(1, 65_535);
+    (gx, groups.div_ceil(gx), gx * workgroup)
+}
+
+/// A read-only storage buffer holding `data` (zero-length bindings are
+/// invalid, so empty data becomes 32 zero bytes).
+pub fn storage_buffer(ctx: &GpuContext, label: &str, data: &[u8]) -> wgpu::Buffer {
+    use wgpu::util::DeviceExt;
+    let contents: &[u8] = if data.is_empty() { &[0u8; 32] } else { data };
+    ctx.device.create_buffer_init(&wgpu::util::BufferInitDescriptor { label: Some(label), contents, usage: wgpu::BufferUsages::STORAGE })
+}
+
+/// A uniform buffer holding `data`.
+pub fn uniform_buffer(ctx: &GpuContext, label: &str, data: &[u8]) -> wgpu::Buffer {
+    use wgpu::util::DeviceExt;
+    ctx.device.create_buffer_init(&wgpu::util::BufferInitDescriptor { label: Some(label), contents: data, usage: wgpu::BufferUsages::UNIFORM })
+}
+
+/// One dispatch of `pipeline` over `groups` workgroups: `inputs` bound at
+/// 0, 1, … of group 0, an output of `out_bytes` bound after them; returns
+/// the output as f32 once the device is done.
+pub fn dispatch_f32(
+    ctx: &GpuContext,
+    pipeline: &wgpu::ComputePipeline,
+    label: &str,
+    inputs: &[&wgpu::Buffer],
+    out_bytes: u64,
+    groups: (u32, u32),
+) -> Result<Vec<f32>, GpuError> {
+    let dev = &ctx.device;
+    let out = dev.create_buffer(&wgpu::BufferDescriptor {
+        label: Some(label),
+        size: out_bytes,
+        usage: wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_SRC,
+        mapped_at_creation: false,
+    });
+    let staging = dev.create_buffer(&wgpu::BufferDescriptor {
+        label: Some(label),
+        size: out_bytes,
+        usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
+        mapped_at_creation: false,
+    });
+    let mut entries: Vec<wgpu::BindGroupEntry> =
+        inputs.iter().enumerate().map(|(i, b)| wgpu::BindGroupEntry { binding: i as u32, resource: b.as_entire_binding() }).collect();
+    entries.push(wgpu::BindGroupEntry { binding: inputs.len() as u32, resource: out.as_entire_binding() });
+    let layout = pipeline.get_bind_group_layout(0);
+    let bind = dev.create_bind_group(&wgpu::BindGroupDescriptor { label: Some(label), layout: &layout, entries: &entries });
+    let mut enc = dev.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: Some(label) });
+    {
+        let mut pass = enc.begin_compute_pass(&wgpu::ComputePassDescriptor { label: Some(label), timestamp_writes: None });
+        pass.set_pipeline(pipeline);
+        pass.set_bind_group(0, &bind, &[]);
+        pass.dispatch_workgroups(groups.0, groups.1, 1);
+    }
+    enc.copy_buffer_to_buffer(&out, 0, &staging, 0, out_bytes);
+    ctx.queue.submit([enc.finish()]);
+    read_back(ctx, &staging)
+}
+
 /// Map a `MAP_READ` buffer, wait for the device, and copy it out as f32.
 pub fn read_back(ctx: &GpuContext, staging: &wgpu::Buffer) -> Result<Vec<f32>, GpuError> {
     // map_async's callback fires during poll; waiting makes this synchronous.

@@ -6,12 +6,9 @@
 //! same f32 operations in the same order. Used by spectral sequencing's
 //! smoothing steps and as the end-to-end proof that the GPU path works.
 
-use wgpu::util::DeviceExt;
-
-use crate::device::{GpuContext, GpuError};
+use crate::device::{dispatch_f32, groups_2d, storage_buffer, uniform_buffer, GpuContext, GpuError};
 
 const WORKGROUP: u32 = 64;
-const MAX_GROUPS_PER_DIM: u32 = 65_535;
 
 /// A graph in CSR form, f32 weights.
 #[derive(Debug, Clone)]
@@ -86,61 +83,16 @@ impl LaplacianKernel {
         if rows == 0 {
             return Ok(Vec::new());
         }
-        let dev = &ctx.device;
-        let groups = (rows as u32).div_ceil(WORKGROUP);
-        let gx = groups.min(MAX_GROUPS_PER_DIM);
-        let gy = groups.div_ceil(gx);
-        let params = Params { rows: rows as u32, row_pitch: gx * WORKGROUP };
-        let storage = |label, data: &[u8]| {
-            // Zero-length storage bindings are invalid; pad to one word.
-            let contents: &[u8] = if data.is_empty() { &[0u8; 4] } else { data };
-            dev.create_buffer_init(&wgpu::util::BufferInitDescriptor { label: Some(label), contents, usage: wgpu::BufferUsages::STORAGE })
-        };
-        let params_buf = dev.create_buffer_init(&wgpu::util::BufferInitDescriptor {
-            label: Some("params"),
-            contents: bytemuck::bytes_of(&params),
-            usage: wgpu::BufferUsages::UNIFORM,
-        });
-        let offsets = storage("offsets", bytemuck::cast_slice(&g.offsets));
-        let adj = storage("adj", bytemuck::cast_slice(&g.adj));
-        let weight = storage("weight", bytemuck::cast_slice(&g.weight));
-        let xb = storage("x", bytemuck::cast_slice(x));
-        let out_bytes = (rows * 4) as u64;
-        let y = dev.create_buffer(&wgpu::BufferDescriptor {
-            label: Some("y"),
-            size: out_bytes,
-            usage: wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_SRC,
-            mapped_at_creation: false,
-        });
-        let staging = dev.create_buffer(&wgpu::BufferDescriptor {
-            label: Some("y staging"),
-            size: out_bytes,
-            usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
-            mapped_at_creation: false,
-        });
-        let layout = self.pipeline.get_bind_group_layout(0);
-        let bind = dev.create_bind_group(&wgpu::BindGroupDescriptor {
-            label: Some("laplacian_mul"),
-            layout: &layout,
-            entries: &[
-                wgpu::BindGroupEntry { binding: 0, resource: params_buf.as_entire_binding() },
-                wgpu::BindGroupEntry { binding: 1, resource: offsets.as_entire_binding() },
-                wgpu::BindGroupEntry { binding: 2, resource: adj.as_entire_binding() },
-                wgpu::BindGroupEntry { binding: 3, resource: weight.as_entire_binding() },
-                wgpu::BindGroupEntry { binding: 4, resource: xb.as_entire_binding() },
-                wgpu::BindGroupEntry { binding: 5, resource: y.as_entire_binding() },
-            ],
-        });
-        let mut enc = dev.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: Some("laplacian_mul") });
-        {
-            let mut pass = enc.begin_compute_pass(&wgpu::ComputePassDescriptor { label: Some("laplacian_mul"), timestamp_writes: None });
-            pass.set_pipeline(&self.pipeline);
-            pass.set_bind_group(0, &bind, &[]);
-            pass.dispatch_workgroups(gx, gy, 1);
-        }
-        enc.copy_buffer_to_buffer(&y, 0, &staging, 0, out_bytes);
-        ctx.queue.submit([enc.finish()]);
-        crate::device::read_back(ctx, &staging)
+        let (gx, gy, row_pitch) = groups_2d(rows as u32, WORKGROUP);
+        let params = Params { rows: rows as u32, row_pitch };
+        let buffers = [
+            uniform_buffer(ctx, "params", bytemuck::bytes_of(&params)),
+            storage_buffer(ctx, "offsets", bytemuck::cast_slice(&g.offsets)),
+            storage_buffer(ctx, "adj", bytemuck::cast_slice(&g.adj)),
+            storage_buffer(ctx, "weight", bytemuck::cast_slice(&g.weight)),
+            storage_buffer(ctx, "x", bytemuck::cast_slice(x)),
+        ];
+        dispatch_f32(ctx, &self.pipeline, "laplacian_mul", &buffers.iter().collect::<Vec<_>>(), (rows * 4) as u64, (gx, gy))
     }
 }
 

@@ -5,12 +5,9 @@
 //!
 //! Units: whatever the pack's radiance units are; f32 throughout.
 
-use wgpu::util::DeviceExt;
-
-use crate::device::{GpuContext, GpuError};
+use crate::device::{dispatch_f32, groups_2d, storage_buffer, uniform_buffer, GpuContext, GpuError};
 
 const WORKGROUP: u32 = 64;
-const MAX_GROUPS_PER_DIM: u32 = 65_535;
 
 /// One term: dequantization `min + q · step` per channel, and its weight.
 #[derive(Debug, Clone, Copy)]
@@ -71,10 +68,7 @@ impl RelightKernel {
         if pixels == 0 {
             return Ok(Vec::new());
         }
-        let dev = &ctx.device;
-        let groups = (pixels as u32).div_ceil(WORKGROUP);
-        let gx = groups.min(MAX_GROUPS_PER_DIM);
-        let gy = groups.div_ceil(gx);
+        let (gx, gy, row_pitch) = groups_2d(pixels as u32, WORKGROUP);
         let params = Params {
             width,
             height,
@@ -82,53 +76,15 @@ impl RelightKernel {
             blocks_per_term: blocks_per_term as u32,
             log_transform: delta.is_some() as u32,
             delta: delta.unwrap_or(0.0),
-            row_pitch: gx * WORKGROUP,
+            row_pitch,
             _pad: 0,
         };
         let term_data: Vec<f32> = terms.iter().flat_map(|t| [t.min[0], t.min[1], t.min[2], t.weight, t.step[0], t.step[1], t.step[2], 0.0]).collect();
-        let storage = |label, data: &[u8]| {
-            let contents: &[u8] = if data.is_empty() { &[0u8; 32] } else { data };
-            dev.create_buffer_init(&wgpu::util::BufferInitDescriptor { label: Some(label), contents, usage: wgpu::BufferUsages::STORAGE })
-        };
-        let params_buf = dev.create_buffer_init(&wgpu::util::BufferInitDescriptor {
-            label: Some("relight params"),
-            contents: bytemuck::bytes_of(&params),
-            usage: wgpu::BufferUsages::UNIFORM,
-        });
-        let blocks_buf = storage("bc1 blocks", blocks);
-        let terms_buf = storage("terms", bytemuck::cast_slice(&term_data));
-        let out = dev.create_buffer(&wgpu::BufferDescriptor {
-            label: Some("relit"),
-            size: out_bytes,
-            usage: wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_SRC,
-            mapped_at_creation: false,
-        });
-        let staging = dev.create_buffer(&wgpu::BufferDescriptor {
-            label: Some("relit staging"),
-            size: out_bytes,
-            usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
-            mapped_at_creation: false,
-        });
-        let layout = self.pipeline.get_bind_group_layout(0);
-        let bind = dev.create_bind_group(&wgpu::BindGroupDescriptor {
-            label: Some("relight"),
-            layout: &layout,
-            entries: &[
-                wgpu::BindGroupEntry { binding: 0, resource: params_buf.as_entire_binding() },
-                wgpu::BindGroupEntry { binding: 1, resource: blocks_buf.as_entire_binding() },
-                wgpu::BindGroupEntry { binding: 2, resource: terms_buf.as_entire_binding() },
-                wgpu::BindGroupEntry { binding: 3, resource: out.as_entire_binding() },
-            ],
-        });
-        let mut enc = dev.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: Some("relight") });
-        {
-            let mut pass = enc.begin_compute_pass(&wgpu::ComputePassDescriptor { label: Some("relight"), timestamp_writes: None });
-            pass.set_pipeline(&self.pipeline);
-            pass.set_bind_group(0, &bind, &[]);
-            pass.dispatch_workgroups(gx, gy, 1);
-        }
-        enc.copy_buffer_to_buffer(&out, 0, &staging, 0, out_bytes);
-        ctx.queue.submit([enc.finish()]);
-        crate::device::read_back(ctx, &staging)
+        let buffers = [
+            uniform_buffer(ctx, "relight params", bytemuck::bytes_of(&params)),
+            storage_buffer(ctx, "bc1 blocks", blocks),
+            storage_buffer(ctx, "terms", bytemuck::cast_slice(&term_data)),
+        ];
+        dispatch_f32(ctx, &self.pipeline, "relight", &buffers.iter().collect::<Vec<_>>(), out_bytes, (gx, gy))
     }
 }

@@ -141,22 +141,13 @@ pub fn sample(cube: &[f32], size: usize, d: [f64; 3]) -> f32 {
     top * (1.0 - fy) + bottom * fy
 }
 
-/// `n` directions spread over the whole sphere (Fibonacci spiral).
-pub fn fibonacci_sphere(n: usize) -> Vec<[f32; 3]> {
-    let golden = std::f64::consts::PI * (3.0 - 5f64.sqrt());
-    (0..n)
-        .map(|i| {
-            let z = 1.0 - 2.0 * (i as f64 + 0.5) / n as f64;
-            let r = (1.0 - z * z).sqrt();
-            let a = golden * i as f64;
-            [(r * a.cos()) as f32, (r * a.sin()) as f32, z as f32]
-        })
-        .collect()
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    fn fibonacci_sphere(n: usize) -> Vec<[f32; 3]> {
+        crate::reflectance_gen::fibonacci_spiral(n, 1.0, -1.0)
+    }
 
     #[test]
     fn interpolates_at_samples_and_is_smooth_between() {

@@ -133,18 +133,24 @@ impl Scene {
     }
 }
 
-/// `n` light directions spread over the upper hemisphere (z ≥ 0.05), a
-/// Fibonacci spiral: the light-stage layout without the lights under the floor.
-pub fn hemisphere_lights(n: usize) -> Vec<[f32; 3]> {
+/// `n` unit directions on a Fibonacci spiral with z from `z_top` down to
+/// `z_bottom` (1 and −1: the whole sphere, evenly).
+pub fn fibonacci_spiral(n: usize, z_top: f64, z_bottom: f64) -> Vec<[f32; 3]> {
     let golden = std::f64::consts::PI * (3.0 - 5f64.sqrt());
     (0..n)
         .map(|i| {
-            let z = 1.0 - 0.95 * (i as f64 + 0.5) / n as f64;
+            let z = z_top - (z_top - z_bottom) * (i as f64 + 0.5) / n as f64;
             let r = (1.0 - z * z).sqrt();
             let a = golden * i as f64;
             [(r * a.cos()) as f32, (r * a.sin()) as f32, z as f32]
         })
         .collect()
+}
+
+/// `n` light directions over the upper hemisphere (z ≥ 0.05): the
+/// light-stage layout without the lights under the floor.
+pub fn hemisphere_lights(n: usize) -> Vec<[f32; 3]> {
+    fibonacci_spiral(n, 1.0, 0.05)
 }
 
 #[cfg(test)]
