@@ -146,6 +146,14 @@ impl Grid {
 
     /// Distance from `p` to the closest triangle.
     pub fn closest(&self, p: [f64; 3]) -> f64 {
+        self.closest_or_below(p, 0.0)
+    }
+
+    /// [`Grid::closest`], except that the search may stop at any triangle
+    /// within `floor`, returning that (smaller or equal) distance: for a
+    /// caller that only needs the distance when it exceeds `floor`.
+    pub fn closest_or_below(&self, p: [f64; 3], floor: f64) -> f64 {
+        let floor_sq = floor * floor;
         let c = [0, 1, 2].map(|k| ((p[k] - self.lo[k]) / self.cell).floor() as i64);
         let mut best = f64::INFINITY;
         let max_r = self.dims.iter().copied().max().unwrap_or(1) as i64 + 1;
@@ -176,6 +184,9 @@ impl Grid {
                         let cell = (z * self.dims[1] + y) * self.dims[0] + x;
                         for &t in &self.items[self.start[cell] as usize..self.start[cell + 1] as usize] {
                             best = best.min(point_triangle_sq(p, self.tris[t as usize]));
+                            if best <= floor_sq {
+                                return best.sqrt();
+                            }
                         }
                     }
                 }

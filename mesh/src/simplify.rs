@@ -261,7 +261,15 @@ struct Mesh {
     flags: ScratchVec<u8>,
     norm: Normalizer,
     attrs: Option<Attrs>,
+    /// The original triangles within two rings of a boundary (unit cube),
+    /// the drift-free reference of [`Mesh::flap_error`]; None when there is
+    /// no boundary or the rim exceeds [`MAX_RIM_TRIANGLES`].
+    rim: Option<crate::hausdorff::Grid>,
 }
+
+/// Rims larger than this many triangles are not kept (72 bytes each plus
+/// the grid); flap errors are then not measured.
+pub const MAX_RIM_TRIANGLES: usize = 1 << 20;
 
 const BOUNDARY: u8 = 1;
 const SEAM: u8 = 2;
@@ -314,6 +322,25 @@ fn quality(p: [[f64; 3]; 3]) -> f64 {
     let area2 = dot(a, a).sqrt();
     let l: f64 = (0..3).map(|k| { let e = sub(p[(k + 1) % 3], p[k]); dot(e, e) }).sum();
     if l <= 0.0 { 0.0 } else { 2.0 * 3f64.sqrt() * area2 / l }
+}
+
+/// The rim of [`Mesh::rim`]: original triangles touching a vertex within
+/// one edge of a boundary vertex.
+fn rim_grid(m: &Mesh, tris: &[[u32; 3]]) -> Option<crate::hausdorff::Grid> {
+    let n = m.flags.len();
+    let mut near = vec![false; n];
+    for (v, near_v) in near.iter_mut().enumerate() {
+        *near_v = m.is_boundary_vertex(v as u32);
+    }
+    if !near.iter().any(|&b| b) {
+        return None;
+    }
+    let ring: Vec<u32> = tris.iter().filter(|t| t.iter().any(|&v| near[v as usize])).flatten().copied().collect();
+    for v in ring {
+        near[v as usize] = true;
+    }
+    let rim: Vec<[[f64; 3]; 3]> = tris.iter().filter(|t| t.iter().any(|&v| near[v as usize])).map(|t| t.map(|v| m.unit[v as usize])).collect();
+    (rim.len() <= MAX_RIM_TRIANGLES).then(|| crate::hausdorff::Grid::from_triangles(rim))
 }
 
 /// A tested candidate.
@@ -540,7 +567,43 @@ impl Mesh {
         // A mean squared distance (quadric error over its weight), so
         // small and large triangles compete on distance.
         let error = if q.w() > 0.0 { (q.error(place) + attr_error) / q.w() } else { 0.0 };
+        let error = error.max(self.flap_error(source, target, place, error));
         Candidate { source, target, place, error }
+    }
+
+    /// Squared distance (unit cube) from the original surface to the
+    /// centroid of each triangle the collapse leaves with all three corners
+    /// on a boundary, the largest of them (0 when there is none).
+    ///
+    /// Vertex quadrics cannot see such a *flap*: its corners stay on their
+    /// boundary, so their error is small, while over several collapses along
+    /// a rim the triangle can come to lie across the opening. Measured
+    /// against the current surface each step looks small (the surface drifts
+    /// with it), so the reference is the original rim. On
+    /// bunny10k_textured at 10 % one flap made the whole 3.4 % Hausdorff
+    /// maximum. The rim holds the original triangles within two rings of a
+    /// boundary; a distance to part of the surface is never smaller than to
+    /// all of it, so this can only overstate.
+    ///
+    /// Distances up to `floor` (squared) are not resolved: they do not
+    /// change the priority, and the search stops at the first one.
+    fn flap_error(&self, source: u32, target: u32, place: [f64; 3], floor: f64) -> f64 {
+        let Some(rim) = &self.rim else { return 0.0 };
+        if !self.is_boundary_vertex(target) {
+            return 0.0;
+        }
+        let mut worst = 0.0f64;
+        for f in self.tris_around(source) {
+            let tri = self.tris[f as usize];
+            if tri.contains(&target) || !tri.iter().all(|&u| u == source || self.is_boundary_vertex(u)) {
+                continue;
+            }
+            let corners = tri.map(|u| if u == source { place } else { self.unit[u as usize] });
+            let c = [0, 1, 2].map(|k| (corners[0][k] + corners[1][k] + corners[2][k]) / 3.0);
+            // Below 1e−6 of the unit cube nothing is worth resolving.
+            worst = worst.max(rim.closest_or_below(c, floor.max(worst).max(1e-12).sqrt()).powi(2));
+        }
+        worst
     }
 
     /// Whether `c` may be applied to the current mesh, and if not, whether
@@ -870,6 +933,7 @@ pub fn simplify(
         flags: ScratchVec::filled(scratch, "flags.u8", n, 0)?,
         norm,
         attrs: None,
+        rim: None,
     };
     if over_budget() {
         m.release();
@@ -882,6 +946,7 @@ pub fn simplify(
             m.release();
         }
     }
+    m.rim = rim_grid(&m, tris);
     if let Some(w) = wedges {
         let a = Attrs {
             quadrics: AttributeQuadrics::build(&m.unit, tris, w, opts.attribute_weights, scratch)?,

@@ -108,3 +108,36 @@ fn error_limit_holds_under_independent_measurement() {
         }
     }
 }
+
+/// A triangle left with three corners on a boundary can come to lie across
+/// the opening after several collapses along the rim, each of which looked
+/// cheap against the surface as it then was ("flaps"). On
+/// bunny10k_textured at 10 % one flap made a 3.4 % Hausdorff maximum
+/// (meshopt: 0.78 %); measuring flaps against the original rim brings it
+/// to 1.5 %. (Generated open meshes tried so far, a hemisphere with a wavy
+/// rim among them, do not form flaps; the case needs the shared scan.)
+#[test]
+fn flaps_do_not_span_openings() {
+    let mut cases: Vec<(String, GeneratedMesh, f64)> = Vec::new();
+    let data = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../shared/data/meshes/bunny10k_textured.obj");
+    if data.is_file() {
+        let dir = tempfile::tempdir().unwrap();
+        jnd_storage::import_mesh(&data, &dir.path().join("s"), 1 << 30).unwrap();
+        let s = jnd_storage::MeshStore::open(dir.path().join("s")).unwrap();
+        cases.push(("bunny10k".into(), GeneratedMesh { positions: s.positions().to_vec(), triangles: s.triangles().to_vec() }, 0.02));
+    } else {
+        eprintln!("bunny10k case SKIPPED: {} not present", data.display());
+    }
+    let mut failed = Vec::new();
+    for (name, m, limit) in cases {
+        let bbox = jnd_storage::store::bbox_of(m.positions.iter().copied());
+        let diag = jnd_storage::store::bbox_diagonal(bbox);
+        let pm = run(&m, m.triangles.len() / 10);
+        let d = jnd_mesh::hausdorff::symmetric(&m.positions, &m.triangles, &pm.base_positions, &pm.base_triangles);
+        eprintln!("{name}: {} → {} triangles, max {:.3} % of the diagonal", m.triangles.len(), pm.base_triangles.len(), 100.0 * d.max / diag);
+        if d.max > limit * diag {
+            failed.push(format!("{name}: max {:.3} % > {:.1} %", 100.0 * d.max / diag, 100.0 * limit));
+        }
+    }
+    assert!(failed.is_empty(), "{failed:?}");
+}
