@@ -242,61 +242,14 @@ pub struct ProcessArgs {
 /// and renamed into place whole. One bad asset is reported and the others
 /// still run; the exit code says whether any failed.
 pub fn process(a: &ProcessArgs, cfg: &Config) -> Result<Value> {
-    let order = order_of(&None, cfg);
-    let budget = cfg.memory_budget_bytes()?;
     std::fs::create_dir_all(&a.outbox).with_context(|| format!("creating outbox {}", a.outbox.display()))?;
     let mut assets = Vec::new();
     let mut failed = 0;
     for input in &a.inputs {
         let t = Instant::now();
-        let stem = input.file_stem().and_then(|s| s.to_str()).unwrap_or("asset").to_string();
-        let dir = a.outbox.join(&stem);
-        let result = (|| -> Result<Value> {
-            let staging = tempfile::Builder::new().prefix(&format!(".{stem}.")).tempdir_in(&a.outbox)?;
-            let entry = match crate::pipeline::plan(input)? {
-                crate::pipeline::Plan::Lightfield(lights) => {
-                    let name = format!("{stem}.lightfield");
-                    let opts = crate::cmd_lightfield::build_options(cfg, false, None, None, None, None, budget)?;
-                    let meta = jnd_texture::pack::build(&lights, &staging.path().join(&name), &opts, &crate::cmd_lightfield::progress_line)?;
-                    json!({
-                        "input": input, "plan": "lightfield", "outputs": [dir.join(&name)],
-                        "skipped": {"mesh": "a folder of directional images, no mesh"},
-                        "seconds": t.elapsed().as_secs_f64(), "error": null,
-                        "stages": meta.seconds, "images": lights.len(), "terms": meta.terms,
-                        "tonemapped_rms": meta.error.tonemapped_rms, "warnings": meta.warnings,
-                    })
-                }
-                crate::pipeline::Plan::Mesh => {
-                    let r = ingest(input, &staging.path().join("store"), order, budget, &cfg.spectral_options())?;
-                    let mut skipped = serde_json::Map::new();
-                    if r.meta.attributes.is_empty() && r.meta.materials.iter().all(|m| m.diffuse_texture.is_none()) {
-                        skipped.insert("texture".into(), json!("no textures"));
-                    }
-                    skipped.insert("lightfield".into(), json!("a mesh, not a folder of directional images"));
-                    json!({
-                        "input": input, "plan": "mesh", "outputs": [dir.join("store")], "skipped": skipped,
-                        "seconds": t.elapsed().as_secs_f64(), "error": null,
-                        "stages": {"import": r.import_seconds, "order": r.order_seconds},
-                        "order": order.name(), "vertices": r.meta.vertices, "triangles": r.meta.triangles,
-                    })
-                }
-            };
-            write_atomic(&staging.path().join("manifest.json"), serde_json::to_string_pretty(&entry)?.as_bytes())?;
-            let staged = staging.keep();
-            if dir.exists() {
-                let old = a.outbox.join(format!(".{stem}.old-{}", std::process::id()));
-                std::fs::rename(&dir, &old)?;
-                std::fs::rename(&staged, &dir)?;
-                let _ = std::fs::remove_dir_all(&old);
-            } else {
-                std::fs::rename(&staged, &dir)?;
-            }
-            jnd_storage::store::sync_dir(&a.outbox)?;
-            Ok(entry)
-        })();
-        match result {
+        match process_asset(input, input, &a.outbox, &a.outbox, cfg, serde_json::Map::new()) {
             Ok(entry) => {
-                eprintln!("processed {} → {}", input.display(), dir.display());
+                eprintln!("processed {} → {}", input.display(), a.outbox.join(asset_name(input)).display());
                 assets.push(entry);
             }
             Err(e) => {
@@ -312,6 +265,70 @@ pub fn process(a: &ProcessArgs, cfg: &Config) -> Result<Value> {
         return Err(PartialFailure { json: out, failed }.into());
     }
     Ok(out)
+}
+
+/// The outbox folder name of an input: its file stem.
+pub fn asset_name(input: &Path) -> String {
+    input.file_stem().and_then(|s| s.to_str()).unwrap_or("asset").to_string()
+}
+
+/// One asset: the planner's stages into `outbox/<stem>/` with its
+/// `manifest.json` (naming `reported` as the input, plus `extra` fields),
+/// built in a temporary folder under `staging_root` (same file system) and
+/// renamed into place whole.
+pub fn process_asset(input: &Path, reported: &Path, outbox: &Path, staging_root: &Path, cfg: &Config, extra: serde_json::Map<String, Value>) -> Result<Value> {
+    let t = Instant::now();
+    let order = order_of(&None, cfg);
+    let budget = cfg.memory_budget_bytes()?;
+    let stem = asset_name(input);
+    let dir = outbox.join(&stem);
+    std::fs::create_dir_all(staging_root).with_context(|| format!("creating {}", staging_root.display()))?;
+    let staging = tempfile::Builder::new().prefix(&format!(".{stem}.")).tempdir_in(staging_root)?;
+    let entry = match crate::pipeline::plan(input)? {
+        crate::pipeline::Plan::Lightfield(lights) => {
+            let name = format!("{stem}.lightfield");
+            let opts = crate::cmd_lightfield::build_options(cfg, false, None, None, None, None, budget)?;
+            let meta = jnd_texture::pack::build(&lights, &staging.path().join(&name), &opts, &crate::cmd_lightfield::progress_line)?;
+            json!({
+                "input": input, "plan": "lightfield", "outputs": [dir.join(&name)],
+                "skipped": {"mesh": "a folder of directional images, no mesh"},
+                "seconds": t.elapsed().as_secs_f64(), "error": null,
+                "stages": meta.seconds, "images": lights.len(), "terms": meta.terms,
+                "tonemapped_rms": meta.error.tonemapped_rms, "warnings": meta.warnings,
+            })
+        }
+        crate::pipeline::Plan::Mesh => {
+            let r = ingest(input, &staging.path().join("store"), order, budget, &cfg.spectral_options())?;
+            let mut skipped = serde_json::Map::new();
+            if r.meta.attributes.is_empty() && r.meta.materials.iter().all(|m| m.diffuse_texture.is_none()) {
+                skipped.insert("texture".into(), json!("no textures"));
+            }
+            skipped.insert("lightfield".into(), json!("a mesh, not a folder of directional images"));
+            json!({
+                "input": input, "plan": "mesh", "outputs": [dir.join("store")], "skipped": skipped,
+                "seconds": t.elapsed().as_secs_f64(), "error": null,
+                "stages": {"import": r.import_seconds, "order": r.order_seconds},
+                "order": order.name(), "vertices": r.meta.vertices, "triangles": r.meta.triangles,
+            })
+        }
+    };
+    let mut entry = entry;
+    if let Some(obj) = entry.as_object_mut() {
+        obj.insert("input".into(), json!(reported));
+        obj.extend(extra);
+    }
+    write_atomic(&staging.path().join("manifest.json"), serde_json::to_string_pretty(&entry)?.as_bytes())?;
+    let staged = staging.keep();
+    if dir.exists() {
+        let old = staging_root.join(format!(".{stem}.old-{}", std::process::id()));
+        std::fs::rename(&dir, &old)?;
+        std::fs::rename(&staged, &dir)?;
+        let _ = std::fs::remove_dir_all(&old);
+    } else {
+        std::fs::rename(&staged, &dir)?;
+    }
+    jnd_storage::store::sync_dir(outbox)?;
+    Ok(entry)
 }
 
 /// Some of the work failed; `json` is still the command's full answer.

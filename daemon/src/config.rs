@@ -17,6 +17,18 @@ pub struct Config {
     pub import: ImportConfig,
     pub spectral: SpectralConfig,
     pub lightfield: LightfieldConfig,
+    pub watch: WatchConfig,
+}
+
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct WatchConfig {
+    pub inbox: String,
+    pub outbox: String,
+    pub settle_ms: u64,
+    pub poll_ms: u64,
+    pub max_attempts: i64,
+    pub retry_backoff_s: f64,
 }
 
 #[derive(Debug, Clone, Deserialize)]
@@ -96,6 +108,9 @@ impl Config {
         }
         if jnd_mesh::OrderKind::parse(&cfg.import.order).is_none() {
             bail!("import.order = \"{}\": expected \"spectral\", \"morton\" or \"input\"", cfg.import.order);
+        }
+        if cfg.watch.max_attempts < 1 || cfg.watch.poll_ms == 0 || !(cfg.watch.retry_backoff_s >= 0.0) {
+            bail!("watch: max_attempts must be ≥ 1, poll_ms ≥ 1 and retry_backoff_s ≥ 0");
         }
         if !matches!(cfg.lightfield.transform.as_str(), "log" | "linear") {
             bail!("lightfield.transform = \"{}\": expected \"log\" or \"linear\"", cfg.lightfield.transform);

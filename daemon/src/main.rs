@@ -12,9 +12,11 @@ mod cmd;
 mod cmd_lightfield;
 mod cmd_pm;
 mod config;
+mod jobs;
 mod pipeline;
 mod rss;
 mod vertex_cache;
+mod watch;
 
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -39,6 +41,10 @@ enum Command {
     Stats(cmd::StatsArgs),
     /// Write a synthetic mesh (sphere, torus, terrain, noisy-scan).
     Gen(cmd::GenArgs),
+    /// Watch a folder and process what arrives in it (the daemon).
+    Watch(watch::WatchArgs),
+    /// Jobs of a watch daemon's outbox: counts per state and the latest.
+    Status(watch::StatusArgs),
     /// Run the pipeline once on files, writing results to the outbox.
     Process(cmd::ProcessArgs),
     /// Export a store to PLY, OBJ, OFF or GLB.
@@ -80,6 +86,8 @@ fn main() -> ExitCode {
         Command::Stats(a) => (a.json, cmd::stats(a, &cfg)),
         Command::Gen(a) => (a.json, cmd::gen(a)),
         Command::Process(a) => (a.json, cmd::process(a, &cfg)),
+        Command::Watch(a) => (a.json, watch::watch(a, &cfg)),
+        Command::Status(a) => (a.json, watch::status(a, &cfg)),
         Command::Export(a) => (a.json, cmd::export(a)),
         Command::Simplify(a) => (a.json, cmd_pm::simplify(a, &cfg)),
         Command::Extract(a) => (a.json, cmd_pm::extract(a)),

@@ -1,0 +1,319 @@
+//! `jnd watch`: the watch-folder daemon (DESIGN §2, §7).
+//!
+//! Every `poll_ms` the inbox is scanned (files and folders at its top level;
+//! temporary names are ignored: dot-files, `*.tmp`, `*.part`, `.~*`,
+//! `*.!sync`). An entry counts as arrived once its signature — size and
+//! modification time, summed over a folder's files — has not changed for
+//! `settle_ms`. Then its content is hashed (BLAKE3) and submitted to the job
+//! queue (`jobs.rs`) with the settings hash, so an identical re-drop is
+//! skipped as done and a changed file is processed again. Jobs are claimed
+//! one at a time: the input is staged (hard-linked, or copied across file
+//! systems) under `OUTBOX/.jnd/staging/`, checked against its hash, and run
+//! through the same pipeline as `jnd process` (`cmd::process_asset`), whose
+//! output is renamed into place whole. A failing input is retried with
+//! backoff; after `max_attempts` it moves to `OUTBOX/failed/` beside
+//! `NAME.error.txt`. SIGINT / SIGTERM let the running job finish, then the
+//! daemon exits 0. A `kill -9` loses nothing: staging is cleared on start
+//! and interrupted jobs run again (`JobQueue::recover`).
+//!
+//! Not yet here (issue 5): notify-driven events (polling only), `*.jnd.json`
+//! multi-file assets, a concurrent job pool, metrics endpoint, JSON logs.
+
+use std::collections::HashMap;
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+use anyhow::{bail, Context, Result};
+use clap::Args;
+use serde_json::{json, Value};
+
+use crate::config::Config;
+use crate::jobs::{JobQueue, Submitted};
+
+#[derive(Args)]
+pub struct WatchArgs {
+    /// Folder to watch [default: watch.inbox of the config].
+    #[arg(long)]
+    pub inbox: Option<PathBuf>,
+    /// Folder to write to [default: watch.outbox of the config].
+    #[arg(long)]
+    pub outbox: Option<PathBuf>,
+    /// Quiet time after which an input counts as arrived [default: watch.settle_ms].
+    #[arg(long)]
+    pub settle_ms: Option<u64>,
+    /// Exit once everything in the inbox is processed (for automation and tests).
+    #[arg(long)]
+    pub exit_when_idle: bool,
+    #[arg(long)]
+    pub json: bool,
+}
+
+#[derive(Args)]
+pub struct StatusArgs {
+    /// The daemon's outbox [default: watch.outbox of the config].
+    #[arg(long)]
+    pub outbox: Option<PathBuf>,
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// Names a writer uses while a file is incomplete, and hidden files.
+pub fn ignored(name: &str) -> bool {
+    name.starts_with('.') || name.ends_with(".tmp") || name.ends_with(".part") || name.ends_with(".!sync") || name.ends_with(".crdownload")
+}
+
+/// (files, bytes, newest modification in ns) of a file or of a folder's files.
+fn signature(path: &Path) -> std::io::Result<(u64, u64, u128)> {
+    let meta = std::fs::metadata(path)?;
+    let mtime = |m: &std::fs::Metadata| m.modified().ok().and_then(|t| t.duration_since(std::time::UNIX_EPOCH).ok()).map_or(0, |d| d.as_nanos());
+    if meta.is_file() {
+        return Ok((1, meta.len(), mtime(&meta)));
+    }
+    let mut sig = (0u64, 0u64, mtime(&meta));
+    for e in std::fs::read_dir(path)? {
+        let e = e?;
+        let s = signature(&e.path())?;
+        sig = (sig.0 + s.0, sig.1 + s.1, sig.2.max(s.2));
+    }
+    Ok(sig)
+}
+
+/// BLAKE3 of a file, or of a folder's relative file names and contents in name order.
+fn content_hash(path: &Path) -> Result<String> {
+    let mut h = blake3::Hasher::new();
+    fn add(h: &mut blake3::Hasher, root: &Path, path: &Path) -> Result<()> {
+        if path.is_file() {
+            h.update(path.strip_prefix(root).unwrap_or(path).to_string_lossy().as_bytes());
+            h.update(&[0]);
+            let mut f = std::fs::File::open(path).with_context(|| format!("reading {}", path.display()))?;
+            std::io::copy(&mut f, h)?;
+            return Ok(());
+        }
+        let mut names: Vec<PathBuf> = std::fs::read_dir(path)?.filter_map(|e| e.ok().map(|e| e.path())).collect();
+        names.sort();
+        for n in names {
+            add(h, root, &n)?;
+        }
+        Ok(())
+    }
+    add(&mut h, path, path)?;
+    Ok(h.finalize().to_hex().to_string())
+}
+
+/// Hard-link (or copy) `src` — a file or a folder tree — to `dst`.
+fn stage(src: &Path, dst: &Path) -> Result<()> {
+    if src.is_file() {
+        if std::fs::hard_link(src, dst).is_err() {
+            std::fs::copy(src, dst).with_context(|| format!("staging {}", src.display()))?;
+        }
+        return Ok(());
+    }
+    std::fs::create_dir_all(dst)?;
+    for e in std::fs::read_dir(src)? {
+        let e = e?;
+        stage(&e.path(), &dst.join(e.file_name()))?;
+    }
+    Ok(())
+}
+
+struct Seen {
+    sig: (u64, u64, u128),
+    since: Instant,
+    submitted: Option<(u64, u64, u128)>,
+}
+
+pub fn watch(a: &WatchArgs, cfg: &Config) -> Result<Value> {
+    let inbox = a.inbox.clone().unwrap_or_else(|| PathBuf::from(&cfg.watch.inbox));
+    let outbox = a.outbox.clone().unwrap_or_else(|| PathBuf::from(&cfg.watch.outbox));
+    let settle = Duration::from_millis(a.settle_ms.unwrap_or(cfg.watch.settle_ms));
+    let poll = Duration::from_millis(cfg.watch.poll_ms);
+    std::fs::create_dir_all(&inbox).with_context(|| format!("creating inbox {}", inbox.display()))?;
+    std::fs::create_dir_all(&outbox).with_context(|| format!("creating outbox {}", outbox.display()))?;
+    if inbox.canonicalize()?.starts_with(outbox.canonicalize()?) || outbox.canonicalize()?.starts_with(inbox.canonicalize()?) {
+        bail!("inbox {} and outbox {} must not contain each other", inbox.display(), outbox.display());
+    }
+    let state_dir = outbox.join(".jnd");
+    let staging = state_dir.join("staging");
+    // What a killed daemon left half-built is never part of the outbox.
+    let _ = std::fs::remove_dir_all(&staging);
+    std::fs::create_dir_all(&staging)?;
+    let mut queue = JobQueue::open(&state_dir.join("jobs.sqlite"))?;
+    let recovered = queue.recover()?;
+    // What shapes the outputs: the version and the stage settings (not the
+    // folders, timings, memory budget or GPU choice, which change no byte).
+    let settings_hash = blake3::hash(format!("jnd {} {:?} {:?} {:?}", env!("CARGO_PKG_VERSION"), cfg.import, cfg.spectral, cfg.lightfield).as_bytes())
+        .to_hex()
+        .to_string();
+    let stop = Arc::new(AtomicBool::new(false));
+    for sig in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
+        signal_hook::flag::register(sig, Arc::clone(&stop)).context("installing signal handlers")?;
+    }
+    eprintln!(
+        "jnd watch: {} → {} (settle {} ms, poll {} ms, {} interrupted job(s) resumed)",
+        inbox.display(), outbox.display(), settle.as_millis(), poll.as_millis(), recovered
+    );
+    let mut seen: HashMap<String, Seen> = HashMap::new();
+    let (mut processed, mut failed, mut skipped) = (0u64, 0u64, 0u64);
+    while !stop.load(Ordering::SeqCst) {
+        let now = Instant::now();
+        let mut present = Vec::new();
+        for e in std::fs::read_dir(&inbox).with_context(|| format!("scanning {}", inbox.display()))? {
+            let Ok(e) = e else { continue };
+            let Ok(name) = e.file_name().into_string() else { continue };
+            if ignored(&name) {
+                continue;
+            }
+            let Ok(sig) = signature(&e.path()) else { continue };
+            present.push(name.clone());
+            let s = seen.entry(name).or_insert(Seen { sig, since: now, submitted: None });
+            if s.sig != sig {
+                s.sig = sig;
+                s.since = now;
+            }
+        }
+        seen.retain(|name, _| present.contains(name));
+        for (name, s) in seen.iter_mut() {
+            if s.submitted == Some(s.sig) || now.duration_since(s.since) < settle {
+                continue;
+            }
+            let path = inbox.join(name);
+            let hash = match content_hash(&path) {
+                Ok(h) => h,
+                Err(e) => {
+                    eprintln!("jnd watch: {name}: {e:#} (will look again)");
+                    continue;
+                }
+            };
+            match queue.submit(name, &hash, &settings_hash)? {
+                Submitted::New => eprintln!("jnd watch: {name}: queued"),
+                Submitted::Known("done") => {
+                    skipped += 1;
+                    eprintln!("jnd watch: {name}: unchanged since it was processed; skipped")
+                }
+                Submitted::Known(_) => {}
+            }
+            s.submitted = Some(s.sig);
+        }
+        while !stop.load(Ordering::SeqCst) {
+            let Some(job) = queue.claim()? else { break };
+            let t = Instant::now();
+            match run_job(&job, &inbox, &outbox, &staging, &settings_hash, cfg) {
+                Ok(out) => {
+                    queue.done(job.id, &out)?;
+                    processed += 1;
+                    eprintln!("jnd watch: {}: done in {:.2} s → {out}", job.input, t.elapsed().as_secs_f64());
+                }
+                Err(e) => {
+                    let msg = e.message;
+                    // A file that does not parse will not parse on a retry.
+                    let attempts = if e.bad_input { 1 } else { cfg.watch.max_attempts };
+                    let final_failure = queue.fail(job.id, &msg, attempts, cfg.watch.retry_backoff_s)?;
+                    if final_failure {
+                        failed += 1;
+                        let report = move_to_failed(&inbox, &outbox, &job.input, &msg, job.attempts + 1);
+                        eprintln!("jnd watch: {}: failed for good ({msg}); {report}", job.input);
+                    } else {
+                        eprintln!("jnd watch: {}: attempt {} failed ({msg}); will retry", job.input, job.attempts + 1);
+                    }
+                }
+            }
+        }
+        if a.exit_when_idle && seen.values().all(|s| s.submitted == Some(s.sig)) && !queue.busy()? {
+            break;
+        }
+        std::thread::sleep(poll);
+    }
+    let _ = std::fs::remove_dir_all(&staging);
+    let reason = if stop.load(Ordering::SeqCst) { "signal" } else { "idle" };
+    eprintln!("jnd watch: stopping ({reason}): {processed} processed, {failed} failed, {skipped} skipped as unchanged");
+    Ok(json!({"processed": processed, "failed": failed, "skipped": skipped, "stopped_by": reason, "outbox": outbox}))
+}
+
+/// Whether a failure is the input's own fault (a placed import error), not
+/// the machine's (I/O, memory): such inputs are not retried.
+fn is_bad_input(e: &anyhow::Error) -> bool {
+    e.chain().any(|c| {
+        c.downcast_ref::<jnd_storage::ImportError>().is_some()
+            || matches!(c.downcast_ref::<jnd_texture::pack::PackError>(), Some(jnd_texture::pack::PackError::Image(_)))
+    })
+}
+
+fn run_job(job: &crate::jobs::Job, inbox: &Path, outbox: &Path, staging: &Path, settings_hash: &str, cfg: &Config) -> Result<String, JobError> {
+    let src = inbox.join(&job.input);
+    let dir = staging.join(format!("in-{}", job.id));
+    let staged = dir.join(&job.input);
+    let result = (|| {
+        if !src.exists() {
+            bail!("{} is no longer in the inbox", job.input);
+        }
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir)?;
+        stage(&src, &staged)?;
+        if content_hash(&staged)? != job.content_hash {
+            bail!("{} changed after it settled; its new content is queued when it settles again", job.input);
+        }
+        let mut extra = serde_json::Map::new();
+        extra.insert("content_hash".into(), json!(job.content_hash));
+        extra.insert("settings_hash".into(), json!(settings_hash));
+        crate::cmd::process_asset(&staged, &src, outbox, staging, cfg, extra)?;
+        Ok(outbox.join(crate::cmd::asset_name(&src)).display().to_string())
+    })();
+    let _ = std::fs::remove_dir_all(&dir);
+    // Errors name the inbox file, not its staged copy.
+    result.map_err(|e| JobError {
+        message: format!("{e:#}").replace(&staged.display().to_string(), &src.display().to_string()),
+        bad_input: is_bad_input(&e),
+    })
+}
+
+/// A job's failure: the message (naming the inbox file) and whether the
+/// input itself is at fault (see [`is_bad_input`]).
+struct JobError {
+    message: String,
+    bad_input: bool,
+}
+
+/// Move a failed input to `OUTBOX/failed/` and write `NAME.error.txt`; says what it did.
+fn move_to_failed(inbox: &Path, outbox: &Path, input: &str, error: &str, attempts: i64) -> String {
+    let failed = outbox.join("failed");
+    let src = inbox.join(input);
+    let dst = failed.join(input);
+    let report = format!(
+        "input: {}\nattempts: {attempts}\nerror: {error}\n\nWhat to do: fix the input (the error names the file and the place in it), then drop it into the inbox again; an unchanged file is not retried.\n",
+        src.display()
+    );
+    let moved = std::fs::create_dir_all(&failed)
+        .and_then(|_| {
+            let _ = std::fs::remove_dir_all(&dst);
+            let _ = std::fs::remove_file(&dst);
+            std::fs::rename(&src, &dst)
+        })
+        .is_ok();
+    let _ = crate::cmd::write_atomic(&failed.join(format!("{input}.error.txt")), report.as_bytes());
+    if moved {
+        format!("moved to {}", dst.display())
+    } else {
+        format!("left in the inbox (could not move it); report in {}", failed.join(format!("{input}.error.txt")).display())
+    }
+}
+
+pub fn status(a: &StatusArgs, cfg: &Config) -> Result<Value> {
+    let outbox = a.outbox.clone().unwrap_or_else(|| PathBuf::from(&cfg.watch.outbox));
+    let db = outbox.join(".jnd").join("jobs.sqlite");
+    if !db.is_file() {
+        bail!("{}: no job queue (has `jnd watch` run with this outbox?)", db.display());
+    }
+    let q = JobQueue::open(&db)?;
+    let counts = q.counts()?;
+    let recent = q.recent(10)?;
+    eprintln!("{}: {}", db.display(), counts.iter().map(|(s, n)| format!("{n} {s}")).collect::<Vec<_>>().join(", "));
+    for (input, state, attempts, error, output) in &recent {
+        eprintln!("  {state:<8} {input} (attempts {attempts}){}{}", output.as_deref().map(|o| format!(" → {o}")).unwrap_or_default(), error.as_deref().map(|e| format!(": {e}")).unwrap_or_default());
+    }
+    Ok(json!({
+        "jobs": counts.iter().map(|(s, n)| (s.clone(), json!(n))).collect::<serde_json::Map<String, Value>>(),
+        "recent": recent.iter().map(|(i, s, a, e, o)| json!({"input": i, "state": s, "attempts": a, "error": e, "output": o})).collect::<Vec<_>>(),
+    }))
+}

@@ -1,0 +1,181 @@
+//! `jnd watch` end to end: the real binary on a real inbox.
+
+use std::path::Path;
+use std::process::{Command, Stdio};
+use std::time::{Duration, Instant};
+
+use jnd_tests::{jnd, jnd_bin, json_of};
+
+fn watch_until_idle(inbox: &Path, outbox: &Path, settle_ms: &str) -> serde_json::Value {
+    let out = jnd(&["watch", "--inbox", inbox.to_str().unwrap(), "--outbox", outbox.to_str().unwrap(), "--settle-ms", settle_ms, "--exit-when-idle", "--json"], &[("JND_WATCH_POLL_MS", "50")]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    json_of(&out)
+}
+
+fn status(outbox: &Path) -> serde_json::Value {
+    let out = jnd(&["status", "--outbox", outbox.to_str().unwrap(), "--json"], &[]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    json_of(&out)
+}
+
+fn gen(kind: &str, triangles: &str, path: &Path) {
+    let out = jnd(&["gen", kind, "--triangles", triangles, "-o", path.to_str().unwrap()], &[]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+}
+
+/// Visible entries of the outbox: each a whole asset (manifest and store or
+/// pack) or the failed/ folder.
+fn assert_outbox_whole(outbox: &Path) {
+    for e in std::fs::read_dir(outbox).unwrap() {
+        let e = e.unwrap();
+        let name = e.file_name().into_string().unwrap();
+        if name.starts_with('.') || name == "failed" {
+            continue;
+        }
+        let manifest: serde_json::Value = serde_json::from_slice(&std::fs::read(e.path().join("manifest.json")).unwrap_or_else(|_| panic!("{name} has no manifest"))).unwrap();
+        for o in manifest["outputs"].as_array().unwrap() {
+            let p = Path::new(o.as_str().unwrap());
+            assert!(p.exists(), "{name}: output {} missing", p.display());
+            if p.join("meta.json").is_file() {
+                jnd_storage::MeshStore::open(p).unwrap_or_else(|err| panic!("{name}: store does not open: {err}"));
+            }
+        }
+    }
+}
+
+#[test]
+fn processes_skips_unchanged_redoes_changed_and_fails_bad_input() {
+    let dir = tempfile::tempdir().unwrap();
+    let (inbox, outbox) = (dir.path().join("in"), dir.path().join("out"));
+    std::fs::create_dir_all(&inbox).unwrap();
+    gen("torus", "2000", &inbox.join("torus.ply"));
+    std::fs::write(inbox.join("bad.off"), "OFF\n3 1 0\n0 0 0\n1 0 0\n0 1 0\n3 0 1 9\n").unwrap();
+    for temp in ["half.ply.part", "x.ply.tmp", ".hidden.ply", "y.ply.!sync"] {
+        std::fs::write(inbox.join(temp), b"ply\n").unwrap();
+    }
+    let j = watch_until_idle(&inbox, &outbox, "100");
+    assert_eq!((j["processed"].as_u64(), j["failed"].as_u64()), (Some(1), Some(1)), "{j}");
+    let manifest: serde_json::Value = serde_json::from_slice(&std::fs::read(outbox.join("torus/manifest.json")).unwrap()).unwrap();
+    assert_eq!(manifest["plan"], "mesh");
+    assert!(manifest["content_hash"].as_str().unwrap().len() == 64 && manifest["settings_hash"].is_string());
+    assert!(manifest["input"].as_str().unwrap().ends_with("in/torus.ply"), "the manifest names the inbox file: {manifest}");
+    let report = std::fs::read_to_string(outbox.join("failed/bad.off.error.txt")).unwrap();
+    assert!(report.contains("bad.off: line 6: vertex index 9 out of range") && report.contains("What to do"), "{report}");
+    assert!(!report.contains(".jnd"), "the report names the inbox file, not the staged copy: {report}");
+    assert!(outbox.join("failed/bad.off").is_file() && !inbox.join("bad.off").exists());
+    assert!(inbox.join("half.ply.part").exists() && !outbox.join("half.ply").exists());
+    assert_outbox_whole(&outbox);
+
+    // Unchanged: skipped. Changed: processed again.
+    let j = watch_until_idle(&inbox, &outbox, "100");
+    assert_eq!((j["processed"].as_u64(), j["skipped"].as_u64()), (Some(0), Some(1)), "{j}");
+    gen("torus", "4000", &inbox.join("torus.ply"));
+    let j = watch_until_idle(&inbox, &outbox, "100");
+    assert_eq!(j["processed"], 1, "{j}");
+    let manifest: serde_json::Value = serde_json::from_slice(&std::fs::read(outbox.join("torus/manifest.json")).unwrap()).unwrap();
+    assert!(manifest["triangles"].as_u64().unwrap() > 3000);
+    let s = status(&outbox);
+    assert_eq!((s["jobs"]["done"].as_i64(), s["jobs"]["failed"].as_i64()), (Some(2), Some(1)), "{s}");
+}
+
+/// A file written slowly (pauses shorter than the settle time) is taken
+/// once, whole.
+#[test]
+fn a_file_still_being_written_waits_until_it_settles() {
+    let dir = tempfile::tempdir().unwrap();
+    let (inbox, outbox) = (dir.path().join("in"), dir.path().join("out"));
+    std::fs::create_dir_all(&inbox).unwrap();
+    gen("sphere", "20000", &dir.path().join("full.ply"));
+    let bytes = std::fs::read(dir.path().join("full.ply")).unwrap();
+    let target = inbox.join("slow.ply");
+    let writer = {
+        let target = target.clone();
+        std::thread::spawn(move || {
+            use std::io::Write;
+            let mut f = std::fs::File::create(&target).unwrap();
+            for chunk in bytes.chunks(bytes.len() / 12 + 1) {
+                f.write_all(chunk).unwrap();
+                f.flush().unwrap();
+                std::thread::sleep(Duration::from_millis(150));
+            }
+        })
+    };
+    std::thread::sleep(Duration::from_millis(50));
+    let t = Instant::now();
+    let j = watch_until_idle(&inbox, &outbox, "600");
+    writer.join().unwrap();
+    assert!(t.elapsed() > Duration::from_millis(1500), "it waited for the writer");
+    assert_eq!((j["processed"].as_u64(), j["failed"].as_u64()), (Some(1), Some(0)), "{j}");
+    let manifest: serde_json::Value = serde_json::from_slice(&std::fs::read(outbox.join("slow/manifest.json")).unwrap()).unwrap();
+    let full = json_of(&jnd(&["stats", dir.path().join("full.ply").to_str().unwrap(), "--json"], &[]));
+    assert_eq!(manifest["triangles"], full["triangles"], "processed whole");
+    assert_eq!(status(&outbox)["jobs"]["done"], 1);
+}
+
+/// `kill -9` at random moments, 20 times: no partial output ever visible,
+/// and after a final run every input is done exactly once.
+#[test]
+fn kill_9_loses_nothing_and_leaves_nothing_partial() {
+    let dir = tempfile::tempdir().unwrap();
+    let (inbox, outbox) = (dir.path().join("in"), dir.path().join("out"));
+    std::fs::create_dir_all(&inbox).unwrap();
+    for i in 0..6 {
+        gen("noisy-scan", "100000", &inbox.join(format!("scan{i}.ply")));
+    }
+    let mut seed = 0x2545_F491_4F6C_DD1Du64;
+    let mut interrupted = 0;
+    for _ in 0..20 {
+        let mut child = Command::new(jnd_bin())
+            .args(["watch", "--inbox", inbox.to_str().unwrap(), "--outbox", outbox.to_str().unwrap(), "--settle-ms", "0"])
+            .env("JND_WATCH_POLL_MS", "20")
+            .stdout(Stdio::null())
+            .stderr(Stdio::null())
+            .spawn()
+            .unwrap();
+        seed ^= seed << 13;
+        seed ^= seed >> 7;
+        seed ^= seed << 17;
+        std::thread::sleep(Duration::from_millis(30 + seed % 400));
+        child.kill().unwrap(); // SIGKILL
+        child.wait().unwrap();
+        if outbox.exists() {
+            assert_outbox_whole(&outbox);
+        }
+        if outbox.join(".jnd/jobs.sqlite").is_file() && !status(&outbox)["jobs"]["running"].is_null() {
+            interrupted += 1;
+        }
+    }
+    eprintln!("{interrupted} of 20 kills landed while a job was running");
+    assert!(interrupted > 0, "at least one kill landed while a job was running");
+    let j = watch_until_idle(&inbox, &outbox, "0");
+    assert_eq!(j["failed"], 0, "{j}");
+    assert_outbox_whole(&outbox);
+    let s = status(&outbox);
+    assert_eq!(s["jobs"]["done"], 6, "every input done exactly once: {s}");
+    assert!(s["jobs"]["pending"].is_null() && s["jobs"]["running"].is_null(), "{s}");
+    for i in 0..6 {
+        assert!(outbox.join(format!("scan{i}/manifest.json")).is_file());
+    }
+    let staging = outbox.join(".jnd/staging");
+    assert!(!staging.exists() || std::fs::read_dir(&staging).unwrap().next().is_none(), "staging cleared");
+}
+
+/// SIGTERM lets the daemon finish and exit 0, saying why it stopped.
+#[test]
+fn sigterm_stops_cleanly() {
+    let dir = tempfile::tempdir().unwrap();
+    let (inbox, outbox) = (dir.path().join("in"), dir.path().join("out"));
+    std::fs::create_dir_all(&inbox).unwrap();
+    let child = Command::new(jnd_bin())
+        .args(["watch", "--inbox", inbox.to_str().unwrap(), "--outbox", outbox.to_str().unwrap(), "--json"])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    std::thread::sleep(Duration::from_millis(500));
+    let sent = Command::new("kill").args(["-TERM", &child.id().to_string()]).status().unwrap();
+    assert!(sent.success());
+    let out = child.wait_with_output().unwrap();
+    assert!(out.status.success(), "exit {:?}", out.status);
+    assert_eq!(json_of(&out)["stopped_by"], "signal");
+}
