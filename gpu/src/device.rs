@@ -93,6 +93,20 @@ impl GpuContext {
     }
 }
 
+/// The compute pipeline of entry point `entry` in WGSL `source`, its bind
+/// group layout derived from the shader.
+pub fn compute_pipeline(ctx: &GpuContext, entry: &str, source: &str) -> wgpu::ComputePipeline {
+    let module = ctx.device.create_shader_module(wgpu::ShaderModuleDescriptor { label: Some(entry), source: wgpu::ShaderSource::Wgsl(source.into()) });
+    ctx.device.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
+        label: Some(entry),
+        layout: None,
+        module: &module,
+        entry_point: Some(entry),
+        compilation_options: Default::default(),
+        cache: None,
+    })
+}
+
 /// Workgroups for `items` invocations of `workgroup` each, split over x and
 /// y when more than 65 535 are needed: `(x, y, items per y step)`.
 pub fn groups_2d(items: u32, workgroup: u32) -> (u32, u32, u32) {

@@ -6,7 +6,7 @@
 //! same f32 operations in the same order. Used by spectral sequencing's
 //! smoothing steps and as the end-to-end proof that the GPU path works.
 
-use crate::device::{dispatch_f32, groups_2d, storage_buffer, uniform_buffer, GpuContext, GpuError};
+use crate::device::{compute_pipeline, dispatch_f32, groups_2d, storage_buffer, uniform_buffer, GpuContext, GpuError};
 
 const WORKGROUP: u32 = 64;
 
@@ -55,18 +55,7 @@ struct Params {
 
 impl LaplacianKernel {
     pub fn new(ctx: &GpuContext) -> LaplacianKernel {
-        let module = ctx.device.create_shader_module(wgpu::ShaderModuleDescriptor {
-            label: Some("laplacian_mul.wgsl"),
-            source: wgpu::ShaderSource::Wgsl(include_str!("../../shaders/laplacian_mul.wgsl").into()),
-        });
-        let pipeline = ctx.device.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
-            label: Some("laplacian_mul"),
-            layout: None,
-            module: &module,
-            entry_point: Some("laplacian_mul"),
-            compilation_options: Default::default(),
-            cache: None,
-        });
+        let pipeline = compute_pipeline(ctx, "laplacian_mul", include_str!("../../shaders/laplacian_mul.wgsl"));
         LaplacianKernel { pipeline }
     }
 

@@ -5,7 +5,7 @@
 //!
 //! Units: whatever the pack's radiance units are; f32 throughout.
 
-use crate::device::{dispatch_f32, groups_2d, storage_buffer, uniform_buffer, GpuContext, GpuError};
+use crate::device::{compute_pipeline, dispatch_f32, groups_2d, storage_buffer, uniform_buffer, GpuContext, GpuError};
 
 const WORKGROUP: u32 = 64;
 
@@ -36,18 +36,7 @@ pub struct RelightKernel {
 
 impl RelightKernel {
     pub fn new(ctx: &GpuContext) -> RelightKernel {
-        let module = ctx.device.create_shader_module(wgpu::ShaderModuleDescriptor {
-            label: Some("relight.wgsl"),
-            source: wgpu::ShaderSource::Wgsl(include_str!("../../shaders/relight.wgsl").into()),
-        });
-        let pipeline = ctx.device.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
-            label: Some("relight"),
-            layout: None,
-            module: &module,
-            entry_point: Some("relight"),
-            compilation_options: Default::default(),
-            cache: None,
-        });
+        let pipeline = compute_pipeline(ctx, "relight", include_str!("../../shaders/relight.wgsl"));
         RelightKernel { pipeline }
     }
 
