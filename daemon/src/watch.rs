@@ -158,7 +158,7 @@ pub fn watch(a: &WatchArgs, cfg: &Config) -> Result<Value> {
     let (mut processed, mut failed, mut skipped) = (0u64, 0u64, 0u64);
     while !stop.load(Ordering::SeqCst) {
         let now = Instant::now();
-        let mut present = Vec::new();
+        let mut present = std::collections::HashSet::new();
         for e in std::fs::read_dir(&inbox).with_context(|| format!("scanning {}", inbox.display()))? {
             let Ok(e) = e else { continue };
             let Ok(name) = e.file_name().into_string() else { continue };
@@ -166,7 +166,7 @@ pub fn watch(a: &WatchArgs, cfg: &Config) -> Result<Value> {
                 continue;
             }
             let Ok(sig) = signature(&e.path()) else { continue };
-            present.push(name.clone());
+            present.insert(name.clone());
             let s = seen.entry(name).or_insert(Seen { sig, since: now, submitted: None });
             if s.sig != sig {
                 s.sig = sig;
