@@ -297,8 +297,8 @@ pub fn process_asset(input: &Path, reported: &Path, outbox: &Path, staging_root:
                 "tonemapped_rms": meta.error.tonemapped_rms, "warnings": meta.warnings,
             })
         }
-        crate::pipeline::Plan::Mesh => {
-            let r = ingest(input, &staging.path().join("store"), order, budget, &cfg.spectral_options())?;
+        crate::pipeline::Plan::Mesh(mesh) => {
+            let r = ingest(&mesh, &staging.path().join("store"), order, budget, &cfg.spectral_options())?;
             let mut skipped = serde_json::Map::new();
             if r.meta.attributes.is_empty() && r.meta.materials.iter().all(|m| m.diffuse_texture.is_none()) {
                 skipped.insert("texture".into(), json!("no textures"));

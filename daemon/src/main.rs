@@ -45,6 +45,9 @@ enum Command {
     Watch(watch::WatchArgs),
     /// Jobs of a watch daemon's outbox: counts per state and the latest.
     Status(watch::StatusArgs),
+    /// Print the GPU adapter jnd would use (exit 1 when there is none).
+    #[command(hide = true)]
+    GpuProbe,
     /// Run the pipeline once on files, writing results to the outbox.
     Process(cmd::ProcessArgs),
     /// Export a store to PLY, OBJ, OFF or GLB.
@@ -88,6 +91,7 @@ fn main() -> ExitCode {
         Command::Process(a) => (a.json, cmd::process(a, &cfg)),
         Command::Watch(a) => (a.json, watch::watch(a, &cfg)),
         Command::Status(a) => (a.json, watch::status(a, &cfg)),
+        Command::GpuProbe => (false, watch::gpu_probe()),
         Command::Export(a) => (a.json, cmd::export(a)),
         Command::Simplify(a) => (a.json, cmd_pm::simplify(a, &cfg)),
         Command::Extract(a) => (a.json, cmd_pm::extract(a)),

@@ -15,25 +15,42 @@ use jnd_storage::{import_mesh, MeshStore, StoreMeta};
 
 /// What an input is, and so which stages it gets.
 pub enum Plan {
-    /// A mesh file: import, order (and later simplify).
-    Mesh,
+    /// A mesh file (the input, or the one mesh of a folder whose other files
+    /// are its companions: MTL, textures, glTF buffers): import, order.
+    Mesh(PathBuf),
     /// A folder of directional images: a light-field pack, no mesh stages.
     Lightfield(Vec<jnd_storage::lightfield_input::LightImage>),
 }
 
-/// Inspect an input without processing it: a folder is a reflectance field
-/// (its images and directions must be complete, or this says why not); a
-/// file is a mesh.
+/// Inspect an input without processing it: a file is a mesh; a folder
+/// with one mesh file (by extension: .ply .obj .off .gltf .glb) is that
+/// mesh with its companion files; a folder without one is a reflectance
+/// field (its images and directions must be complete, or this says why not).
 pub fn plan(input: &Path) -> Result<Plan> {
     if input.is_dir() {
-        let lights = jnd_storage::lightfield_input::scan_folder(input)
-            .context("a folder is taken as a reflectance field (directional HDR images)")?;
-        return Ok(Plan::Lightfield(lights));
+        let mut meshes: Vec<PathBuf> = std::fs::read_dir(input)?
+            .filter_map(|e| e.ok().map(|e| e.path()))
+            .filter(|p| p.is_file() && matches!(p.extension().and_then(|e| e.to_str()).map(|e| e.to_ascii_lowercase()).as_deref(), Some("ply" | "obj" | "off" | "gltf" | "glb")))
+            .collect();
+        meshes.sort();
+        match meshes.len() {
+            0 => {
+                let lights = jnd_storage::lightfield_input::scan_folder(input)
+                    .context("a folder without a mesh file is taken as a reflectance field (directional HDR images)")?;
+                return Ok(Plan::Lightfield(lights));
+            }
+            1 => return Ok(Plan::Mesh(meshes.remove(0))),
+            _ => bail!(
+                "a folder asset holds one mesh, this one has {}: {}",
+                meshes.len(),
+                meshes.iter().filter_map(|p| p.file_name()?.to_str()).collect::<Vec<_>>().join(", ")
+            ),
+        }
     }
     if !input.is_file() {
         bail!("no such file or folder");
     }
-    Ok(Plan::Mesh)
+    Ok(Plan::Mesh(input.to_path_buf()))
 }
 
 pub struct Ingested {

@@ -17,7 +17,7 @@
 //! and interrupted jobs run again (`JobQueue::recover`).
 //!
 //! Not yet here (issue 5): notify-driven events (polling only), `*.jnd.json`
-//! multi-file assets, a concurrent job pool, metrics endpoint, JSON logs.
+//! asset sidecars, a concurrent job pool, metrics endpoint, JSON logs.
 
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
@@ -146,12 +146,13 @@ pub fn watch(a: &WatchArgs, cfg: &Config) -> Result<Value> {
     let settings_hash = blake3::hash(format!("jnd {} {:?} {:?} {:?}", env!("CARGO_PKG_VERSION"), cfg.import, cfg.spectral, cfg.lightfield).as_bytes())
         .to_hex()
         .to_string();
+    let gpu = resolve_gpu(&cfg.gpu)?;
     let stop = Arc::new(AtomicBool::new(false));
     for sig in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
         signal_hook::flag::register(sig, Arc::clone(&stop)).context("installing signal handlers")?;
     }
     eprintln!(
-        "jnd watch: {} → {} (settle {} ms, poll {} ms, {} interrupted job(s) resumed)",
+        "jnd watch: {} → {} (settle {} ms, poll {} ms, gpu {gpu}, {} interrupted job(s) resumed)",
         inbox.display(), outbox.display(), settle.as_millis(), poll.as_millis(), recovered
     );
     let mut seen: HashMap<String, Seen> = HashMap::new();
@@ -228,7 +229,33 @@ pub fn watch(a: &WatchArgs, cfg: &Config) -> Result<Value> {
     let _ = std::fs::remove_dir_all(&staging);
     let reason = if stop.load(Ordering::SeqCst) { "signal" } else { "idle" };
     eprintln!("jnd watch: stopping ({reason}): {processed} processed, {failed} failed, {skipped} skipped as unchanged");
-    Ok(json!({"processed": processed, "failed": failed, "skipped": skipped, "stopped_by": reason, "outbox": outbox}))
+    Ok(json!({"processed": processed, "failed": failed, "skipped": skipped, "stopped_by": reason, "outbox": outbox, "gpu": gpu}))
+}
+
+/// `gpu` resolved once, at start: "cpu" or the adapter's description;
+/// `require` without an adapter is an error before any job is taken. The
+/// device is opened in a child process (`jnd gpu-probe`): a Vulkan driver
+/// left loaded in the daemon would hold ~55 MB of an otherwise 8 MB idle
+/// resident set, and no stage of the watch pipeline uses the device yet.
+fn resolve_gpu(mode: &str) -> Result<String> {
+    if mode == "off" {
+        return Ok("cpu (gpu = \"off\")".into());
+    }
+    let exe = std::env::current_exe().context("locating the jnd binary")?;
+    let out = std::process::Command::new(exe).args(["gpu-probe"]).stderr(std::process::Stdio::null()).output().context("probing the GPU")?;
+    let found = out.status.success().then(|| String::from_utf8_lossy(&out.stdout).trim().to_string()).filter(|s| !s.is_empty());
+    match (found, mode) {
+        (Some(d), _) => Ok(d),
+        (None, "require") => bail!("gpu = \"require\" but no GPU adapter was found (install a Vulkan driver, e.g. mesa-vulkan-drivers, or set gpu = \"auto\")"),
+        (None, _) => Ok("cpu (no adapter)".into()),
+    }
+}
+
+/// `jnd gpu-probe`: print the adapter's description, exit 1 without one.
+pub fn gpu_probe() -> Result<Value> {
+    let ctx = jnd_gpu::GpuContext::new()?;
+    println!("{}", ctx.describe());
+    Ok(Value::Null)
 }
 
 /// Whether a failure is the input's own fault (a placed import error), not
@@ -288,7 +315,14 @@ fn move_to_failed(inbox: &Path, outbox: &Path, input: &str, error: &str, attempt
         .and_then(|_| {
             let _ = std::fs::remove_dir_all(&dst);
             let _ = std::fs::remove_file(&dst);
-            std::fs::rename(&src, &dst)
+            // Across file systems a rename fails: copy a file, then remove it.
+            std::fs::rename(&src, &dst).or_else(|e| {
+                if src.is_file() {
+                    std::fs::copy(&src, &dst).and_then(|_| std::fs::remove_file(&src))
+                } else {
+                    Err(e)
+                }
+            })
         })
         .is_ok();
     let _ = crate::cmd::write_atomic(&failed.join(format!("{input}.error.txt")), report.as_bytes());

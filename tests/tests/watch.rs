@@ -179,3 +179,77 @@ fn sigterm_stops_cleanly() {
     assert!(out.status.success(), "exit {:?}", out.status);
     assert_eq!(json_of(&out)["stopped_by"], "signal");
 }
+
+/// A folder holding one mesh and its companions is that mesh; two meshes
+/// in one folder are a clear error.
+#[test]
+fn a_folder_with_one_mesh_is_that_mesh() {
+    let dir = tempfile::tempdir().unwrap();
+    let (inbox, outbox) = (dir.path().join("in"), dir.path().join("out"));
+    std::fs::create_dir_all(inbox.join("cube")).unwrap();
+    std::fs::write(inbox.join("cube/cube.obj"), "mtllib cube.mtl\nv 0 0 0\nv 1 0 0\nv 0 1 0\nv 0 0 1\nusemtl red\nf 1 3 2\nf 1 2 4\nf 1 4 3\nf 2 3 4\n").unwrap();
+    std::fs::write(inbox.join("cube/cube.mtl"), "newmtl red\nKd 1 0 0\n").unwrap();
+    std::fs::create_dir_all(inbox.join("two")).unwrap();
+    gen("sphere", "500", &inbox.join("two/a.ply"));
+    gen("sphere", "500", &inbox.join("two/b.ply"));
+    let j = watch_until_idle(&inbox, &outbox, "100");
+    assert_eq!((j["processed"].as_u64(), j["failed"].as_u64()), (Some(1), Some(1)), "{j}");
+    let manifest: serde_json::Value = serde_json::from_slice(&std::fs::read(outbox.join("cube/manifest.json")).unwrap()).unwrap();
+    assert_eq!((manifest["plan"].as_str(), manifest["triangles"].as_u64()), (Some("mesh"), Some(4)));
+    let report = std::fs::read_to_string(outbox.join("failed/two.error.txt")).unwrap();
+    assert!(report.contains("a folder asset holds one mesh, this one has 2: a.ply, b.ply"), "{report}");
+}
+
+/// 1 000 small files dropped at once: each processed exactly once.
+#[test]
+fn a_burst_of_a_thousand_files() {
+    let dir = tempfile::tempdir().unwrap();
+    let (inbox, outbox) = (dir.path().join("in"), dir.path().join("out"));
+    std::fs::create_dir_all(&inbox).unwrap();
+    for i in 0..1000 {
+        std::fs::write(inbox.join(format!("t{i:04}.off")), format!("OFF\n3 1 0\n0 0 0\n1 0 0\n0 1 {}\n3 0 1 2\n", i + 1)).unwrap();
+    }
+    let t = Instant::now();
+    let j = watch_until_idle(&inbox, &outbox, "0");
+    eprintln!("1000 files in {:.2} s", t.elapsed().as_secs_f64());
+    assert_eq!((j["processed"].as_u64(), j["failed"].as_u64()), (Some(1000), Some(0)), "{j}");
+    assert_eq!(status(&outbox)["jobs"]["done"], 1000);
+    assert_eq!(std::fs::read_dir(&outbox).unwrap().filter(|e| !e.as_ref().unwrap().file_name().to_string_lossy().starts_with('.')).count(), 1000);
+}
+
+/// An outbox on a full file system (a 3 MB tmpfs): the large job fails
+/// cleanly, nothing partial is left, the small one is still processed.
+/// Needs permission to mount; says SKIPPED where there is none.
+#[test]
+fn a_full_disk_fails_the_job_not_the_daemon() {
+    let dir = tempfile::tempdir().unwrap();
+    let (inbox, outbox) = (dir.path().join("in"), dir.path().join("out"));
+    std::fs::create_dir_all(&inbox).unwrap();
+    std::fs::create_dir_all(&outbox).unwrap();
+    let mounted = Command::new("mount").args(["-t", "tmpfs", "-o", "size=3m", "tmpfs", outbox.to_str().unwrap()]).stderr(Stdio::null()).status().map(|s| s.success()).unwrap_or(false);
+    if !mounted {
+        eprintln!("SKIPPED a_full_disk_fails_the_job_not_the_daemon: cannot mount a tmpfs here");
+        return;
+    }
+    struct Unmount(std::path::PathBuf);
+    impl Drop for Unmount {
+        fn drop(&mut self) {
+            let _ = Command::new("umount").arg(&self.0).status();
+        }
+    }
+    let _guard = Unmount(outbox.clone());
+    gen("noisy-scan", "100000", &inbox.join("big.ply"));
+    gen("torus", "500", &inbox.join("small.ply"));
+    let out = jnd(
+        &["watch", "--inbox", inbox.to_str().unwrap(), "--outbox", outbox.to_str().unwrap(), "--settle-ms", "0", "--exit-when-idle", "--json"],
+        &[("JND_WATCH_POLL_MS", "20"), ("JND_WATCH_RETRY_BACKOFF_S", "0.05"), ("JND_WATCH_MAX_ATTEMPTS", "2")],
+    );
+    assert!(out.status.success(), "the daemon survives: {}", String::from_utf8_lossy(&out.stderr));
+    let j = json_of(&out);
+    assert_eq!((j["processed"].as_u64(), j["failed"].as_u64()), (Some(1), Some(1)), "{j}");
+    assert!(outbox.join("small/manifest.json").is_file());
+    assert!(!outbox.join("big").exists(), "no partial output");
+    let report = std::fs::read_to_string(outbox.join("failed/big.ply.error.txt")).unwrap();
+    assert!(report.contains("No space left on device"), "{report}");
+    assert_outbox_whole(&outbox);
+}
