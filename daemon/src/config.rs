@@ -29,6 +29,7 @@ pub struct WatchConfig {
     pub poll_ms: u64,
     pub max_attempts: i64,
     pub retry_backoff_s: f64,
+    pub metrics_addr: String,
 }
 
 #[derive(Debug, Clone, Deserialize)]

@@ -13,6 +13,7 @@ mod cmd_lightfield;
 mod cmd_pm;
 mod config;
 mod jobs;
+mod metrics;
 mod pipeline;
 mod rss;
 mod vertex_cache;

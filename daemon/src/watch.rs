@@ -155,6 +155,11 @@ pub fn watch(a: &WatchArgs, cfg: &Config) -> Result<Value> {
         "jnd watch: {} → {} (settle {} ms, poll {} ms, gpu {gpu}, {} interrupted job(s) resumed)",
         inbox.display(), outbox.display(), settle.as_millis(), poll.as_millis(), recovered
     );
+    let metrics = Arc::new(crate::metrics::Metrics::default());
+    if !cfg.watch.metrics_addr.is_empty() {
+        let at = crate::metrics::serve(&cfg.watch.metrics_addr, Arc::clone(&metrics))?;
+        eprintln!("jnd watch: metrics on http://{at}/metrics, liveness on http://{at}/healthz");
+    }
     let mut seen: HashMap<String, Seen> = HashMap::new();
     let (mut processed, mut failed, mut skipped) = (0u64, 0u64, 0u64);
     while !stop.load(Ordering::SeqCst) {
@@ -188,9 +193,13 @@ pub fn watch(a: &WatchArgs, cfg: &Config) -> Result<Value> {
                 }
             };
             match queue.submit(name, &hash, &settings_hash)? {
-                Submitted::New => eprintln!("jnd watch: {name}: queued"),
+                Submitted::New => {
+                    metrics.queued.fetch_add(1, Ordering::Relaxed);
+                    eprintln!("jnd watch: {name}: queued")
+                }
                 Submitted::Known("done") => {
                     skipped += 1;
+                    metrics.skipped.fetch_add(1, Ordering::Relaxed);
                     eprintln!("jnd watch: {name}: unchanged since it was processed; skipped")
                 }
                 Submitted::Known(_) => {}
@@ -200,10 +209,14 @@ pub fn watch(a: &WatchArgs, cfg: &Config) -> Result<Value> {
         while !stop.load(Ordering::SeqCst) {
             let Some(job) = queue.claim()? else { break };
             let t = Instant::now();
-            match run_job(&job, &inbox, &outbox, &staging, &settings_hash, cfg) {
+            let result = run_job(&job, &inbox, &outbox, &staging, &settings_hash, cfg);
+            metrics.job_micros.fetch_add(t.elapsed().as_micros() as u64, Ordering::Relaxed);
+            match result {
                 Ok(out) => {
                     queue.done(job.id, &out)?;
                     processed += 1;
+                    metrics.processed.fetch_add(1, Ordering::Relaxed);
+                    let _ = metrics.queued.fetch_update(Ordering::Relaxed, Ordering::Relaxed, |q| q.checked_sub(1));
                     eprintln!("jnd watch: {}: done in {:.2} s → {out}", job.input, t.elapsed().as_secs_f64());
                 }
                 Err(e) => {
@@ -213,6 +226,8 @@ pub fn watch(a: &WatchArgs, cfg: &Config) -> Result<Value> {
                     let final_failure = queue.fail(job.id, &msg, attempts, cfg.watch.retry_backoff_s)?;
                     if final_failure {
                         failed += 1;
+                        metrics.failed.fetch_add(1, Ordering::Relaxed);
+                        let _ = metrics.queued.fetch_update(Ordering::Relaxed, Ordering::Relaxed, |q| q.checked_sub(1));
                         let report = move_to_failed(&inbox, &outbox, &job.input, &msg, job.attempts + 1);
                         eprintln!("jnd watch: {}: failed for good ({msg}); {report}", job.input);
                     } else {

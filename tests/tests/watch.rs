@@ -253,3 +253,50 @@ fn a_full_disk_fails_the_job_not_the_daemon() {
     assert!(report.contains("No space left on device"), "{report}");
     assert_outbox_whole(&outbox);
 }
+
+/// The metrics endpoint (off by default): Prometheus counters and /healthz.
+#[test]
+fn metrics_and_healthz() {
+    use std::io::{BufRead, BufReader, Read, Write};
+    let dir = tempfile::tempdir().unwrap();
+    let (inbox, outbox) = (dir.path().join("in"), dir.path().join("out"));
+    std::fs::create_dir_all(&inbox).unwrap();
+    gen("torus", "500", &inbox.join("t.ply"));
+    let mut child = Command::new(jnd_bin())
+        .args(["watch", "--inbox", inbox.to_str().unwrap(), "--outbox", outbox.to_str().unwrap(), "--settle-ms", "0"])
+        .env("JND_WATCH_METRICS_ADDR", "127.0.0.1:0")
+        .env("JND_WATCH_POLL_MS", "20")
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut lines = BufReader::new(child.stderr.take().unwrap()).lines();
+    let addr = loop {
+        let line = lines.next().expect("the daemon announces its metrics address").unwrap();
+        if let Some(rest) = line.split("metrics on http://").nth(1) {
+            break rest.split('/').next().unwrap().to_string();
+        }
+    };
+    let get = |req: &str| {
+        let mut s = std::net::TcpStream::connect(&addr).unwrap();
+        s.write_all(req.as_bytes()).unwrap();
+        let mut body = String::new();
+        s.read_to_string(&mut body).unwrap();
+        body
+    };
+    let t = Instant::now();
+    loop {
+        let m = get("GET /metrics HTTP/1.1\r\nHost: x\r\n\r\n");
+        if m.contains("jnd_jobs_processed_total 1") {
+            assert!(m.starts_with("HTTP/1.1 200") && m.contains("jnd_up 1") && m.contains("jnd_jobs_failed_total 0"), "{m}");
+            break;
+        }
+        assert!(t.elapsed() < Duration::from_secs(60), "the job did not show up in the metrics: {m}");
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    assert!(get("GET /healthz HTTP/1.1\r\n\r\n").ends_with("\r\n\r\nok\n"));
+    assert!(get("GET /nope HTTP/1.1\r\n\r\n").starts_with("HTTP/1.1 404"));
+    assert!(get("POST /metrics HTTP/1.1\r\n\r\n").starts_with("HTTP/1.1 405"));
+    Command::new("kill").args(["-TERM", &child.id().to_string()]).status().unwrap();
+    assert!(child.wait().unwrap().success());
+}
