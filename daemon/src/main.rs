@@ -30,6 +30,9 @@ struct Cli {
     /// Configuration file layered over the embedded defaults.
     #[arg(long, global = true)]
     config: Option<PathBuf>,
+    /// Log lines as text (human) or one JSON object per line (json), on stderr.
+    #[arg(long, global = true, default_value = "human", value_parser = ["human", "json"])]
+    log_format: String,
     #[command(subcommand)]
     command: Command,
 }
@@ -74,10 +77,17 @@ fn main() -> ExitCode {
             return ExitCode::from(code);
         }
     };
-    tracing_subscriber::fmt()
-        .with_writer(std::io::stderr)
-        .with_env_filter(tracing_subscriber::EnvFilter::try_from_env("JND_LOG").unwrap_or_else(|_| "warn".into()))
-        .init();
+    // The daemon logs what it does at info level; one-shot commands only warnings
+    // (their results are the output). JND_LOG overrides either.
+    let default_level = if matches!(cli.command, Command::Watch(_)) { "info" } else { "warn" };
+    let filter = tracing_subscriber::EnvFilter::try_from_env("JND_LOG").unwrap_or_else(|_| default_level.into());
+    use std::io::IsTerminal;
+    let logs = tracing_subscriber::fmt().with_writer(std::io::stderr).with_env_filter(filter).with_ansi(std::io::stderr().is_terminal());
+    if cli.log_format == "json" {
+        logs.json().flatten_event(true).with_current_span(false).init();
+    } else {
+        logs.with_target(false).init();
+    }
     let cfg = match config::Config::load(cli.config.as_deref()) {
         Ok(c) => c,
         Err(e) => {

@@ -14,10 +14,13 @@
 //! backoff; after `max_attempts` it moves to `OUTBOX/failed/` beside
 //! `NAME.error.txt`. SIGINT / SIGTERM let the running job finish, then the
 //! daemon exits 0. A `kill -9` loses nothing: staging is cleared on start
-//! and interrupted jobs run again (`JobQueue::recover`).
+//! and interrupted jobs run again (`JobQueue::recover`). Everything it does
+//! is a `tracing` event at info level or above, with the input and event as
+//! fields: text lines by default, one JSON object per line with
+//! `--log-format json`.
 //!
 //! Not yet here (issue 5): notify-driven events (polling only), `*.jnd.json`
-//! asset sidecars, a concurrent job pool, metrics endpoint, JSON logs.
+//! asset sidecars, a concurrent job pool, indicatif progress.
 
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
@@ -151,14 +154,15 @@ pub fn watch(a: &WatchArgs, cfg: &Config) -> Result<Value> {
     for sig in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
         signal_hook::flag::register(sig, Arc::clone(&stop)).context("installing signal handlers")?;
     }
-    eprintln!(
-        "jnd watch: {} → {} (settle {} ms, poll {} ms, gpu {gpu}, {} interrupted job(s) resumed)",
+    tracing::info!(
+        inbox = %inbox.display(), outbox = %outbox.display(), settle_ms = settle.as_millis() as u64, poll_ms = poll.as_millis() as u64, gpu = %gpu, resumed = recovered,
+        "watching {} → {} (settle {} ms, poll {} ms, gpu {gpu}, {} interrupted job(s) resumed)",
         inbox.display(), outbox.display(), settle.as_millis(), poll.as_millis(), recovered
     );
     let metrics = Arc::new(crate::metrics::Metrics::default());
     if !cfg.watch.metrics_addr.is_empty() {
         let at = crate::metrics::serve(&cfg.watch.metrics_addr, Arc::clone(&metrics))?;
-        eprintln!("jnd watch: metrics on http://{at}/metrics, liveness on http://{at}/healthz");
+        tracing::info!(metrics = %at, "metrics on http://{at}/metrics, liveness on http://{at}/healthz");
     }
     let mut seen: HashMap<String, Seen> = HashMap::new();
     let (mut processed, mut failed, mut skipped) = (0u64, 0u64, 0u64);
@@ -188,19 +192,19 @@ pub fn watch(a: &WatchArgs, cfg: &Config) -> Result<Value> {
             let hash = match content_hash(&path) {
                 Ok(h) => h,
                 Err(e) => {
-                    eprintln!("jnd watch: {name}: {e:#} (will look again)");
+                    tracing::warn!(input = %name, error = %format!("{e:#}"), "{name}: {e:#} (will look again)");
                     continue;
                 }
             };
             match queue.submit(name, &hash, &settings_hash)? {
                 Submitted::New => {
                     metrics.queued.fetch_add(1, Ordering::Relaxed);
-                    eprintln!("jnd watch: {name}: queued")
+                    tracing::info!(input = %name, event = "queued", "{name}: queued")
                 }
                 Submitted::Known("done") => {
                     skipped += 1;
                     metrics.skipped.fetch_add(1, Ordering::Relaxed);
-                    eprintln!("jnd watch: {name}: unchanged since it was processed; skipped")
+                    tracing::info!(input = %name, event = "skipped", "{name}: unchanged since it was processed; skipped")
                 }
                 Submitted::Known(_) => {}
             }
@@ -217,7 +221,7 @@ pub fn watch(a: &WatchArgs, cfg: &Config) -> Result<Value> {
                     processed += 1;
                     metrics.processed.fetch_add(1, Ordering::Relaxed);
                     let _ = metrics.queued.fetch_update(Ordering::Relaxed, Ordering::Relaxed, |q| q.checked_sub(1));
-                    eprintln!("jnd watch: {}: done in {:.2} s → {out}", job.input, t.elapsed().as_secs_f64());
+                    tracing::info!(input = %job.input, event = "done", seconds = t.elapsed().as_secs_f64(), output = %out, "{}: done in {:.2} s → {out}", job.input, t.elapsed().as_secs_f64());
                 }
                 Err(e) => {
                     let msg = e.message;
@@ -229,9 +233,9 @@ pub fn watch(a: &WatchArgs, cfg: &Config) -> Result<Value> {
                         metrics.failed.fetch_add(1, Ordering::Relaxed);
                         let _ = metrics.queued.fetch_update(Ordering::Relaxed, Ordering::Relaxed, |q| q.checked_sub(1));
                         let report = move_to_failed(&inbox, &outbox, &job.input, &msg, job.attempts + 1);
-                        eprintln!("jnd watch: {}: failed for good ({msg}); {report}", job.input);
+                        tracing::error!(input = %job.input, event = "failed", error = %msg, "{}: failed for good ({msg}); {report}", job.input);
                     } else {
-                        eprintln!("jnd watch: {}: attempt {} failed ({msg}); will retry", job.input, job.attempts + 1);
+                        tracing::warn!(input = %job.input, event = "retry", attempt = job.attempts + 1, error = %msg, "{}: attempt {} failed ({msg}); will retry", job.input, job.attempts + 1);
                     }
                 }
             }
@@ -243,7 +247,7 @@ pub fn watch(a: &WatchArgs, cfg: &Config) -> Result<Value> {
     }
     let _ = std::fs::remove_dir_all(&staging);
     let reason = if stop.load(Ordering::SeqCst) { "signal" } else { "idle" };
-    eprintln!("jnd watch: stopping ({reason}): {processed} processed, {failed} failed, {skipped} skipped as unchanged");
+    tracing::info!(event = "stopped", reason, processed, failed, skipped, "stopping ({reason}): {processed} processed, {failed} failed, {skipped} skipped as unchanged");
     Ok(json!({"processed": processed, "failed": failed, "skipped": skipped, "stopped_by": reason, "outbox": outbox, "gpu": gpu}))
 }
 

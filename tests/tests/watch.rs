@@ -300,3 +300,19 @@ fn metrics_and_healthz() {
     Command::new("kill").args(["-TERM", &child.id().to_string()]).status().unwrap();
     assert!(child.wait().unwrap().success());
 }
+
+/// `--log-format json`: every log line is one JSON object with its fields.
+#[test]
+fn json_logs() {
+    let dir = tempfile::tempdir().unwrap();
+    let (inbox, outbox) = (dir.path().join("in"), dir.path().join("out"));
+    std::fs::create_dir_all(&inbox).unwrap();
+    gen("torus", "500", &inbox.join("t.ply"));
+    let out = jnd(&["watch", "--inbox", inbox.to_str().unwrap(), "--outbox", outbox.to_str().unwrap(), "--settle-ms", "0", "--exit-when-idle", "--log-format", "json"], &[("JND_WATCH_POLL_MS", "20"), ("JND_GPU", "off")]);
+    assert!(out.status.success());
+    let lines: Vec<serde_json::Value> = String::from_utf8_lossy(&out.stderr).lines().map(|l| serde_json::from_str(l).unwrap_or_else(|e| panic!("not JSON ({e}): {l}"))).collect();
+    let done = lines.iter().find(|l| l["event"] == "done").expect("a done event");
+    assert_eq!(done["input"], "t.ply");
+    assert!(done["seconds"].as_f64().unwrap() >= 0.0 && done["level"] == "INFO");
+    assert!(lines.iter().any(|l| l["event"] == "stopped" && l["processed"] == 1));
+}
