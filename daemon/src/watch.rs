@@ -1,6 +1,7 @@
 //! `jnd watch`: the watch-folder daemon (DESIGN §2, §7).
 //!
-//! Every `poll_ms` the inbox is scanned (files and folders at its top level;
+//! The inbox is scanned on every file-system event (`notify`) and at least
+//! every `poll_ms` (files and folders at its top level;
 //! temporary names are ignored: dot-files, `*.tmp`, `*.part`, `.~*`,
 //! `*.!sync`). An entry counts as arrived once its signature — size and
 //! modification time, summed over a folder's files — has not changed for
@@ -19,8 +20,8 @@
 //! fields: text lines by default, one JSON object per line with
 //! `--log-format json`.
 //!
-//! Not yet here (issue 5): notify-driven events (polling only), `*.jnd.json`
-//! asset sidecars, a concurrent job pool, indicatif progress.
+//! Not yet here (issue 5): `*.jnd.json` asset sidecars, a concurrent job
+//! pool, indicatif progress.
 
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
@@ -164,6 +165,27 @@ pub fn watch(a: &WatchArgs, cfg: &Config) -> Result<Value> {
         let at = crate::metrics::serve(&cfg.watch.metrics_addr, Arc::clone(&metrics))?;
         tracing::info!(metrics = %at, "metrics on http://{at}/metrics, liveness on http://{at}/healthz");
     }
+    // File-system events wake the loop at once; the scan every `poll_ms`
+    // stays, for settling, for events a watcher misses (queue overflow,
+    // network file systems) and where no watcher can be had.
+    let (wake_tx, wake) = std::sync::mpsc::channel::<()>();
+    let _watcher = {
+        use notify::Watcher;
+        let made = notify::recommended_watcher(move |event: notify::Result<notify::Event>| {
+            // Not on reads: the scan itself opens the folder and its files.
+            if !matches!(event, Ok(notify::Event { kind: notify::EventKind::Access(_), .. })) {
+                let _ = wake_tx.send(());
+            }
+        })
+        .and_then(|mut w| w.watch(&inbox, notify::RecursiveMode::Recursive).map(|_| w));
+        match made {
+            Ok(w) => Some(w),
+            Err(e) => {
+                tracing::warn!(error = %e, "no file-system events for {} ({e}); polling every {} ms", inbox.display(), poll.as_millis());
+                None
+            }
+        }
+    };
     let mut seen: HashMap<String, Seen> = HashMap::new();
     let (mut processed, mut failed, mut skipped) = (0u64, 0u64, 0u64);
     while !stop.load(Ordering::SeqCst) {
@@ -240,10 +262,23 @@ pub fn watch(a: &WatchArgs, cfg: &Config) -> Result<Value> {
                 }
             }
         }
-        if a.exit_when_idle && seen.values().all(|s| s.submitted == Some(s.sig)) && !queue.busy()? {
+        // (An entry past its settle time but not submitted — its hash could
+        // not be read — is looked at again on the next poll.)
+        let unsettled = seen
+            .values()
+            .filter(|s| s.submitted != Some(s.sig))
+            .map(|s| Some(settle.saturating_sub(now.duration_since(s.since))).filter(|d| !d.is_zero()).unwrap_or(poll))
+            .min();
+        if a.exit_when_idle && unsettled.is_none() && !queue.busy()? {
             break;
         }
-        std::thread::sleep(poll);
+        // Sleep until an event, the next poll, or the moment the first
+        // waiting entry would have settled, whichever comes first.
+        let nap = unsettled.map_or(poll, |u| u.min(poll)).max(Duration::from_millis(1));
+        if wake.recv_timeout(nap).is_ok() {
+            // Events come in bursts (one write is several); take them all.
+            while wake.try_recv().is_ok() {}
+        }
     }
     let _ = std::fs::remove_dir_all(&staging);
     let reason = if stop.load(Ordering::SeqCst) { "signal" } else { "idle" };
