@@ -30,6 +30,7 @@ pub struct WatchConfig {
     pub max_attempts: i64,
     pub retry_backoff_s: f64,
     pub metrics_addr: String,
+    pub jobs: usize,
 }
 
 #[derive(Debug, Clone, Deserialize)]

@@ -7,21 +7,23 @@
 //! modification time, summed over a folder's files — has not changed for
 //! `settle_ms`. Then its content is hashed (BLAKE3) and submitted to the job
 //! queue (`jobs.rs`) with the settings hash, so an identical re-drop is
-//! skipped as done and a changed file is processed again. Jobs are claimed
-//! one at a time: the input is staged (hard-linked, or copied across file
+//! skipped as done and a changed file is processed again. Each claimed job
+//! has its input staged (hard-linked, or copied across file
 //! systems) under `OUTBOX/.jnd/staging/`, checked against its hash, and run
 //! through the same pipeline as `jnd process` (`cmd::process_asset`), whose
 //! output is renamed into place whole. A failing input is retried with
 //! backoff; after `max_attempts` it moves to `OUTBOX/failed/` beside
-//! `NAME.error.txt`. SIGINT / SIGTERM let the running job finish, then the
+//! `NAME.error.txt`. SIGINT / SIGTERM let the running jobs finish, then the
 //! daemon exits 0. A `kill -9` loses nothing: staging is cleared on start
 //! and interrupted jobs run again (`JobQueue::recover`). Everything it does
 //! is a `tracing` event at info level or above, with the input and event as
 //! fields: text lines by default, one JSON object per line with
 //! `--log-format json`.
 //!
-//! Not yet here (issue 5): `*.jnd.json` asset sidecars, a concurrent job
-//! pool, indicatif progress.
+//! Up to `watch.jobs` jobs run at once, each on its own thread with an
+//! equal share of the memory budget; only the main loop touches the queue.
+//!
+//! Not yet here (issue 5): `*.jnd.json` asset sidecars, indicatif progress.
 
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
@@ -122,6 +124,24 @@ fn stage(src: &Path, dst: &Path) -> Result<()> {
     Ok(())
 }
 
+/// What wakes the loop: a file-system event, or a job that finished.
+enum Msg {
+    Wake,
+    Finished(crate::jobs::Job, Result<String, JobError>, Duration),
+}
+
+/// Jobs run at once: `watch.jobs`, or with 0 the cores, at most one per
+/// 256 MiB of `memory_budget`, at least one. Each job gets an equal share
+/// of the budget.
+fn pool_size(cfg: &Config) -> usize {
+    if cfg.watch.jobs > 0 {
+        return cfg.watch.jobs;
+    }
+    let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+    let by_memory = (cfg.memory_budget_bytes().unwrap_or(0) / (256 << 20)) as usize;
+    cores.min(by_memory).max(1)
+}
+
 struct Seen {
     sig: (u64, u64, u128),
     since: Instant,
@@ -147,9 +167,8 @@ pub fn watch(a: &WatchArgs, cfg: &Config) -> Result<Value> {
     let recovered = queue.recover()?;
     // What shapes the outputs: the version and the stage settings (not the
     // folders, timings, memory budget or GPU choice, which change no byte).
-    let settings_hash = blake3::hash(format!("jnd {} {:?} {:?} {:?}", env!("CARGO_PKG_VERSION"), cfg.import, cfg.spectral, cfg.lightfield).as_bytes())
-        .to_hex()
-        .to_string();
+    let settings_hash =
+        blake3::hash(format!("jnd {} {:?} {:?} {:?}", env!("CARGO_PKG_VERSION"), cfg.import, cfg.spectral, cfg.lightfield).as_bytes()).to_hex().to_string();
     let gpu = resolve_gpu(&cfg.gpu)?;
     let stop = Arc::new(AtomicBool::new(false));
     for sig in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
@@ -168,13 +187,19 @@ pub fn watch(a: &WatchArgs, cfg: &Config) -> Result<Value> {
     // File-system events wake the loop at once; the scan every `poll_ms`
     // stays, for settling, for events a watcher misses (queue overflow,
     // network file systems) and where no watcher can be had.
-    let (wake_tx, wake) = std::sync::mpsc::channel::<()>();
+    let (tx, rx) = std::sync::mpsc::channel::<Msg>();
+    let wake_tx = tx.clone();
     let _watcher = {
         use notify::Watcher;
         let made = notify::recommended_watcher(move |event: notify::Result<notify::Event>| {
-            // Not on reads: the scan itself opens the folder and its files.
-            if !matches!(event, Ok(notify::Event { kind: notify::EventKind::Access(_), .. })) {
-                let _ = wake_tx.send(());
+            // Not on reads or metadata changes: the scan itself opens the
+            // folder and its files, and staging hard-links inputs.
+            let quiet = matches!(
+                &event,
+                Ok(notify::Event { kind: notify::EventKind::Access(_) | notify::EventKind::Modify(notify::event::ModifyKind::Metadata(_)), .. })
+            );
+            if !quiet {
+                let _ = wake_tx.send(Msg::Wake);
             }
         })
         .and_then(|mut w| w.watch(&inbox, notify::RecursiveMode::Recursive).map(|_| w));
@@ -188,62 +213,109 @@ pub fn watch(a: &WatchArgs, cfg: &Config) -> Result<Value> {
     };
     let mut seen: HashMap<String, Seen> = HashMap::new();
     let (mut processed, mut failed, mut skipped) = (0u64, 0u64, 0u64);
-    while !stop.load(Ordering::SeqCst) {
-        let now = Instant::now();
-        let mut present = std::collections::HashSet::new();
-        for e in std::fs::read_dir(&inbox).with_context(|| format!("scanning {}", inbox.display()))? {
-            let Ok(e) = e else { continue };
-            let Ok(name) = e.file_name().into_string() else { continue };
-            if ignored(&name) {
-                continue;
-            }
-            let Ok(sig) = signature(&e.path()) else { continue };
-            present.insert(name.clone());
-            let s = seen.entry(name).or_insert(Seen { sig, since: now, submitted: None });
-            if s.sig != sig {
-                s.sig = sig;
-                s.since = now;
-            }
+    let pool = pool_size(cfg);
+    let mut job_cfg = cfg.clone();
+    job_cfg.memory_budget = format!("{}", (cfg.memory_budget_bytes()? / pool as u64).max(1));
+    let job_cfg = Arc::new(job_cfg);
+    let settings_hash = Arc::new(settings_hash);
+    tracing::info!(jobs = pool, "up to {pool} job(s) at a time, {} of memory each", job_cfg.memory_budget);
+    let mut running = 0usize;
+    // Scan on an event, on the poll, or when a waiting entry settles; not
+    // after every finished job (a 1 000-file inbox costs 1 000 stats a scan).
+    let (mut scan_due, mut last_scan, mut settle_at) = (true, Instant::now(), None::<Instant>);
+    loop {
+        let stopping = stop.load(Ordering::SeqCst);
+        if stopping && running == 0 {
+            break;
         }
-        seen.retain(|name, _| present.contains(name));
-        for (name, s) in seen.iter_mut() {
-            if s.submitted == Some(s.sig) || now.duration_since(s.since) < settle {
-                continue;
-            }
-            let path = inbox.join(name);
-            let hash = match content_hash(&path) {
-                Ok(h) => h,
-                Err(e) => {
-                    tracing::warn!(input = %name, error = %format!("{e:#}"), "{name}: {e:#} (will look again)");
+        let now = Instant::now();
+        if !stopping && (scan_due || now.duration_since(last_scan) >= poll || settle_at.is_some_and(|t| now >= t)) {
+            scan_due = false;
+            last_scan = now;
+            let mut present = std::collections::HashSet::new();
+            for e in std::fs::read_dir(&inbox).with_context(|| format!("scanning {}", inbox.display()))? {
+                let Ok(e) = e else { continue };
+                let Ok(name) = e.file_name().into_string() else { continue };
+                if ignored(&name) {
                     continue;
                 }
-            };
-            match queue.submit(name, &hash, &settings_hash)? {
-                Submitted::New => {
-                    metrics.queued.fetch_add(1, Ordering::Relaxed);
-                    tracing::info!(input = %name, event = "queued", "{name}: queued")
+                let Ok(sig) = signature(&e.path()) else { continue };
+                present.insert(name.clone());
+                let s = seen.entry(name).or_insert(Seen { sig, since: now, submitted: None });
+                if s.sig != sig {
+                    s.sig = sig;
+                    s.since = now;
                 }
-                Submitted::Known("done") => {
-                    skipped += 1;
-                    metrics.skipped.fetch_add(1, Ordering::Relaxed);
-                    tracing::info!(input = %name, event = "skipped", "{name}: unchanged since it was processed; skipped")
-                }
-                Submitted::Known(_) => {}
             }
-            s.submitted = Some(s.sig);
+            seen.retain(|name, _| present.contains(name));
+            for (name, s) in seen.iter_mut() {
+                if s.submitted == Some(s.sig) || now.duration_since(s.since) < settle {
+                    continue;
+                }
+                let path = inbox.join(name);
+                let hash = match content_hash(&path) {
+                    Ok(h) => h,
+                    Err(e) => {
+                        tracing::warn!(input = %name, error = %format!("{e:#}"), "{name}: {e:#} (will look again)");
+                        continue;
+                    }
+                };
+                match queue.submit(name, &hash, &settings_hash)? {
+                    Submitted::New => {
+                        metrics.queued.fetch_add(1, Ordering::Relaxed);
+                        tracing::info!(input = %name, event = "queued", "{name}: queued")
+                    }
+                    Submitted::Known("done") => {
+                        skipped += 1;
+                        metrics.skipped.fetch_add(1, Ordering::Relaxed);
+                        tracing::info!(input = %name, event = "skipped", "{name}: unchanged since it was processed; skipped")
+                    }
+                    Submitted::Known(_) => {}
+                }
+                s.submitted = Some(s.sig);
+            }
         }
-        while !stop.load(Ordering::SeqCst) {
+        while !stop.load(Ordering::SeqCst) && running < pool {
             let Some(job) = queue.claim()? else { break };
-            let t = Instant::now();
-            let result = run_job(&job, &inbox, &outbox, &staging, &settings_hash, cfg);
-            metrics.job_micros.fetch_add(t.elapsed().as_micros() as u64, Ordering::Relaxed);
+            running += 1;
+            let (tx, inbox, outbox, staging, settings_hash, job_cfg) =
+                (tx.clone(), inbox.clone(), outbox.clone(), staging.clone(), Arc::clone(&settings_hash), Arc::clone(&job_cfg));
+            std::thread::spawn(move || {
+                let t = Instant::now();
+                let result = run_job(&job, &inbox, &outbox, &staging, &settings_hash, &job_cfg);
+                let _ = tx.send(Msg::Finished(job, result, t.elapsed()));
+            });
+        }
+        // (An entry past its settle time but not submitted — its hash could
+        // not be read — is looked at again on the next poll.)
+        let unsettled = seen
+            .values()
+            .filter(|s| s.submitted != Some(s.sig))
+            .map(|s| Some(settle.saturating_sub(now.duration_since(s.since))).filter(|d| !d.is_zero()).unwrap_or(poll))
+            .min();
+        settle_at = unsettled.map(|u| now + u);
+        if a.exit_when_idle && unsettled.is_none() && running == 0 && !queue.busy()? {
+            break;
+        }
+        // Sleep until an event, the next poll, or the moment the first
+        // waiting entry would have settled, whichever comes first.
+        let nap = unsettled.map_or(poll, |u| u.min(poll)).max(Duration::from_millis(1));
+        let mut next = rx.recv_timeout(nap).ok();
+        // Events come in bursts (one write is several); take them all.
+        while let Some(msg) = next.take().or_else(|| rx.try_recv().ok()) {
+            let Msg::Finished(job, result, elapsed) = msg else {
+                scan_due = true;
+                continue;
+            };
+            running -= 1;
+            metrics.job_micros.fetch_add(elapsed.as_micros() as u64, Ordering::Relaxed);
             match result {
                 Ok(out) => {
                     queue.done(job.id, &out)?;
                     processed += 1;
                     metrics.processed.fetch_add(1, Ordering::Relaxed);
                     let _ = metrics.queued.fetch_update(Ordering::Relaxed, Ordering::Relaxed, |q| q.checked_sub(1));
-                    tracing::info!(input = %job.input, event = "done", seconds = t.elapsed().as_secs_f64(), output = %out, "{}: done in {:.2} s → {out}", job.input, t.elapsed().as_secs_f64());
+                    tracing::info!(input = %job.input, event = "done", seconds = elapsed.as_secs_f64(), output = %out, "{}: done in {:.2} s → {out}", job.input, elapsed.as_secs_f64());
                 }
                 Err(e) => {
                     let msg = e.message;
@@ -262,27 +334,17 @@ pub fn watch(a: &WatchArgs, cfg: &Config) -> Result<Value> {
                 }
             }
         }
-        // (An entry past its settle time but not submitted — its hash could
-        // not be read — is looked at again on the next poll.)
-        let unsettled = seen
-            .values()
-            .filter(|s| s.submitted != Some(s.sig))
-            .map(|s| Some(settle.saturating_sub(now.duration_since(s.since))).filter(|d| !d.is_zero()).unwrap_or(poll))
-            .min();
-        if a.exit_when_idle && unsettled.is_none() && !queue.busy()? {
-            break;
-        }
-        // Sleep until an event, the next poll, or the moment the first
-        // waiting entry would have settled, whichever comes first.
-        let nap = unsettled.map_or(poll, |u| u.min(poll)).max(Duration::from_millis(1));
-        if wake.recv_timeout(nap).is_ok() {
-            // Events come in bursts (one write is several); take them all.
-            while wake.try_recv().is_ok() {}
-        }
     }
     let _ = std::fs::remove_dir_all(&staging);
     let reason = if stop.load(Ordering::SeqCst) { "signal" } else { "idle" };
-    tracing::info!(event = "stopped", reason, processed, failed, skipped, "stopping ({reason}): {processed} processed, {failed} failed, {skipped} skipped as unchanged");
+    tracing::info!(
+        event = "stopped",
+        reason,
+        processed,
+        failed,
+        skipped,
+        "stopping ({reason}): {processed} processed, {failed} failed, {skipped} skipped as unchanged"
+    );
     Ok(json!({"processed": processed, "failed": failed, "skipped": skipped, "stopped_by": reason, "outbox": outbox, "gpu": gpu}))
 }
 
@@ -343,10 +405,7 @@ fn run_job(job: &crate::jobs::Job, inbox: &Path, outbox: &Path, staging: &Path, 
     })();
     let _ = std::fs::remove_dir_all(&dir);
     // Errors name the inbox file, not its staged copy.
-    result.map_err(|e| JobError {
-        message: format!("{e:#}").replace(&staged.display().to_string(), &src.display().to_string()),
-        bad_input: is_bad_input(&e),
-    })
+    result.map_err(|e| JobError { message: format!("{e:#}").replace(&staged.display().to_string(), &src.display().to_string()), bad_input: is_bad_input(&e) })
 }
 
 /// A job's failure: the message (naming the inbox file) and whether the
@@ -370,13 +429,7 @@ fn move_to_failed(inbox: &Path, outbox: &Path, input: &str, error: &str, attempt
             let _ = std::fs::remove_dir_all(&dst);
             let _ = std::fs::remove_file(&dst);
             // Across file systems a rename fails: copy a file, then remove it.
-            std::fs::rename(&src, &dst).or_else(|e| {
-                if src.is_file() {
-                    std::fs::copy(&src, &dst).and_then(|_| std::fs::remove_file(&src))
-                } else {
-                    Err(e)
-                }
-            })
+            std::fs::rename(&src, &dst).or_else(|e| if src.is_file() { std::fs::copy(&src, &dst).and_then(|_| std::fs::remove_file(&src)) } else { Err(e) })
         })
         .is_ok();
     let _ = crate::cmd::write_atomic(&failed.join(format!("{input}.error.txt")), report.as_bytes());
@@ -398,7 +451,11 @@ pub fn status(a: &StatusArgs, cfg: &Config) -> Result<Value> {
     let recent = q.recent(10)?;
     eprintln!("{}: {}", db.display(), counts.iter().map(|(s, n)| format!("{n} {s}")).collect::<Vec<_>>().join(", "));
     for (input, state, attempts, error, output) in &recent {
-        eprintln!("  {state:<8} {input} (attempts {attempts}){}{}", output.as_deref().map(|o| format!(" → {o}")).unwrap_or_default(), error.as_deref().map(|e| format!(": {e}")).unwrap_or_default());
+        eprintln!(
+            "  {state:<8} {input} (attempts {attempts}){}{}",
+            output.as_deref().map(|o| format!(" → {o}")).unwrap_or_default(),
+            error.as_deref().map(|e| format!(": {e}")).unwrap_or_default()
+        );
     }
     Ok(json!({
         "jobs": counts.iter().map(|(s, n)| (s.clone(), json!(n))).collect::<serde_json::Map<String, Value>>(),
