@@ -339,6 +339,32 @@ mod tests {
     }
 
     #[test]
+    fn radiance_hdr_and_16_bit_png_read_as_linear_hdr() {
+        let dir = tempfile::tempdir().unwrap();
+        // Radiance RGBE: 8-bit mantissas with a shared exponent (~1 % steps).
+        let p = dir.path().join("a.hdr");
+        let values = [0.001f32, 0.5, 1.0, 250.0, 7.0, 0.02];
+        let pixels: Vec<image::Rgb<f32>> = values.chunks(3).map(|c| image::Rgb([c[0], c[1], c[2]])).collect();
+        image::codecs::hdr::HdrEncoder::new(std::fs::File::create(&p).unwrap()).encode(&pixels, 2, 1).unwrap();
+        let (info, v, _) = read_rgb(&p).unwrap();
+        assert_eq!((info.width, info.height, info.format, info.hdr), (2, 1, ImageFormat::Hdr, true));
+        // Each pixel's largest channel keeps 8 significant bits; smaller ones lose more.
+        for (px, want) in v.chunks(3).zip(values.chunks(3)) {
+            let big = want.iter().cloned().fold(0.0, f32::max);
+            for (a, b) in px.iter().zip(want) {
+                assert!((a - b).abs() <= big / 128.0, "{a} vs {b}");
+            }
+        }
+        // 16-bit PNG: value / 65535, no transfer curve.
+        let q = dir.path().join("b.png");
+        let img = image::ImageBuffer::<image::Rgb<u16>, _>::from_raw(1, 1, vec![0u16, 32768, 65535]).unwrap();
+        img.save(&q).unwrap();
+        let (info, v, _) = read_rgb(&q).unwrap();
+        assert!(info.hdr);
+        assert_eq!(v, vec![0.0, 32768.0 / 65535.0, 1.0]);
+    }
+
+    #[test]
     fn garbage_is_a_file_error() {
         let dir = tempfile::tempdir().unwrap();
         let p = dir.path().join("x.exr");
