@@ -165,21 +165,26 @@ pub fn build(lights: &[LightImage], out: &Path, opts: &BuildOptions, progress: P
 
     let t = Instant::now();
     let rows = m.rows;
-    let encoded: Vec<([Range; 3], Vec<u8>, f64)> = (0..k)
+    // Per term: ranges, BC1 blocks, PSNR, and the decoded texels (kept for
+    // the error report, which reconstructs from exactly these).
+    let encoded: Vec<([Range; 3], Vec<u8>, f64, Vec<u8>)> = (0..k)
         .into_par_iter()
         .map(|i| {
             let img = &eig[i * rows..(i + 1) * rows];
             let ranges = rgb_ranges(img);
             let (rgba, w4, h4) = quantize_rgb_padded(img, w, h, &ranges);
             let blocks = bc1::encode(&rgba, w4, h4);
-            let psnr = bc1::psnr(&bc1::rgb_of_rgba(&rgba, w4, w, h), &bc1::decode(&blocks, w, h));
-            (ranges, blocks, psnr)
+            let decoded = bc1::decode(&blocks, w, h);
+            let psnr = bc1::psnr(&bc1::rgb_of_rgba(&rgba, w4, w, h), &decoded);
+            (ranges, blocks, psnr, decoded)
         })
         .collect();
     let mut term_ranges = Vec::with_capacity(k);
     let mut terms = Vec::with_capacity(k);
     let mut bc1_psnr = Vec::with_capacity(k);
-    for (i, (ranges, blocks, psnr)) in encoded.into_iter().enumerate() {
+    let mut texels = Vec::with_capacity(k);
+    for (i, (ranges, blocks, psnr, decoded)) in encoded.into_iter().enumerate() {
+        texels.push(decoded);
         bc1_psnr.push(psnr);
         term_ranges.push(ranges.map(|r| [r.min, r.max]));
         terms.push(Ktx2Texture {
@@ -222,7 +227,6 @@ pub fn build(lights: &[LightImage], out: &Path, opts: &BuildOptions, progress: P
     // The error of what a reader reconstructs, on a spread of captured lights.
     let t = Instant::now();
     let sampled = spread(n, opts.error_lights);
-    let texels: Vec<Vec<u8>> = terms.par_iter().map(|t| bc1::decode(&t.data, w, h)).collect();
     let ranges: Vec<[Range; 3]> = term_ranges.iter().map(|t| t.map(|[min, max]| Range { min, max })).collect();
     let (mut se_log, mut se_tm, mut count, mut worst) = (0f64, 0f64, 0usize, 0f64);
     let (mut rec, mut reference) = (vec![0f32; rows], vec![0f32; rows]);
