@@ -22,13 +22,12 @@ use anyhow::Result;
 use rayon::prelude::*;
 use serde_json::{json, Value};
 
-use jnd_storage::hdr_image::{read_rgb, write_exr, ExrPrecision};
+use jnd_storage::hdr_image::read_rgb;
 use jnd_storage::lightfield_input::{scan_folder, LightImage};
 use jnd_texture::field_matrix::FieldMatrix;
 use jnd_texture::gram_pca::Pca;
 use jnd_texture::pack::{build, probe_all, spread, BuildOptions, TermCount};
 use jnd_texture::quantize::{quantize_rgb_padded, rgb_ranges};
-use jnd_texture::reflectance_gen::{hemisphere_lights, Scene};
 use jnd_texture::rms_curve::tonemapped_rms_curve;
 use jnd_texture::{bc1, Transform};
 
@@ -36,19 +35,6 @@ use crate::bench::{machine, BenchArgs};
 use crate::rss::{peak_rss_bytes, reset_peak_rss};
 
 const KS: [usize; 6] = [1, 2, 4, 8, 16, 32];
-
-fn generate(dir: &Path, lights: usize, (w, h): (usize, usize)) -> Result<()> {
-    std::fs::create_dir_all(dir)?;
-    let scene = Scene::new(w, h, 1);
-    let mut entries = Vec::new();
-    for (j, d) in hemisphere_lights(lights).iter().enumerate() {
-        let file = format!("light_{j:04}.exr");
-        write_exr(&dir.join(&file), w as u32, h as u32, &scene.render(*d), ExrPrecision::Half)?;
-        entries.push(json!({"file": file, "direction": d}));
-    }
-    std::fs::write(dir.join("lights.jnd.json"), json!({ "lights": entries }).to_string())?;
-    Ok(())
-}
 
 fn mib(b: u64) -> f64 {
     b as f64 / (1u64 << 20) as f64
@@ -60,7 +46,7 @@ pub fn run(a: &BenchArgs, work: &Path, budget: Option<u64>) -> Result<Value> {
         None => {
             let d = work.join("field");
             let t = Instant::now();
-            generate(&d, a.lights, a.size)?;
+            crate::cmd_lightfield::gen_reflectance_field(&d, a.lights, a.size, 1)?;
             eprintln!("bench: generated {} lights of {}×{} in {:.1} s", a.lights, a.size.0, a.size.1, t.elapsed().as_secs_f64());
             d
         }

@@ -348,13 +348,6 @@ impl std::error::Error for PartialFailure {}
 
 /// Write a file by temp name, fsync, rename, fsync the folder.
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
-    use std::io::Write;
-    let dir = path.parent().unwrap_or(Path::new("."));
-    std::fs::create_dir_all(dir)?;
-    let mut f = tempfile::NamedTempFile::new_in(dir)?;
-    f.write_all(bytes)?;
-    f.as_file().sync_all()?;
-    f.persist(path).with_context(|| format!("writing {}", path.display()))?;
-    jnd_storage::store::sync_dir(dir)?;
-    Ok(())
+    std::fs::create_dir_all(jnd_storage::store::parent_dir(path))?;
+    jnd_storage::store::write_file_atomic(path, bytes).with_context(|| format!("writing {}", path.display()))
 }
