@@ -267,28 +267,88 @@ pub fn process(a: &ProcessArgs, cfg: &Config) -> Result<Value> {
     Ok(out)
 }
 
-/// The outbox folder name of an input: its file stem.
+/// The outbox folder name of an input: its file stem (`NAME` of a
+/// sidecar `NAME.jnd.json`).
 pub fn asset_name(input: &Path) -> String {
-    input.file_stem().and_then(|s| s.to_str()).unwrap_or("asset").to_string()
+    match input.file_name().and_then(|n| n.to_str()) {
+        Some(n) if crate::asset_sidecar::is_sidecar(n) => crate::asset_sidecar::asset_stem(n).to_string(),
+        _ => input.file_stem().and_then(|s| s.to_str()).unwrap_or("asset").to_string(),
+    }
 }
 
 /// One asset: the planner's stages into `outbox/<stem>/` with its
 /// `manifest.json` (naming `reported` as the input, plus `extra` fields),
 /// built in a temporary folder under `staging_root` (same file system) and
 /// renamed into place whole.
+/// A sidecar `NAME.jnd.json` (beside loose files) makes the asset the
+/// folder of the files it lists; a folder's own sidecar gives settings
+/// (`asset_sidecar`).
 pub fn process_asset(input: &Path, reported: &Path, outbox: &Path, staging_root: &Path, cfg: &Config, extra: serde_json::Map<String, Value>) -> Result<Value> {
+    std::fs::create_dir_all(staging_root).with_context(|| format!("creating {}", staging_root.display()))?;
+    let stem = asset_name(input);
+    if !(input.is_file() && input.file_name().and_then(|n| n.to_str()).is_some_and(crate::asset_sidecar::is_sidecar)) {
+        return build_asset(input, &stem, reported, outbox, staging_root, cfg, extra);
+    }
+    let gathered = tempfile::Builder::new().prefix(&format!(".{stem}.in.")).tempdir_in(staging_root)?;
+    let folder = crate::asset_sidecar::gather(input, gathered.path())?;
+    // Errors name the files beside the sidecar, not their gathered links.
+    build_asset(&folder, &stem, reported, outbox, staging_root, cfg, extra).map_err(|e| {
+        let msg = format!("{e:#}").replace(&folder.display().to_string(), &jnd_storage::store::parent_dir(input).display().to_string());
+        if is_bad_input(&e) {
+            BadInput(msg).into()
+        } else {
+            anyhow::anyhow!(msg)
+        }
+    })
+}
+
+/// Whether a failure is the input's own fault (a placed import error, a
+/// bad image, an unusable sidecar), not the machine's (I/O, memory): the
+/// daemon does not retry such inputs.
+pub fn is_bad_input(e: &anyhow::Error) -> bool {
+    e.chain().any(|c| {
+        c.downcast_ref::<jnd_storage::ImportError>().is_some()
+            || c.downcast_ref::<BadInput>().is_some()
+            || matches!(c.downcast_ref::<jnd_texture::pack::PackError>(), Some(jnd_texture::pack::PackError::Image(_)))
+    })
+}
+
+/// An input that cannot be used as it is (see [`is_bad_input`]); the
+/// message names the file and the place.
+#[derive(Debug)]
+pub struct BadInput(pub String);
+
+impl std::fmt::Display for BadInput {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(&self.0)
+    }
+}
+
+impl std::error::Error for BadInput {}
+
+/// [`process_asset`] once the asset is a file or a folder.
+fn build_asset(input: &Path, stem: &str, reported: &Path, outbox: &Path, staging_root: &Path, cfg: &Config, extra: serde_json::Map<String, Value>) -> Result<Value> {
     let t = Instant::now();
+    let task = crate::progress::Task::new(stem);
+    let dir = outbox.join(stem);
+    let staging = tempfile::Builder::new().prefix(&format!(".{stem}.")).tempdir_in(staging_root)?;
+    let own_cfg;
+    let mut settings = Value::Null;
+    let cfg = match input.is_dir().then(|| crate::asset_sidecar::folder_settings(input)).transpose()?.flatten() {
+        Some((sidecar, s)) => {
+            own_cfg = crate::asset_sidecar::apply(cfg, &sidecar, &s)?;
+            settings = Value::Object(s);
+            &own_cfg
+        }
+        None => cfg,
+    };
     let order = order_of(&None, cfg);
     let budget = cfg.memory_budget_bytes()?;
-    let stem = asset_name(input);
-    let dir = outbox.join(&stem);
-    std::fs::create_dir_all(staging_root).with_context(|| format!("creating {}", staging_root.display()))?;
-    let staging = tempfile::Builder::new().prefix(&format!(".{stem}.")).tempdir_in(staging_root)?;
     let entry = match crate::pipeline::plan(input)? {
         crate::pipeline::Plan::Lightfield(lights) => {
             let name = format!("{stem}.lightfield");
             let opts = crate::cmd_lightfield::build_options(cfg, false, None, None, None, None, budget)?;
-            let meta = jnd_texture::pack::build(&lights, &staging.path().join(&name), &opts, &crate::cmd_lightfield::progress_line)?;
+            let meta = jnd_texture::pack::build(&lights, &staging.path().join(&name), &opts, &task.counter())?;
             json!({
                 "input": input, "plan": "lightfield", "outputs": [dir.join(&name)],
                 "skipped": {"mesh": "a folder of directional images, no mesh"},
@@ -304,17 +364,25 @@ pub fn process_asset(input: &Path, reported: &Path, outbox: &Path, staging_root:
                 skipped.insert("texture".into(), json!("no textures"));
             }
             skipped.insert("lightfield".into(), json!("a mesh, not a folder of directional images"));
+            let jpm_name = format!("{stem}.jpm");
+            let lod = simplify_store(&staging.path().join("store"), &staging.path().join(&jpm_name), cfg, budget)?;
+            if lod.splits == 0 {
+                skipped.insert("simplify".into(), json!(format!("{} triangles, at or below simplify.triangles = {}: a .jpm without splits", r.meta.triangles, cfg.simplify.triangles)));
+            }
             json!({
-                "input": input, "plan": "mesh", "outputs": [dir.join("store")], "skipped": skipped,
+                "input": input, "plan": "mesh", "outputs": [dir.join("store"), dir.join(&jpm_name)], "skipped": skipped,
                 "seconds": t.elapsed().as_secs_f64(), "error": null,
-                "stages": {"import": r.import_seconds, "order": r.order_seconds},
+                "stages": {"import": r.import_seconds, "order": r.order_seconds, "simplify": lod.seconds},
                 "order": order.name(), "vertices": r.meta.vertices, "triangles": r.meta.triangles,
+                "base_triangles": lod.base_triangles, "splits": lod.splits,
+                "hausdorff_bound": lod.hausdorff_bound, "error_estimate": lod.error_estimate,
             })
         }
     };
     let mut entry = entry;
     if let Some(obj) = entry.as_object_mut() {
         obj.insert("input".into(), json!(reported));
+        obj.insert("settings".into(), settings);
         obj.extend(extra);
     }
     write_atomic(&staging.path().join("manifest.json"), serde_json::to_string_pretty(&entry)?.as_bytes())?;
@@ -329,6 +397,41 @@ pub fn process_asset(input: &Path, reported: &Path, outbox: &Path, staging_root:
     }
     jnd_storage::store::sync_dir(outbox)?;
     Ok(entry)
+}
+
+/// What the pipeline's simplify stage made.
+struct Lod {
+    seconds: f64,
+    base_triangles: usize,
+    splits: usize,
+    hausdorff_bound: Value,
+    error_estimate: Value,
+}
+
+/// The pipeline's simplify stage: the ordered store at `store` to a `.jpm`
+/// at `output`, with the `[simplify]` settings; a mesh already at or below
+/// `simplify.triangles` gets a `.jpm` without splits.
+fn simplify_store(store: &Path, output: &Path, cfg: &Config, budget: u64) -> Result<Lod> {
+    let t = Instant::now();
+    let store = MeshStore::open(store)?;
+    let diag = jnd_storage::store::bbox_diagonal(store.meta.bbox);
+    let bounded = cfg.simplify.error > 0.0;
+    let opts = jnd_mesh::simplify::SimplifyOptions {
+        target_triangles: cfg.simplify.triangles,
+        max_error: if bounded { cfg.simplify.error * diag } else { f64::INFINITY },
+        memory_budget: Some(budget),
+        ..Default::default()
+    };
+    let wedges = if cfg.simplify.attributes { jnd_mesh::wedges::Wedges::from_store(&store) } else { None };
+    // With the target at or above the input's triangles no collapse is taken.
+    let pm = crate::cmd_pm::simplify_to_jpm(store.positions(), store.triangles(), store.meta.bbox, &opts, wedges.as_ref(), output, Some(&|| store.release()))?;
+    Ok(Lod {
+        seconds: t.elapsed().as_secs_f64(),
+        base_triangles: pm.base_triangles.len(),
+        splits: pm.collapses,
+        hausdorff_bound: if bounded { json!(pm.error) } else { Value::Null },
+        error_estimate: if bounded { Value::Null } else { json!(pm.error) },
+    })
 }
 
 /// Some of the work failed; `json` is still the command's full answer.

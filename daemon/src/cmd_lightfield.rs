@@ -68,17 +68,6 @@ pub fn build_options(cfg: &Config, linear: bool, delta: Option<f64>, terms: Opti
     Ok(BuildOptions { transform, terms, cube_size, memory_budget: Some(budget), error_lights: cfg.lightfield.error_lights })
 }
 
-/// Progress on stderr when it is a terminal: one line per stage, rewritten.
-pub fn progress_line(stage: &str, done: usize, total: usize) {
-    use std::io::IsTerminal;
-    if std::io::stderr().is_terminal() {
-        eprint!("\r{stage}: {done}/{total}   ");
-        if done == total {
-            eprintln!();
-        }
-    }
-}
-
 pub fn lightfield(a: &LightfieldArgs, cfg: &Config) -> Result<Value> {
     let budget = match &a.memory_budget {
         Some(s) => parse_bytes(s)?,
@@ -90,7 +79,9 @@ pub fn lightfield(a: &LightfieldArgs, cfg: &Config) -> Result<Value> {
         bail!("{}: not a folder of images", a.input.display());
     }
     let lights = scan_folder(&a.input)?;
-    let meta = build(&lights, &a.output, &opts, &progress_line)?;
+    let task = crate::progress::Task::new(&a.input.display().to_string());
+    let meta = build(&lights, &a.output, &opts, &task.counter())?;
+    drop(task);
     let seconds = t.elapsed().as_secs_f64();
     for w in &meta.warnings {
         eprintln!("warning: {w}");
@@ -191,6 +182,8 @@ pub fn gen_reflectance_field(output: &Path, lights: usize, size: (usize, usize),
     let staged = jnd_storage::store::StagedDir::new(output)?;
     let scene = Scene::new(w, h, seed);
     let dirs = hemisphere_lights(lights);
+    let task = crate::progress::Task::new(&output.display().to_string());
+    let count = task.counter();
     let mut entries = Vec::with_capacity(lights);
     let (mut lo, mut hi) = (f32::INFINITY, 0f32);
     for (j, d) in dirs.iter().enumerate() {
@@ -202,11 +195,12 @@ pub fn gen_reflectance_field(output: &Path, lights: usize, size: (usize, usize),
         let file = format!("light_{j:04}.exr");
         write_exr(&staged.path(&file), w as u32, h as u32, &img, ExrPrecision::Half)?;
         entries.push(json!({"file": file, "direction": d}));
-        progress_line("render", j + 1, lights);
+        count("render", j + 1, lights);
     }
     let sidecar = json!({"lights": entries});
     jnd_storage::store::write_file_atomic(&staged.path("lights.jnd.json"), serde_json::to_string_pretty(&sidecar)?.as_bytes())?;
     staged.commit()?;
+    drop(task);
     eprintln!("wrote {} ({lights} lights, {w}×{h}, radiance {lo:.2e} … {hi:.2e}, range {:.0}:1)", output.display(), hi / lo.max(f32::MIN_POSITIVE));
     Ok(json!({"kind": "reflectance-field", "lights": lights, "width": w, "height": h, "min": lo, "max": hi, "output": output}))
 }

@@ -125,6 +125,7 @@ pub fn simplify_to_jpm(pos: &[[f32; 3]], tris: &[[u32; 3]], bbox: [[f32; 3]; 2],
     };
     std::fs::create_dir_all(&out_dir).with_context(|| format!("creating {}", out_dir.display()))?;
     let scratch = tempfile::Builder::new().prefix(".jnd-simplify-").tempdir_in(&out_dir)?;
+    crate::progress::stage(format_args!("simplifying {} triangles{}", tris.len(), if opts.max_error.is_finite() { " (tracking the Hausdorff bound)" } else { "" }));
     let t = Instant::now();
     let r = run_simplify(pos, tris, bbox, opts, wedges, scratch.path())?;
     let collapse_s = t.elapsed().as_secs_f64();
@@ -141,7 +142,7 @@ pub fn simplify_to_jpm(pos: &[[f32; 3]], tris: &[[u32; 3]], bbox: [[f32; 3]; 2],
     let t = Instant::now();
     numbered.write(output, DEFAULT_PAGE_BYTES)?;
     let write_s = t.elapsed().as_secs_f64();
-    eprintln!("simplify: {} collapses in {collapse_s:.2} s, split order and numbering {number_s:.2} s, .jpm written in {write_s:.2} s", r.collapses.len());
+    crate::progress::stage(format_args!("simplify: {} collapses in {collapse_s:.2} s, split order and numbering {number_s:.2} s, .jpm written in {write_s:.2} s", r.collapses.len()));
     Ok(Simplified {
         collapses: r.collapses.len(),
         error: r.collapses.last().map_or(0.0, |c| c.error),

@@ -5,35 +5,49 @@
 use std::path::Path;
 
 use anyhow::{bail, Context, Result};
-use serde::Deserialize;
+use serde::{Deserialize, Serialize};
 
 pub const DEFAULT_CONFIG: &str = include_str!("../../config/jnd.toml");
 
-#[derive(Debug, Clone, Deserialize)]
+#[derive(Debug, Clone, Deserialize, Serialize)]
 #[serde(deny_unknown_fields)]
 pub struct Config {
     pub memory_budget: String,
     pub gpu: String,
     pub import: ImportConfig,
     pub spectral: SpectralConfig,
+    pub simplify: SimplifyConfig,
     pub lightfield: LightfieldConfig,
     pub watch: WatchConfig,
 }
 
-#[derive(Debug, Clone, Deserialize)]
+/// What the pipeline (`jnd watch`, `jnd process`) asks of `jnd simplify`.
+#[derive(Debug, Clone, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct SimplifyConfig {
+    /// Symmetric Hausdorff bound, a fraction of the bbox diagonal; 0: none.
+    pub error: f64,
+    /// Base-mesh floor in triangles; 0: as far as topology allows.
+    pub triangles: usize,
+    /// Keep normals, uv and colours (seams, merged values).
+    pub attributes: bool,
+}
+
+#[derive(Debug, Clone, Deserialize, Serialize)]
 #[serde(deny_unknown_fields)]
 pub struct WatchConfig {
     pub inbox: String,
     pub outbox: String,
     pub settle_ms: u64,
     pub poll_ms: u64,
+    pub events: bool,
     pub max_attempts: i64,
     pub retry_backoff_s: f64,
     pub metrics_addr: String,
     pub jobs: usize,
 }
 
-#[derive(Debug, Clone, Deserialize)]
+#[derive(Debug, Clone, Deserialize, Serialize)]
 #[serde(deny_unknown_fields)]
 pub struct LightfieldConfig {
     pub terms: usize,
@@ -43,13 +57,13 @@ pub struct LightfieldConfig {
     pub error_lights: usize,
 }
 
-#[derive(Debug, Clone, Deserialize)]
+#[derive(Debug, Clone, Deserialize, Serialize)]
 #[serde(deny_unknown_fields)]
 pub struct ImportConfig {
     pub order: String,
 }
 
-#[derive(Debug, Clone, Deserialize)]
+#[derive(Debug, Clone, Deserialize, Serialize)]
 #[serde(deny_unknown_fields)]
 pub struct SpectralConfig {
     pub coarse_size: usize,
@@ -62,6 +76,10 @@ fn merge(base: &mut toml::Table, over: toml::Table) {
     for (k, v) in over {
         match (base.get_mut(&k), v) {
             (Some(toml::Value::Table(b)), toml::Value::Table(o)) => merge(b, o),
+            // `error = 0` where the default is a float: a number is a number.
+            (Some(toml::Value::Float(_)), toml::Value::Integer(i)) => {
+                base.insert(k, toml::Value::Float(i as f64));
+            }
             (_, v) => {
                 base.insert(k, v);
             }
@@ -99,10 +117,37 @@ impl Config {
                 *slot = match slot {
                     toml::Value::Integer(_) => toml::Value::Integer(val.parse().with_context(|| format!("{name}={val} is not an integer"))?),
                     toml::Value::Float(_) => toml::Value::Float(val.parse().with_context(|| format!("{name}={val} is not a number"))?),
+                    toml::Value::Boolean(_) => toml::Value::Boolean(val.parse().with_context(|| format!("{name}={val} is not true or false"))?),
                     _ => toml::Value::String(val),
                 };
             }
         }
+        Config::from_table(table)
+    }
+
+    /// The sections an asset sidecar may set (`settings` of `*.jnd.json`):
+    /// those that shape a stage's output. The rest (memory, GPU, folders)
+    /// belong to the daemon.
+    pub const PER_ASSET_SECTIONS: [&'static str; 4] = ["import", "spectral", "simplify", "lightfield"];
+
+    /// This configuration with an asset's `settings` (a JSON object of
+    /// config sections) merged over it, checked like a config file.
+    pub fn with_overrides(&self, settings: &serde_json::Map<String, serde_json::Value>) -> Result<Config> {
+        for (k, v) in settings {
+            if !Self::PER_ASSET_SECTIONS.contains(&k.as_str()) {
+                bail!("settings.{k}: not a per-asset section (one of {})", Self::PER_ASSET_SECTIONS.join(", "));
+            }
+            if !v.is_object() {
+                bail!("settings.{k}: expected an object of keys, as in config/jnd.toml's [{k}]");
+            }
+        }
+        let mut table = toml::Table::try_from(self).context("configuration")?;
+        let over = toml::Table::try_from(settings).context("settings")?;
+        merge(&mut table, over);
+        Config::from_table(table).context("settings")
+    }
+
+    fn from_table(table: toml::Table) -> Result<Config> {
         let cfg: Config = table.try_into().context("configuration")?;
         cfg.memory_budget_bytes()?;
         if jnd_gpu::GpuMode::parse(&cfg.gpu).is_none() {
@@ -113,6 +158,9 @@ impl Config {
         }
         if cfg.watch.max_attempts < 1 || cfg.watch.poll_ms == 0 || !(cfg.watch.retry_backoff_s >= 0.0) {
             bail!("watch: max_attempts must be ≥ 1, poll_ms ≥ 1 and retry_backoff_s ≥ 0");
+        }
+        if !(cfg.simplify.error >= 0.0 && cfg.simplify.error.is_finite()) {
+            bail!("simplify.error = {}: expected a fraction of the bounding-box diagonal ≥ 0 (0: no bound)", cfg.simplify.error);
         }
         if !matches!(cfg.lightfield.transform.as_str(), "log" | "linear") {
             bail!("lightfield.transform = \"{}\": expected \"log\" or \"linear\"", cfg.lightfield.transform);

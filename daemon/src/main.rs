@@ -5,6 +5,7 @@
 //! bad usage. Only this crate knows about files-as-jobs, folders and
 //! configuration; the work itself lives in the library crates.
 
+mod asset_sidecar;
 mod bench;
 mod bench_lightfield;
 mod bench_simplify;
@@ -15,7 +16,9 @@ mod config;
 mod jobs;
 mod metrics;
 mod pipeline;
+mod progress;
 mod rss;
+mod scheduler;
 mod vertex_cache;
 mod watch;
 
@@ -82,7 +85,7 @@ fn main() -> ExitCode {
     let default_level = if matches!(cli.command, Command::Watch(_)) { "info" } else { "warn" };
     let filter = tracing_subscriber::EnvFilter::try_from_env("JND_LOG").unwrap_or_else(|_| default_level.into());
     use std::io::IsTerminal;
-    let logs = tracing_subscriber::fmt().with_writer(std::io::stderr).with_env_filter(filter).with_ansi(std::io::stderr().is_terminal());
+    let logs = tracing_subscriber::fmt().with_writer(progress::LogWriter).with_env_filter(filter).with_ansi(std::io::stderr().is_terminal());
     if cli.log_format == "json" {
         logs.json().flatten_event(true).with_current_span(false).init();
     } else {

@@ -60,19 +60,9 @@ pub struct Ingested {
     pub components: usize,
 }
 
-/// Stage messages for a person watching (stderr is a terminal); silent in
-/// pipelines and logs, where the JSON result and `tracing` speak instead.
-fn progress(msg: std::fmt::Arguments<'_>) {
-    use std::io::IsTerminal;
-    if std::io::stderr().is_terminal() {
-        eprintln!("… {msg}");
-    }
-    tracing::info!("{msg}");
-}
-
 pub fn ingest(input: &Path, dest: &Path, order: OrderKind, budget_bytes: u64, opts: &jnd_mesh::spectral::SpectralOptions) -> Result<Ingested> {
     let t0 = Instant::now();
-    progress(format_args!("importing {}", input.display()));
+    crate::progress::stage(format_args!("importing {}", input.display()));
     if order == OrderKind::Input {
         let meta = import_mesh(input, dest, budget_bytes)?;
         return Ok(Ingested { meta, import_seconds: t0.elapsed().as_secs_f64(), order_seconds: 0.0, components: 0 });
@@ -95,12 +85,12 @@ pub fn ingest(input: &Path, dest: &Path, order: OrderKind, budget_bytes: u64, op
             input.display(), order.name(), need >> 20, store.meta.triangles, budget_bytes >> 20
         );
     }
-    progress(format_args!(
+    crate::progress::stage(format_args!(
         "imported {} vertices, {} triangles in {:.2} s; computing {} order",
         store.meta.vertices, store.meta.triangles, import_seconds, order.name()
     ));
     let ordering = compute_order(order, store.positions(), store.triangles(), store.meta.bbox, opts);
-    progress(format_args!("{} order in {:.2} s; writing {}", order.name(), t1.elapsed().as_secs_f64(), dest.display()));
+    crate::progress::stage(format_args!("{} order in {:.2} s; writing {}", order.name(), t1.elapsed().as_secs_f64(), dest.display()));
     jnd_storage::reorder::write_reordered(&store, &ordering.vertex_order, &ordering.triangle_order, order.name(), dest)?;
     let meta = MeshStore::open(dest)?.meta;
     Ok(Ingested { meta, import_seconds, order_seconds: t1.elapsed().as_secs_f64(), components: ordering.components })

@@ -20,10 +20,15 @@
 //! fields: text lines by default, one JSON object per line with
 //! `--log-format json`.
 //!
-//! Up to `watch.jobs` jobs run at once, each on its own thread with an
-//! equal share of the memory budget; only the main loop touches the queue.
+//! A sidecar `NAME.jnd.json` in the inbox makes the files it lists one
+//! asset with its own settings (`asset_sidecar`); it settles, is hashed,
+//! staged and failed as a whole, and its files are not assets of their own.
 //!
-//! Not yet here (issue 5): `*.jnd.json` asset sidecars, indicatif progress.
+//! Claimed jobs go through the stages of `scheduler` (prepare, then up to
+//! `watch.jobs` builds at once, each with an equal share of the memory
+//! budget); only the main loop touches the queue. On a terminal, a line
+//! per running job and a summary line show progress (`progress`).
+//!
 
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
@@ -86,8 +91,10 @@ fn signature(path: &Path) -> std::io::Result<(u64, u64, u128)> {
     Ok(sig)
 }
 
-/// BLAKE3 of a file, or of a folder's relative file names and contents in name order.
-fn content_hash(path: &Path) -> Result<String> {
+/// BLAKE3 of an asset's entries (inbox names, in order): each name, then
+/// a file's content, or a folder's relative file names and contents in
+/// name order.
+pub(crate) fn content_hash(inbox: &Path, entries: &[String]) -> Result<String> {
     let mut h = blake3::Hasher::new();
     fn add(h: &mut blake3::Hasher, root: &Path, path: &Path) -> Result<()> {
         if path.is_file() {
@@ -104,17 +111,31 @@ fn content_hash(path: &Path) -> Result<String> {
         }
         Ok(())
     }
-    add(&mut h, path, path)?;
+    for e in entries {
+        h.update(e.as_bytes());
+        h.update(&[0]);
+        add(&mut h, &inbox.join(e), &inbox.join(e))?;
+    }
     Ok(h.finalize().to_hex().to_string())
 }
 
+/// The inbox entries of the asset `name`: itself, and for a sidecar
+/// `NAME.jnd.json` the files it lists (`asset_sidecar`).
+pub(crate) fn asset_entries(inbox: &Path, name: &str) -> Result<Vec<String>> {
+    let mut entries = vec![name.to_string()];
+    if crate::asset_sidecar::is_sidecar(name) {
+        let path = inbox.join(name);
+        let listed: Vec<String> = std::fs::read_dir(inbox)?.filter_map(|e| e.ok()?.file_name().into_string().ok()).collect();
+        let members = crate::asset_sidecar::read(&path)?.members(&path, crate::asset_sidecar::asset_stem(name), &listed)?;
+        entries.extend(members);
+    }
+    Ok(entries)
+}
+
 /// Hard-link (or copy) `src` — a file or a folder tree — to `dst`.
-fn stage(src: &Path, dst: &Path) -> Result<()> {
+pub(crate) fn stage(src: &Path, dst: &Path) -> Result<()> {
     if src.is_file() {
-        if std::fs::hard_link(src, dst).is_err() {
-            std::fs::copy(src, dst).with_context(|| format!("staging {}", src.display()))?;
-        }
-        return Ok(());
+        return crate::asset_sidecar::link_or_copy(src, dst);
     }
     std::fs::create_dir_all(dst)?;
     for e in std::fs::read_dir(src)? {
@@ -125,9 +146,9 @@ fn stage(src: &Path, dst: &Path) -> Result<()> {
 }
 
 /// What wakes the loop: a file-system event, or a job that finished.
-enum Msg {
+pub(crate) enum Msg {
     Wake,
-    Finished(crate::jobs::Job, Result<String, JobError>, Duration),
+    Finished(crate::jobs::Job, Result<String, crate::scheduler::JobError>, Duration),
 }
 
 /// Jobs run at once: `watch.jobs`, or with 0 the cores, at most one per
@@ -146,6 +167,25 @@ struct Seen {
     sig: (u64, u64, u128),
     since: Instant,
     submitted: Option<(u64, u64, u128)>,
+}
+
+/// What a sidecar in the inbox claims, cached by the sidecar's own
+/// signature: its entries (itself first), or why they cannot be known
+/// (the asset is then submitted alone and fails with that reason).
+struct Claim {
+    sig: (u64, u64, u128),
+    entries: Result<Vec<String>, String>,
+}
+
+/// (files, bytes, newest mtime) summed over an asset's entries; `None`
+/// while one is missing (a sidecar's files still on their way).
+fn asset_signature(inbox: &Path, entries: &[String]) -> Option<(u64, u64, u128)> {
+    let mut sig = (0u64, 0u64, 0u128);
+    for e in entries {
+        let s = signature(&inbox.join(e)).ok()?;
+        sig = (sig.0 + s.0, sig.1 + s.1, sig.2.max(s.2));
+    }
+    Some(sig)
 }
 
 pub fn watch(a: &WatchArgs, cfg: &Config) -> Result<Value> {
@@ -168,7 +208,7 @@ pub fn watch(a: &WatchArgs, cfg: &Config) -> Result<Value> {
     // What shapes the outputs: the version and the stage settings (not the
     // folders, timings, memory budget or GPU choice, which change no byte).
     let settings_hash =
-        blake3::hash(format!("jnd {} {:?} {:?} {:?}", env!("CARGO_PKG_VERSION"), cfg.import, cfg.spectral, cfg.lightfield).as_bytes()).to_hex().to_string();
+        blake3::hash(format!("jnd {} {:?} {:?} {:?} {:?}", env!("CARGO_PKG_VERSION"), cfg.import, cfg.spectral, cfg.simplify, cfg.lightfield).as_bytes()).to_hex().to_string();
     let gpu = resolve_gpu(&cfg.gpu)?;
     let stop = Arc::new(AtomicBool::new(false));
     for sig in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
@@ -189,7 +229,10 @@ pub fn watch(a: &WatchArgs, cfg: &Config) -> Result<Value> {
     // network file systems) and where no watcher can be had.
     let (tx, rx) = std::sync::mpsc::channel::<Msg>();
     let wake_tx = tx.clone();
-    let _watcher = {
+    let _watcher = if !cfg.watch.events {
+        tracing::info!("watch.events = false: polling {} every {} ms", inbox.display(), poll.as_millis());
+        None
+    } else {
         use notify::Watcher;
         let made = notify::recommended_watcher(move |event: notify::Result<notify::Event>| {
             // Not on reads or metadata changes: the scan itself opens the
@@ -212,14 +255,20 @@ pub fn watch(a: &WatchArgs, cfg: &Config) -> Result<Value> {
         }
     };
     let mut seen: HashMap<String, Seen> = HashMap::new();
+    let mut claims: HashMap<String, Claim> = HashMap::new();
+    let mut waiting = std::collections::HashSet::new();
     let (mut processed, mut failed, mut skipped) = (0u64, 0u64, 0u64);
     let pool = pool_size(cfg);
     let mut job_cfg = cfg.clone();
     job_cfg.memory_budget = format!("{}", (cfg.memory_budget_bytes()? / pool as u64).max(1));
-    let job_cfg = Arc::new(job_cfg);
-    let settings_hash = Arc::new(settings_hash);
-    tracing::info!(jobs = pool, "up to {pool} job(s) at a time, {} of memory each", job_cfg.memory_budget);
+    let scheduler = crate::scheduler::Scheduler::start(
+        pool,
+        Arc::new(crate::scheduler::JobContext { inbox: inbox.clone(), outbox: outbox.clone(), staging: staging.clone(), settings_hash: settings_hash.clone(), cfg: job_cfg }),
+        tx.clone(),
+    );
+    tracing::info!(jobs = pool, "up to {pool} job(s) at a time, {} of memory each", scheduler.memory_each());
     let mut running = 0usize;
+    let summary = crate::progress::Task::new("watch");
     // Scan on an event, on the poll, or when a waiting entry settles; not
     // after every finished job (a 1 000-file inbox costs 1 000 stats a scan).
     let (mut scan_due, mut last_scan, mut settle_at) = (true, Instant::now(), None::<Instant>);
@@ -232,14 +281,41 @@ pub fn watch(a: &WatchArgs, cfg: &Config) -> Result<Value> {
         if !stopping && (scan_due || now.duration_since(last_scan) >= poll || settle_at.is_some_and(|t| now >= t)) {
             scan_due = false;
             last_scan = now;
-            let mut present = std::collections::HashSet::new();
+            let mut names = Vec::new();
             for e in std::fs::read_dir(&inbox).with_context(|| format!("scanning {}", inbox.display()))? {
                 let Ok(e) = e else { continue };
                 let Ok(name) = e.file_name().into_string() else { continue };
-                if ignored(&name) {
-                    continue;
+                if !ignored(&name) {
+                    names.push(name);
                 }
-                let Ok(sig) = signature(&e.path()) else { continue };
+            }
+            // Sidecars first: the files they list are theirs, not assets of their own.
+            let mut claimed = std::collections::HashSet::new();
+            claims.retain(|name, _| names.contains(name));
+            for name in names.iter().filter(|n| crate::asset_sidecar::is_sidecar(n)) {
+                let Ok(sig) = signature(&inbox.join(name)) else { continue };
+                let c = claims.entry(name.clone()).or_insert_with(|| Claim { sig: (0, 0, 0), entries: Err(String::new()) });
+                if c.sig != sig || c.entries.as_ref().is_err_and(|e| e.is_empty()) {
+                    *c = Claim { sig, entries: asset_entries(&inbox, name).map_err(|e| format!("{e:#}")) };
+                }
+                if let Ok(entries) = &c.entries {
+                    claimed.extend(entries[1..].iter().cloned());
+                }
+            }
+            let mut present = std::collections::HashSet::new();
+            for name in names.into_iter().filter(|n| !claimed.contains(n)) {
+                let entries = match claims.get(&name) {
+                    Some(Claim { entries: Ok(e), .. }) => e.clone(),
+                    _ => vec![name.clone()],
+                };
+                let Some(sig) = asset_signature(&inbox, &entries) else {
+                    if waiting.insert(name.clone()) {
+                        let missing: Vec<&String> = entries.iter().filter(|e| !inbox.join(e).exists()).collect();
+                        tracing::info!(input = %name, event = "waiting", "{name}: waiting for {missing:?}");
+                    }
+                    continue;
+                };
+                waiting.remove(&name);
                 present.insert(name.clone());
                 let s = seen.entry(name).or_insert(Seen { sig, since: now, submitted: None });
                 if s.sig != sig {
@@ -252,8 +328,11 @@ pub fn watch(a: &WatchArgs, cfg: &Config) -> Result<Value> {
                 if s.submitted == Some(s.sig) || now.duration_since(s.since) < settle {
                     continue;
                 }
-                let path = inbox.join(name);
-                let hash = match content_hash(&path) {
+                let entries = match claims.get(name) {
+                    Some(Claim { entries: Ok(e), .. }) => e.clone(),
+                    _ => vec![name.clone()],
+                };
+                let hash = match content_hash(&inbox, &entries) {
                     Ok(h) => h,
                     Err(e) => {
                         tracing::warn!(input = %name, error = %format!("{e:#}"), "{name}: {e:#} (will look again)");
@@ -275,16 +354,10 @@ pub fn watch(a: &WatchArgs, cfg: &Config) -> Result<Value> {
                 s.submitted = Some(s.sig);
             }
         }
-        while !stop.load(Ordering::SeqCst) && running < pool {
+        while !stop.load(Ordering::SeqCst) && running < scheduler.capacity() {
             let Some(job) = queue.claim()? else { break };
             running += 1;
-            let (tx, inbox, outbox, staging, settings_hash, job_cfg) =
-                (tx.clone(), inbox.clone(), outbox.clone(), staging.clone(), Arc::clone(&settings_hash), Arc::clone(&job_cfg));
-            std::thread::spawn(move || {
-                let t = Instant::now();
-                let result = run_job(&job, &inbox, &outbox, &staging, &settings_hash, &job_cfg);
-                let _ = tx.send(Msg::Finished(job, result, t.elapsed()));
-            });
+            scheduler.submit(job);
         }
         // (An entry past its settle time but not submitted — its hash could
         // not be read — is looked at again on the next poll.)
@@ -297,6 +370,11 @@ pub fn watch(a: &WatchArgs, cfg: &Config) -> Result<Value> {
         if a.exit_when_idle && unsettled.is_none() && running == 0 && !queue.busy()? {
             break;
         }
+        summary.set_message(format!(
+            "{}: {running} running, {} queued, {processed} done, {failed} failed, {skipped} skipped",
+            inbox.display(),
+            metrics.queued.load(Ordering::Relaxed).saturating_sub(running as u64)
+        ));
         // Sleep until an event, the next poll, or the moment the first
         // waiting entry would have settled, whichever comes first.
         let nap = unsettled.map_or(poll, |u| u.min(poll)).max(Duration::from_millis(1));
@@ -374,67 +452,27 @@ pub fn gpu_probe() -> Result<Value> {
     Ok(Value::Null)
 }
 
-/// Whether a failure is the input's own fault (a placed import error), not
-/// the machine's (I/O, memory): such inputs are not retried.
-fn is_bad_input(e: &anyhow::Error) -> bool {
-    e.chain().any(|c| {
-        c.downcast_ref::<jnd_storage::ImportError>().is_some()
-            || matches!(c.downcast_ref::<jnd_texture::pack::PackError>(), Some(jnd_texture::pack::PackError::Image(_)))
-    })
-}
-
-fn run_job(job: &crate::jobs::Job, inbox: &Path, outbox: &Path, staging: &Path, settings_hash: &str, cfg: &Config) -> Result<String, JobError> {
-    let src = inbox.join(&job.input);
-    let dir = staging.join(format!("in-{}", job.id));
-    let staged = dir.join(&job.input);
-    let result = (|| {
-        if !src.exists() {
-            bail!("{} is no longer in the inbox", job.input);
-        }
-        let _ = std::fs::remove_dir_all(&dir);
-        std::fs::create_dir_all(&dir)?;
-        stage(&src, &staged)?;
-        if content_hash(&staged)? != job.content_hash {
-            bail!("{} changed after it settled; its new content is queued when it settles again", job.input);
-        }
-        let mut extra = serde_json::Map::new();
-        extra.insert("content_hash".into(), json!(job.content_hash));
-        extra.insert("settings_hash".into(), json!(settings_hash));
-        crate::cmd::process_asset(&staged, &src, outbox, staging, cfg, extra)?;
-        Ok(outbox.join(crate::cmd::asset_name(&src)).display().to_string())
-    })();
-    let _ = std::fs::remove_dir_all(&dir);
-    // Errors name the inbox file, not its staged copy.
-    result.map_err(|e| JobError { message: format!("{e:#}").replace(&staged.display().to_string(), &src.display().to_string()), bad_input: is_bad_input(&e) })
-}
-
-/// A job's failure: the message (naming the inbox file) and whether the
-/// input itself is at fault (see [`is_bad_input`]).
-struct JobError {
-    message: String,
-    bad_input: bool,
-}
-
 /// Move a failed input to `OUTBOX/failed/` and write `NAME.error.txt`; says what it did.
 fn move_to_failed(inbox: &Path, outbox: &Path, input: &str, error: &str, attempts: i64) -> String {
     let failed = outbox.join("failed");
-    let src = inbox.join(input);
-    let dst = failed.join(input);
+    // A sidecar's files go with it (only the sidecar when they cannot be known).
+    let entries = asset_entries(inbox, input).unwrap_or_else(|_| vec![input.to_string()]);
     let report = format!(
         "input: {}\nattempts: {attempts}\nerror: {error}\n\nWhat to do: fix the input (the error names the file and the place in it), then drop it into the inbox again; an unchanged file is not retried.\n",
-        src.display()
+        entries.iter().map(|e| inbox.join(e).display().to_string()).collect::<Vec<_>>().join(", ")
     );
-    let moved = std::fs::create_dir_all(&failed)
-        .and_then(|_| {
+    let moved = std::fs::create_dir_all(&failed).is_ok()
+        && entries.iter().fold(true, |ok, e| {
+            let (src, dst) = (inbox.join(e), failed.join(e));
             let _ = std::fs::remove_dir_all(&dst);
             let _ = std::fs::remove_file(&dst);
             // Across file systems a rename fails: copy a file, then remove it.
-            std::fs::rename(&src, &dst).or_else(|e| if src.is_file() { std::fs::copy(&src, &dst).and_then(|_| std::fs::remove_file(&src)) } else { Err(e) })
-        })
-        .is_ok();
+            let r = std::fs::rename(&src, &dst).or_else(|e| if src.is_file() { std::fs::copy(&src, &dst).and_then(|_| std::fs::remove_file(&src)) } else { Err(e) });
+            ok && r.is_ok()
+        });
     let _ = crate::cmd::write_atomic(&failed.join(format!("{input}.error.txt")), report.as_bytes());
     if moved {
-        format!("moved to {}", dst.display())
+        format!("moved to {}", failed.join(input).display())
     } else {
         format!("left in the inbox (could not move it); report in {}", failed.join(format!("{input}.error.txt")).display())
     }

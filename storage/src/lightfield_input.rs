@@ -4,7 +4,8 @@
 //! `{"lights": [{"file": "a.exr", "direction": [x, y, z]}, …]}` (or
 //! `"theta"`/`"phi"` in degrees instead of `"direction"`); without one, from
 //! file names ending in `_t<θ>_p<φ>` before the extension (degrees; θ from
-//! +z, φ from +x towards +y), e.g. `knight_t045_p090.exr`. Images are `.exr`,
+//! +z, φ from +x towards +y), e.g. `knight_t045_p090.exr` (also when the
+//! sidecar has no `"lights"`, only an asset's settings). Images are `.exr`,
 //! `.hdr` or `.png`; other files are ignored.
 //!
 //! Errors name the file: an image with no direction, a listed file that is
@@ -27,9 +28,11 @@ pub struct LightImage {
     pub direction: [f32; 3],
 }
 
+/// The folder's `*.jnd.json`: its lights, when the names do not carry
+/// them; other keys (an asset's `settings`) are the daemon's.
 #[derive(Deserialize)]
 struct Sidecar {
-    lights: Vec<SidecarLight>,
+    lights: Option<Vec<SidecarLight>>,
 }
 
 #[derive(Deserialize)]
@@ -78,8 +81,20 @@ pub fn scan_folder(dir: &Path) -> Result<Vec<LightImage>, ImportError> {
     names.sort();
     let sidecars: Vec<&String> = names.iter().filter(|n| n.ends_with(".jnd.json")).collect();
     let mut lights = Vec::new();
-    match sidecars.as_slice() {
-        [] => {
+    let listed = match sidecars.as_slice() {
+        [] => None,
+        [one] => {
+            let sidecar = dir.join(one);
+            let text = std::fs::read(&sidecar).map_err(|e| ImportError::new(&sidecar, Location::File, ImportErrorKind::Io(e.to_string())))?;
+            let s: Sidecar = serde_json::from_slice(&text).map_err(|e| syntax(&sidecar, Location::Line(e.line() as u64), e.to_string()))?;
+            s.lights.map(|l| (sidecar, l))
+        }
+        _ => {
+            return Err(syntax(dir, Location::File, format!("more than one sidecar: {}", sidecars.iter().map(|s| s.as_str()).collect::<Vec<_>>().join(", "))));
+        }
+    };
+    match listed {
+        None => {
             for name in names.iter().filter(|n| !n.starts_with('.') && ImageFormat::from_path(Path::new(n)).is_some()) {
                 let path = dir.join(name);
                 let stem = Path::new(name).file_stem().and_then(|s| s.to_str()).unwrap_or("");
@@ -89,11 +104,8 @@ pub fn scan_folder(dir: &Path) -> Result<Vec<LightImage>, ImportError> {
                 lights.push(LightImage { direction: unit(&path, direction_from_angles(t, p))?, path, file: name.clone() });
             }
         }
-        [one] => {
-            let sidecar = dir.join(one);
-            let text = std::fs::read(&sidecar).map_err(|e| ImportError::new(&sidecar, Location::File, ImportErrorKind::Io(e.to_string())))?;
-            let s: Sidecar = serde_json::from_slice(&text).map_err(|e| syntax(&sidecar, Location::Line(e.line() as u64), e.to_string()))?;
-            for (i, l) in s.lights.iter().enumerate() {
+        Some((sidecar, listed)) => {
+            for (i, l) in listed.iter().enumerate() {
                 let at = format!("lights[{i}] ({})", l.file);
                 let d = match (l.direction, l.theta, l.phi) {
                     (Some(d), None, None) => d,
@@ -106,9 +118,6 @@ pub fn scan_folder(dir: &Path) -> Result<Vec<LightImage>, ImportError> {
                 }
                 lights.push(LightImage { direction: unit(&sidecar, d)?, path, file: l.file.clone() });
             }
-        }
-        _ => {
-            return Err(syntax(dir, Location::File, format!("more than one sidecar: {}", sidecars.iter().map(|s| s.as_str()).collect::<Vec<_>>().join(", "))));
         }
     }
     if lights.is_empty() {

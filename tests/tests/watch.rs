@@ -39,6 +39,12 @@ fn assert_outbox_whole(outbox: &Path) {
             if p.join("meta.json").is_file() {
                 jnd_storage::MeshStore::open(p).unwrap_or_else(|err| panic!("{name}: store does not open: {err}"));
             }
+            if p.extension().is_some_and(|e| e == "jpm") {
+                let bytes = std::fs::read(p).unwrap();
+                let r = jnd_storage::jpm::JpmReader::new(&bytes).unwrap_or_else(|err| panic!("{name}: .jpm does not read: {err}"));
+                assert_eq!(Some(r.full_counts().1 as u64), manifest["triangles"].as_u64(), "{name}: the .jpm refines to the whole input");
+                assert_eq!(Some(r.base_counts().triangles as u64), manifest["base_triangles"].as_u64(), "{name}");
+            }
         }
     }
 }
@@ -78,8 +84,8 @@ fn processes_skips_unchanged_redoes_changed_and_fails_bad_input() {
     assert_eq!((s["jobs"]["done"].as_i64(), s["jobs"]["failed"].as_i64()), (Some(2), Some(1)), "{s}");
 }
 
-/// A file written slowly (pauses shorter than the settle time) is taken
-/// once, whole.
+/// A file written slowly for 30 s (pauses shorter than the settle time)
+/// is taken once, whole.
 #[test]
 fn a_file_still_being_written_waits_until_it_settles() {
     let dir = tempfile::tempdir().unwrap();
@@ -93,18 +99,18 @@ fn a_file_still_being_written_waits_until_it_settles() {
         std::thread::spawn(move || {
             use std::io::Write;
             let mut f = std::fs::File::create(&target).unwrap();
-            for chunk in bytes.chunks(bytes.len() / 12 + 1) {
+            for chunk in bytes.chunks(bytes.len() / 60 + 1) {
                 f.write_all(chunk).unwrap();
                 f.flush().unwrap();
-                std::thread::sleep(Duration::from_millis(150));
+                std::thread::sleep(Duration::from_millis(500));
             }
         })
     };
     std::thread::sleep(Duration::from_millis(50));
     let t = Instant::now();
-    let j = watch_until_idle(&inbox, &outbox, "600");
+    let j = watch_until_idle(&inbox, &outbox, "1500");
     writer.join().unwrap();
-    assert!(t.elapsed() > Duration::from_millis(1500), "it waited for the writer");
+    assert!(t.elapsed() > Duration::from_secs(30), "it waited for the writer");
     assert_eq!((j["processed"].as_u64(), j["failed"].as_u64()), (Some(1), Some(0)), "{j}");
     let manifest: serde_json::Value = serde_json::from_slice(&std::fs::read(outbox.join("slow/manifest.json")).unwrap()).unwrap();
     let full = json_of(&jnd(&["stats", dir.path().join("full.ply").to_str().unwrap(), "--json"], &[]));
@@ -315,4 +321,51 @@ fn json_logs() {
     assert_eq!(done["input"], "t.ply");
     assert!(done["seconds"].as_f64().unwrap() >= 0.0 && done["level"] == "INFO");
     assert!(lines.iter().any(|l| l["event"] == "stopped" && l["processed"] == 1));
+}
+
+/// Sidecars: the files a `NAME.jnd.json` lists are one asset `NAME` with
+/// the sidecar's settings, and none of them is an asset of its own; a
+/// sidecar waits for its files; a bad sidecar fails at once, with its files.
+#[test]
+fn sidecars_group_files_and_set_settings() {
+    let dir = tempfile::tempdir().unwrap();
+    let (inbox, outbox) = (dir.path().join("in"), dir.path().join("out"));
+    std::fs::create_dir_all(&inbox).unwrap();
+    gen("torus", "4000", &inbox.join("part.obj"));
+    std::fs::write(inbox.join("notes.txt"), "scanned 2026-12-01\n").unwrap();
+    std::fs::write(inbox.join("grp.jnd.json"), r#"{"files": ["part.obj", "notes.txt"], "settings": {"simplify": {"triangles": 200}}}"#).unwrap();
+    gen("sphere", "2000", &inbox.join("ball.ply"));
+    std::fs::write(inbox.join("ball.jnd.json"), r#"{"settings": {"simplify": {"triangles": 1000000}}}"#).unwrap();
+    gen("sphere", "500", &inbox.join("odd.ply"));
+    std::fs::write(inbox.join("odd.jnd.json"), r#"{"settings": {"simplify": {"trinagles": 10}}}"#).unwrap();
+    std::fs::write(inbox.join("late.jnd.json"), r#"{"files": ["late.ply"]}"#).unwrap();
+    let j = watch_until_idle(&inbox, &outbox, "100");
+    assert_eq!((j["processed"].as_u64(), j["failed"].as_u64()), (Some(2), Some(1)), "{j}");
+    let grp: serde_json::Value = serde_json::from_slice(&std::fs::read(outbox.join("grp/manifest.json")).unwrap()).unwrap();
+    assert_eq!(grp["settings"]["simplify"]["triangles"], 200, "{grp}");
+    let base = grp["base_triangles"].as_u64().unwrap();
+    assert!((150..=200).contains(&base), "simplify.triangles of the sidecar: {grp}");
+    assert!(grp["input"].as_str().unwrap().ends_with("in/grp.jnd.json"));
+    assert!(!outbox.join("part").exists() && !outbox.join("notes").exists(), "listed files are not assets of their own");
+    let ball: serde_json::Value = serde_json::from_slice(&std::fs::read(outbox.join("ball/manifest.json")).unwrap()).unwrap();
+    assert_eq!((ball["splits"].as_u64(), ball["base_triangles"].as_u64()), (Some(0), ball["triangles"].as_u64()), "at or below the target: {ball}");
+    assert!(ball["skipped"]["simplify"].is_string(), "{ball}");
+    let report = std::fs::read_to_string(outbox.join("failed/odd.jnd.json.error.txt")).unwrap();
+    assert!(report.contains("in/odd.jnd.json") && report.contains("trinagles") && report.contains("attempts: 1"), "{report}");
+    assert!(outbox.join("failed/odd.ply").is_file() && !inbox.join("odd.ply").exists(), "the sidecar's file fails with it");
+    assert!(!outbox.join("late").exists() && inbox.join("late.jnd.json").exists(), "waits for its file");
+    assert_outbox_whole(&outbox);
+
+    // The late file arrives: the asset is processed; editing only the
+    // sidecar's settings processes it again.
+    gen("torus", "1000", &inbox.join("late.ply"));
+    let j = watch_until_idle(&inbox, &outbox, "100");
+    assert_eq!((j["processed"].as_u64(), j["skipped"].as_u64()), (Some(1), Some(2)), "{j}");
+    assert!(outbox.join("late/late.jpm").is_file());
+    std::fs::write(inbox.join("grp.jnd.json"), r#"{"files": ["part.obj", "notes.txt"], "settings": {"simplify": {"triangles": 400}}}"#).unwrap();
+    let j = watch_until_idle(&inbox, &outbox, "100");
+    assert_eq!(j["processed"], 1, "{j}");
+    let grp: serde_json::Value = serde_json::from_slice(&std::fs::read(outbox.join("grp/manifest.json")).unwrap()).unwrap();
+    assert!(grp["base_triangles"].as_u64().unwrap() > 300, "{grp}");
+    assert_outbox_whole(&outbox);
 }
