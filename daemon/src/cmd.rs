@@ -380,6 +380,9 @@ fn build_asset(input: &Path, stem: &str, reported: &Path, outbox: &Path, staging
         }
     };
     let mut entry = entry;
+    let skipped: Vec<String> = entry["skipped"].as_object().map_or(vec![], |m| m.iter().map(|(k, v)| format!("{k} ({})", v.as_str().unwrap_or(""))).collect());
+    let ran: Vec<&str> = entry["stages"].as_object().map_or(vec![], |m| m.keys().map(String::as_str).collect());
+    tracing::info!(asset = %stem, plan = %entry["plan"].as_str().unwrap_or(""), "{stem}: plan {}: ran {}; skipped {}", entry["plan"].as_str().unwrap_or(""), ran.join(", "), skipped.join(", "));
     if let Some(obj) = entry.as_object_mut() {
         obj.insert("input".into(), json!(reported));
         obj.insert("settings".into(), settings);

@@ -148,6 +148,9 @@ pub(crate) fn stage(src: &Path, dst: &Path) -> Result<()> {
 /// What wakes the loop: a file-system event, or a job that finished.
 pub(crate) enum Msg {
     Wake,
+    /// An entry renamed into the inbox's top level: whole at once (a
+    /// writer's temp-then-rename), so it need not wait out `settle_ms`.
+    RenamedIn(String),
     Finished(crate::jobs::Job, Result<String, crate::scheduler::JobError>, Duration),
 }
 
@@ -167,6 +170,8 @@ struct Seen {
     sig: (u64, u64, u128),
     since: Instant,
     submitted: Option<(u64, u64, u128)>,
+    /// Renamed in, unchanged since: arrived without settling.
+    renamed: bool,
 }
 
 /// What a sidecar in the inbox claims, cached by the sidecar's own
@@ -229,6 +234,7 @@ pub fn watch(a: &WatchArgs, cfg: &Config) -> Result<Value> {
     // network file systems) and where no watcher can be had.
     let (tx, rx) = std::sync::mpsc::channel::<Msg>();
     let wake_tx = tx.clone();
+    let inbox_abs = inbox.canonicalize()?;
     let _watcher = if !cfg.watch.events {
         tracing::info!("watch.events = false: polling {} every {} ms", inbox.display(), poll.as_millis());
         None
@@ -241,9 +247,17 @@ pub fn watch(a: &WatchArgs, cfg: &Config) -> Result<Value> {
                 &event,
                 Ok(notify::Event { kind: notify::EventKind::Access(_) | notify::EventKind::Modify(notify::event::ModifyKind::Metadata(_)), .. })
             );
-            if !quiet {
-                let _ = wake_tx.send(Msg::Wake);
+            if quiet {
+                return;
             }
+            if let Ok(notify::Event { kind: notify::EventKind::Modify(notify::event::ModifyKind::Name(notify::event::RenameMode::To | notify::event::RenameMode::Both)), paths, .. }) = &event {
+                let to = paths.last().filter(|p| p.parent().and_then(|d| d.canonicalize().ok()).as_deref() == Some(inbox_abs.as_path()));
+                if let Some(name) = to.and_then(|p| p.file_name()?.to_str()).filter(|n| !ignored(n)) {
+                    let _ = wake_tx.send(Msg::RenamedIn(name.to_string()));
+                    return;
+                }
+            }
+            let _ = wake_tx.send(Msg::Wake);
         })
         .and_then(|mut w| w.watch(&inbox, notify::RecursiveMode::Recursive).map(|_| w));
         match made {
@@ -257,6 +271,7 @@ pub fn watch(a: &WatchArgs, cfg: &Config) -> Result<Value> {
     let mut seen: HashMap<String, Seen> = HashMap::new();
     let mut claims: HashMap<String, Claim> = HashMap::new();
     let mut waiting = std::collections::HashSet::new();
+    let mut renamed_in = std::collections::HashSet::new();
     let (mut processed, mut failed, mut skipped) = (0u64, 0u64, 0u64);
     let pool = pool_size(cfg);
     let mut job_cfg = cfg.clone();
@@ -317,15 +332,20 @@ pub fn watch(a: &WatchArgs, cfg: &Config) -> Result<Value> {
                 };
                 waiting.remove(&name);
                 present.insert(name.clone());
-                let s = seen.entry(name).or_insert(Seen { sig, since: now, submitted: None });
+                // (Not a sidecar's group: its other files may still be arriving.)
+                let renamed = renamed_in.remove(&name) && entries.len() == 1;
+                let s = seen.entry(name).or_insert(Seen { sig, since: now, submitted: None, renamed });
                 if s.sig != sig {
                     s.sig = sig;
                     s.since = now;
+                    s.renamed = renamed;
+                } else if renamed {
+                    s.renamed = true;
                 }
             }
             seen.retain(|name, _| present.contains(name));
             for (name, s) in seen.iter_mut() {
-                if s.submitted == Some(s.sig) || now.duration_since(s.since) < settle {
+                if s.submitted == Some(s.sig) || (now.duration_since(s.since) < settle && !s.renamed) {
                     continue;
                 }
                 let entries = match claims.get(name) {
@@ -364,7 +384,7 @@ pub fn watch(a: &WatchArgs, cfg: &Config) -> Result<Value> {
         let unsettled = seen
             .values()
             .filter(|s| s.submitted != Some(s.sig))
-            .map(|s| Some(settle.saturating_sub(now.duration_since(s.since))).filter(|d| !d.is_zero()).unwrap_or(poll))
+            .map(|s| Some(settle.saturating_sub(now.duration_since(s.since))).filter(|d| !d.is_zero() && !s.renamed).unwrap_or(poll))
             .min();
         settle_at = unsettled.map(|u| now + u);
         if a.exit_when_idle && unsettled.is_none() && running == 0 && !queue.busy()? {
@@ -381,9 +401,17 @@ pub fn watch(a: &WatchArgs, cfg: &Config) -> Result<Value> {
         let mut next = rx.recv_timeout(nap).ok();
         // Events come in bursts (one write is several); take them all.
         while let Some(msg) = next.take().or_else(|| rx.try_recv().ok()) {
-            let Msg::Finished(job, result, elapsed) = msg else {
-                scan_due = true;
-                continue;
+            let (job, result, elapsed) = match msg {
+                Msg::Finished(job, result, elapsed) => (job, result, elapsed),
+                Msg::RenamedIn(name) => {
+                    renamed_in.insert(name);
+                    scan_due = true;
+                    continue;
+                }
+                Msg::Wake => {
+                    scan_due = true;
+                    continue;
+                }
             };
             running -= 1;
             metrics.job_micros.fetch_add(elapsed.as_micros() as u64, Ordering::Relaxed);

@@ -369,3 +369,34 @@ fn sidecars_group_files_and_set_settings() {
     assert!(grp["base_triangles"].as_u64().unwrap() > 300, "{grp}");
     assert_outbox_whole(&outbox);
 }
+
+/// A file renamed into the inbox (a writer's temp-then-rename) is whole
+/// at once: it is taken without waiting out `settle_ms`.
+#[test]
+fn a_file_renamed_in_does_not_wait_to_settle() {
+    use std::io::BufRead;
+    let dir = tempfile::tempdir().unwrap();
+    let (inbox, outbox) = (dir.path().join("in"), dir.path().join("out"));
+    std::fs::create_dir_all(&inbox).unwrap();
+    gen("torus", "2000", &dir.path().join("t.ply"));
+    let mut child = Command::new(jnd_bin())
+        .args(["watch", "--inbox", inbox.to_str().unwrap(), "--outbox", outbox.to_str().unwrap(), "--settle-ms", "20000"])
+        .env("JND_GPU", "off")
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut lines = std::io::BufReader::new(child.stderr.take().unwrap()).lines();
+    assert!(lines.by_ref().map_while(Result::ok).any(|l| l.contains("job(s) at a time")), "the daemon started");
+    std::thread::spawn(move || lines.for_each(drop));
+    std::thread::sleep(Duration::from_millis(300));
+    let t = Instant::now();
+    std::fs::rename(dir.path().join("t.ply"), inbox.join("t.ply")).unwrap();
+    while !outbox.join("t/manifest.json").exists() && t.elapsed() < Duration::from_secs(15) {
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    let took = t.elapsed();
+    let _ = Command::new("kill").args(["-TERM", &child.id().to_string()]).status();
+    assert!(child.wait().unwrap().success());
+    assert!(took < Duration::from_secs(10), "renamed in: processed in {took:?}, not after the 20 s settle time");
+    assert_outbox_whole(&outbox);
+}
