@@ -49,7 +49,7 @@ use smallvec::SmallVec;
 use crate::attribute_quadric::{AttributeQuadrics, AttributeWeights};
 use crate::error_bound::ErrorBound;
 use crate::wedges::Wedges;
-use crate::vec3::{cross, dot, sub};
+use crate::vec3::{cross, dot, norm, sub};
 use crate::quadric::{vertex_quadrics, Normalizer, Quadric};
 use jnd_storage::collapse_queue::CollapseRecord;
 
@@ -696,20 +696,12 @@ impl Mesh {
         (all, survivors, geom)
     }
 
-    /// Valid, and within the tracked bound when there is one: the bound's
-    /// distance for this collapse (0 without a bound).
-    fn acceptable(&self, c: &Candidate, bound: Option<&ErrorBound>) -> Result<f64, Check> {
-        match self.check(c) {
-            Check::Valid => {}
-            no => return Err(no),
-        }
-        match bound {
-            None => Ok(0.0),
-            Some(b) => {
-                let (all, _, geom) = self.star(c);
-                b.check(&all, &geom).ok_or(Check::Retry)
-            }
-        }
+    /// The tracked bound's distance for this (valid) collapse, or `None`
+    /// beyond its limit.
+    fn within_bound(&self, c: &Candidate, b: &ErrorBound) -> Option<f64> {
+        let (all, survivors, geom) = self.star(c);
+        let moved = norm(sub(self.unit[c.source as usize], c.place)).max(norm(sub(self.unit[c.target as usize], c.place)));
+        b.check(&all, &survivors, &geom, moved)
     }
 
     fn generation_of(&self, s: u32, t: u32) -> u32 {
@@ -1046,7 +1038,11 @@ pub fn simplify(
                 if now.generation != r.generation && now.priority > threshold {
                     return Popped::Back(now);
                 }
-                Popped::Tested(now, c, m.acceptable(&c, bound.as_ref()))
+                // The bound is tested later, only for collapses that can be applied.
+                Popped::Tested(now, c, match m.check(&c) {
+                    Check::Valid => Ok(0.0),
+                    no => Err(no),
+                })
             })
             .collect();
         requeue.clear();
@@ -1065,6 +1061,42 @@ pub fn simplify(
         }
         // Apply accepted ones by priority.
         tested.sort_unstable_by(|a, b| a.0.priority.total_cmp(&b.0.priority).then(a.0.target.cmp(&b.0.target)).then(a.0.source.cmp(&b.0.source)));
+        if let Some(b) = bound.as_ref() {
+            // The tracked bound costs a test of every sample a star owns,
+            // so it is paid only where the collapse could be applied: the
+            // collapses of this block whose neighbourhoods no earlier one
+            // (in priority order, assuming each is applied) would change.
+            // The others are postponed, as the loop below would postpone
+            // them; they are priced again at the end of the block.
+            mark_no += 1;
+            let selected_no = mark_no;
+            tested.retain(|(_, c, _)| {
+                if mark[c.source as usize] == selected_no || mark[c.target as usize] == selected_no {
+                    pairs.push((c.source, c.target));
+                    return false;
+                }
+                for v in [c.source, c.target] {
+                    mark[v as usize] = selected_no;
+                    for u in m.neighbors(v) {
+                        mark[u as usize] = selected_no;
+                    }
+                }
+                true
+            });
+            let distances: Vec<Option<f64>> = tested.par_iter().map(|(_, c, _)| m.within_bound(c, b)).collect();
+            let mut kept = distances.iter();
+            tested.retain_mut(|(r, _, d)| match kept.next().copied().flatten() {
+                Some(dist) => {
+                    *d = dist;
+                    true
+                }
+                None => {
+                    parked[r.source as usize] = 1;
+                    parked[r.target as usize] = 1;
+                    false
+                }
+            });
+        }
         block_no += 1;
         for (r, c, d) in tested {
             if live_tris <= opts.target_triangles {
