@@ -19,6 +19,15 @@ pub struct Config {
     pub simplify: SimplifyConfig,
     pub lightfield: LightfieldConfig,
     pub watch: WatchConfig,
+    pub serve: ServeConfig,
+}
+
+/// `jnd serve`.
+#[derive(Debug, Clone, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct ServeConfig {
+    pub addr: String,
+    pub cors_origin: String,
 }
 
 /// What the pipeline (`jnd watch`, `jnd process`) asks of `jnd simplify`.

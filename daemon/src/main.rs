@@ -19,6 +19,7 @@ mod pipeline;
 mod progress;
 mod rss;
 mod scheduler;
+mod serve;
 mod vertex_cache;
 mod watch;
 
@@ -50,6 +51,8 @@ enum Command {
     Gen(cmd::GenArgs),
     /// Watch a folder and process what arrives in it (the daemon).
     Watch(watch::WatchArgs),
+    /// Serve a folder (an outbox) over HTTP with byte ranges.
+    Serve(serve::ServeArgs),
     /// Jobs of a watch daemon's outbox: counts per state and the latest.
     Status(watch::StatusArgs),
     /// Print the GPU adapter jnd would use (exit 1 when there is none).
@@ -82,7 +85,7 @@ fn main() -> ExitCode {
     };
     // The daemon logs what it does at info level; one-shot commands only warnings
     // (their results are the output). JND_LOG overrides either.
-    let default_level = if matches!(cli.command, Command::Watch(_)) { "info" } else { "warn" };
+    let default_level = if matches!(cli.command, Command::Watch(_) | Command::Serve(_)) { "info" } else { "warn" };
     let filter = tracing_subscriber::EnvFilter::try_from_env("JND_LOG").unwrap_or_else(|_| default_level.into());
     use std::io::IsTerminal;
     let logs = tracing_subscriber::fmt().with_writer(progress::LogWriter).with_env_filter(filter).with_ansi(std::io::stderr().is_terminal());
@@ -105,6 +108,7 @@ fn main() -> ExitCode {
         Command::Process(a) => (a.json, cmd::process(a, &cfg)),
         Command::Watch(a) => (a.json, watch::watch(a, &cfg)),
         Command::Status(a) => (a.json, watch::status(a, &cfg)),
+        Command::Serve(a) => (a.json, serve::serve(a, &cfg)),
         Command::GpuProbe => (false, watch::gpu_probe()),
         Command::Export(a) => (a.json, cmd::export(a)),
         Command::Simplify(a) => (a.json, cmd_pm::simplify(a, &cfg)),
