@@ -437,13 +437,14 @@ impl Numbered<'_> {
 /// The whole progressive mesh in memory (tests, small meshes).
 pub fn build(positions: &[[f32; 3]], tris: &[[u32; 3]], result: &SimplifyResult, bbox: [[f32; 3]; 2], scratch: &Path) -> Result<ProgressiveMesh, StoreError> {
     let nb = number(positions, tris, result, bbox, scratch, None)?;
-    let splits = (0..nb.len())
+    let mut splits: Vec<Split> = (0..nb.len())
         .map(|i| {
             let mut s = Split::default();
             nb.split(i, &mut s);
             s
         })
         .collect();
+    jnd_storage::jpm::link_previous(&mut splits, nb.base_positions.len());
     let parts = nb.parts();
     Ok(ProgressiveMesh {
         base_positions: nb.base_positions.clone(),
@@ -526,6 +527,106 @@ mod tests {
             assert_eq!(st.non_manifold_edges, 0, "after split {k}");
             assert_eq!(st.vertices as i64 - st.edges as i64 + st.triangles as i64, 1, "Euler characteristic after split {k}");
         });
+    }
+
+    /// Apply the splits `chosen` (file order) to the base mesh as a
+    /// view-dependent client does: in file numbering, with the vertices and
+    /// triangles of the splits not applied absent. Every vertex and triangle
+    /// a split names must be present. Returns the present mesh, compacted.
+    fn apply_splits(r: &jnd_storage::jpm::JpmReader, chosen: &[u32]) -> (Vec<[f32; 3]>, Vec<[u32; 3]>) {
+        let (bp, bt) = r.base_mesh().unwrap();
+        let (nv, nt) = r.full_counts();
+        let (mut pos, mut tris) = (vec![[0f32; 3]; nv as usize], vec![[0u32; 3]; nt as usize]);
+        let (mut has_v, mut has_t) = (vec![false; nv as usize], vec![false; nt as usize]);
+        pos[..bp.len()].copy_from_slice(&bp);
+        tris[..bt.len()].copy_from_slice(&bt);
+        has_v[..bp.len()].fill(true);
+        has_t[..bt.len()].fill(true);
+        let mut page = usize::MAX;
+        let mut splits = Vec::new();
+        for &j in chosen {
+            if r.page_of_split(j) != page {
+                page = r.page_of_split(j);
+                splits = r.page_alone(page).unwrap();
+            }
+            let e = r.pages[page];
+            let k = (j - e.first_split) as usize;
+            let s = &splits[k];
+            let mut tri_id = e.first_triangle as usize + splits[..k].iter().map(|s| s.new_triangles.len()).sum::<usize>();
+            let new = r.base_vertices + j;
+            assert!(has_v[s.vertex as usize], "split {j} of an absent vertex");
+            assert!(s.moved.iter().chain(&s.ring).all(|&t| has_t[t as usize]), "split {j}: a moved or ring triangle is absent");
+            pos[s.vertex as usize] = s.vertex_at;
+            pos[new as usize] = s.new_at;
+            has_v[new as usize] = true;
+            for &m in &s.moved {
+                for c in tris[m as usize].iter_mut().filter(|c| **c == s.vertex) {
+                    *c = new;
+                }
+            }
+            for t in &s.new_triangles {
+                assert!(t.iter().all(|&v| has_v[v as usize]), "split {j}: a new triangle names an absent vertex");
+                tris[tri_id] = *t;
+                has_t[tri_id] = true;
+                tri_id += 1;
+            }
+        }
+        let mut id = vec![u32::MAX; nv as usize];
+        let mut out_pos = Vec::new();
+        for v in 0..nv as usize {
+            if has_v[v] {
+                id[v] = out_pos.len() as u32;
+                out_pos.push(pos[v]);
+            }
+        }
+        let out_tris = (0..nt as usize).filter(|&t| has_t[t]).map(|t| tris[t].map(|v| id[v as usize])).collect();
+        (out_pos, out_tris)
+    }
+
+    /// A view-dependent client applies only the splits a view wants and
+    /// those they need (`jpm::Closure`): that must be a valid mesh of the
+    /// same topology however they are chosen, and need far from every page.
+    #[test]
+    fn wanted_splits_with_what_they_need_give_a_valid_mesh() {
+        for (mesh, euler) in [(noisy_scan(20_000), 2), (terrain(12_000), 1)] {
+            let pm = pm_of(&mesh, SimplifyOptions::default());
+            let bytes = pm.to_bytes(2 << 10);
+            let r = jnd_storage::jpm::JpmReader::new(&bytes).unwrap();
+            let n = r.pages.len();
+            assert!(n >= 50, "{n} pages");
+            let mid = (pm.bbox[0][0] + pm.bbox[1][0]) / 2.0;
+            let mut rng = 0x9e37_79b9_7f4a_7c15u64;
+            let mut random = || {
+                rng ^= rng << 13;
+                rng ^= rng >> 7;
+                rng ^= rng << 17;
+                rng
+            };
+            let splits_of = |pages: Vec<usize>| -> Vec<u32> { pages.iter().flat_map(|&p| r.pages[p].first_split..r.pages[p].first_split + r.pages[p].splits).collect() };
+            let choices: Vec<(&str, Vec<u32>)> = vec![
+                ("one side", splits_of((0..n).filter(|&p| r.pages[p].center[0] < mid).collect())),
+                ("last page", splits_of(vec![n - 1])),
+                ("one split", vec![r.splits - 1]),
+                ("random tenth of the splits", (0..r.splits).filter(|_| random() % 10 == 0).collect()),
+            ];
+            for (what, wanted) in choices {
+                let mut closure = jnd_storage::jpm::Closure::new(&r);
+                let chosen = closure.of(wanted.iter().copied(), &mut |p| r.page_alone(p)).unwrap();
+                assert!(wanted.iter().all(|j| chosen.binary_search(j).is_ok()));
+                let pages = closure.loaded().count();
+                let (pos, tris) = apply_splits(&r, &chosen);
+                let st = crate::stats::mesh_stats(&pos, &tris, jnd_storage::store::bbox_of(pos.iter().copied()));
+                assert_eq!((st.non_manifold_edges, st.degenerate_triangles, st.duplicate_triangles), (0, 0, 0), "{what}");
+                assert_eq!(st.vertices as i64 - st.edges as i64 + st.triangles as i64, euler, "{what}: Euler characteristic");
+                if euler == 2 {
+                    assert_eq!(st.boundary_edges, 0, "{what}: closed");
+                }
+                eprintln!("{what}: {} wanted, {} splits of {} needed, on {pages} of {n} pages", wanted.len(), chosen.len(), r.splits);
+                if what == "one split" {
+                    assert!(pages * 4 < n, "one split needs {pages} of {n} pages");
+                }
+            }
+        }
     }
 
     #[test]

@@ -31,14 +31,44 @@ use std::path::Path;
 use crate::error::StoreError;
 
 pub const MAGIC: [u8; 8] = *b"JNDPM\0\r\n";
-pub const VERSION: u32 = 2;
+pub const VERSION: u32 = 3;
 pub const HEADER_BYTES: usize = 136;
-pub const PAGE_ENTRY_BYTES: usize = 48;
+pub const PAGE_ENTRY_BYTES: usize = 64;
 /// Default page size: 64 KiB of split records.
 pub const DEFAULT_PAGE_BYTES: usize = 64 << 10;
 /// Fixed part of a split record: vertex, four counts, two positions,
 /// error, distance, radius.
-pub const SPLIT_FIXED_BYTES: usize = 4 + 2 + 2 + 2 + 2 + 12 + 12 + 4 + 4 + 4;
+/// `previous` of a split record for a vertex not split before.
+const NO_SPLIT: u32 = u32::MAX;
+
+/// The previous split of each vertex, along the file's split order.
+pub struct PreviousSplits {
+    last: Vec<Option<u32>>,
+}
+
+impl PreviousSplits {
+    pub fn new(base_vertices: usize) -> PreviousSplits {
+        PreviousSplits { last: vec![None; base_vertices] }
+    }
+
+    /// Split `j` splits `vertex`: its previous split of that vertex
+    /// (`None` for an unknown vertex, which the reader rejects anyway).
+    pub fn next(&mut self, j: u32, vertex: u32) -> Option<u32> {
+        let p = self.last.get_mut(vertex as usize).and_then(|l| l.replace(j));
+        self.last.push(None);
+        p
+    }
+}
+
+/// Fill every split's `previous` (an in-memory progressive mesh).
+pub fn link_previous(splits: &mut [Split], base_vertices: usize) {
+    let mut prev = PreviousSplits::new(base_vertices);
+    for (j, s) in splits.iter_mut().enumerate() {
+        s.previous = prev.next(j as u32, s.vertex);
+    }
+}
+
+pub const SPLIT_FIXED_BYTES: usize = 4 + 2 + 2 + 2 + 2 + 12 + 12 + 4 + 4 + 4 + 4;
 
 /// The attributes a wedge carries, as bit flags; a wedge's values are f32,
 /// in this order: normal xyz, uv, colour RGBA in 0…1.
@@ -87,6 +117,12 @@ pub struct Split {
     pub split_distance: f32,
     /// Radius of the region the split changes, around `vertex_at`.
     pub radius: f32,
+    /// The previous split of `vertex` (file index), if any. The writer
+    /// fills it from the order it writes; with the split that created
+    /// `vertex`, the triangles it moves and keeps and the vertices of its
+    /// new triangles, it is all this split depends on (see
+    /// [`JpmReader::dependencies`]).
+    pub previous: Option<u32>,
     /// With attributes: the target's other triangles, which keep `vertex`.
     pub ring: Vec<u32>,
     /// Values of the wedges this split introduces (components × count).
@@ -117,6 +153,10 @@ pub struct PageEntry {
     pub radius: f32,
     pub max_split_distance: f32,
     pub max_error: f32,
+    /// File id of the first triangle and first wedge its splits add, so a
+    /// page can be applied without the pages before it.
+    pub first_triangle: u32,
+    pub first_wedge: u32,
 }
 
 /// A whole progressive mesh in memory.
@@ -189,20 +229,29 @@ pub struct JpmParts<'a> {
     pub base_corner_wedges: &'a [[u32; 3]],
 }
 
+/// What the page index pass finds.
+struct Index {
+    entries: Vec<PageEntry>,
+    wedge_values: u64,
+}
+
 /// Pages of at most `page_bytes` of split records (a split larger than a
 /// page gets a page of its own), in order, so a split depends only on
 /// splits of earlier pages or of its own page; with each page's bounding
 /// sphere (around the mean of its splits' `vertex_at`, enclosing each
-/// split's region) and largest distance and error. Offsets are relative to
-/// the first page. One pass over the splits; memory: one page.
-fn page_index(splits: &dyn SplitSource, page_bytes: usize) -> (Vec<PageEntry>, u64) {
+/// split's region), largest distance and error, and the ids of the first
+/// triangle and wedge its splits add. One pass over the splits; memory:
+/// one page.
+fn page_index(splits: &dyn SplitSource, page_bytes: usize, base_triangles: u64, base_wedges: u64, k: usize) -> Index {
     let mut entries: Vec<PageEntry> = Vec::new();
     let mut page: Vec<([f32; 3], f32)> = Vec::new();
     let (mut start, mut size, mut offset) = (0usize, 0usize, 0u64);
     let mut max_d: f32 = 0.0;
     let mut max_e: f32 = 0.0;
     let mut wedge_values = 0u64;
-    let mut close = |start: usize, page: &mut Vec<([f32; 3], f32)>, size: usize, max_d: f32, max_e: f32, offset: &mut u64| {
+    let (mut tris, mut wedges) = (base_triangles, base_wedges);
+    let mut first = (tris, wedges);
+    let mut close = |start: usize, page: &mut Vec<([f32; 3], f32)>, size: usize, max_d: f32, max_e: f32, offset: &mut u64, first: (u64, u64)| {
         let n = page.len() as f64;
         let mut c = [0f64; 3];
         for (p, _) in page.iter() {
@@ -211,7 +260,18 @@ fn page_index(splits: &dyn SplitSource, page_bytes: usize) -> (Vec<PageEntry>, u
             }
         }
         let r = page.iter().map(|(p, r)| (0..3).map(|k| (p[k] as f64 - c[k]).powi(2)).sum::<f64>().sqrt() as f32 + r).fold(0.0f32, f32::max);
-        entries.push(PageEntry { offset: *offset, bytes: size as u32, first_split: start as u32, splits: page.len() as u32, center: c.map(|v| v as f32), radius: r, max_split_distance: max_d, max_error: max_e });
+        entries.push(PageEntry {
+            offset: *offset,
+            bytes: size as u32,
+            first_split: start as u32,
+            splits: page.len() as u32,
+            center: c.map(|v| v as f32),
+            radius: r,
+            max_split_distance: max_d,
+            max_error: max_e,
+            first_triangle: first.0 as u32,
+            first_wedge: first.1 as u32,
+        });
         *offset += size as u64;
         page.clear();
     };
@@ -220,11 +280,16 @@ fn page_index(splits: &dyn SplitSource, page_bytes: usize) -> (Vec<PageEntry>, u
         splits.split(i, &mut s);
         let b = s.bytes();
         if size > 0 && size + b > page_bytes {
-            close(start, &mut page, size, max_d, max_e, &mut offset);
+            close(start, &mut page, size, max_d, max_e, &mut offset, first);
             start = i;
             size = 0;
             max_d = 0.0;
             max_e = 0.0;
+            first = (tris, wedges);
+        }
+        tris += s.new_triangles.len() as u64;
+        if k > 0 {
+            wedges += (s.new_wedges.len() / k) as u64;
         }
         size += b;
         max_d = max_d.max(s.split_distance);
@@ -233,9 +298,9 @@ fn page_index(splits: &dyn SplitSource, page_bytes: usize) -> (Vec<PageEntry>, u
         page.push((s.vertex_at, s.radius));
     }
     if !page.is_empty() {
-        close(start, &mut page, size, max_d, max_e, &mut offset);
+        close(start, &mut page, size, max_d, max_e, &mut offset, first);
     }
-    (entries, wedge_values)
+    Index { entries, wedge_values }
 }
 
 fn u16_count(n: usize, what: &str) -> std::io::Result<[u8; 2]> {
@@ -246,8 +311,8 @@ fn u16_count(n: usize, what: &str) -> std::io::Result<[u8; 2]> {
 /// splits (page index, then records), so no split list is held.
 pub fn write_jpm(w: &mut impl Write, parts: &JpmParts, splits: &dyn SplitSource, page_bytes: usize) -> std::io::Result<()> {
     let k = parts.layout.components();
-    let (mut entries, wedge_values) = page_index(splits, page_bytes.max(SPLIT_FIXED_BYTES));
     let base_wedges = if k == 0 { 0 } else { parts.base_wedges.len() / k };
+    let Index { mut entries, wedge_values } = page_index(splits, page_bytes.max(SPLIT_FIXED_BYTES), parts.base_triangles.len() as u64, base_wedges as u64, k);
     let full_wedges = if k == 0 { 0 } else { base_wedges as u64 + wedge_values / k as u64 };
     let invalid = |m: String| std::io::Error::new(std::io::ErrorKind::InvalidData, m);
     if full_wedges > u32::MAX as u64 {
@@ -304,6 +369,9 @@ pub fn write_jpm(w: &mut impl Write, parts: &JpmParts, splits: &dyn SplitSource,
         put_f32(&mut h, e.max_split_distance);
         put_f32(&mut h, e.max_error);
         put_u32(&mut h, 0);
+        put_u32(&mut h, e.first_triangle);
+        put_u32(&mut h, e.first_wedge);
+        put_u64(&mut h, 0);
     }
     w.write_all(&h)?;
     w.write_all(bytemuck::cast_slice(parts.base_positions))?;
@@ -314,9 +382,11 @@ pub fn write_jpm(w: &mut impl Write, parts: &JpmParts, splits: &dyn SplitSource,
     w.write_all(bytemuck::cast_slice(parts.triangle_order))?;
     let mut s = Split::default();
     let mut body = Vec::new();
+    let mut prev = PreviousSplits::new(parts.base_positions.len());
     for i in 0..splits.len() {
         splits.split(i, &mut s);
         body.clear();
+        let previous = prev.next(i as u32, s.vertex).unwrap_or(NO_SPLIT);
         put_u32(&mut body, s.vertex);
         body.extend_from_slice(&u16_count(s.moved.len(), "moved triangles")?);
         body.extend_from_slice(&u16_count(s.new_triangles.len(), "new triangles")?);
@@ -328,6 +398,7 @@ pub fn write_jpm(w: &mut impl Write, parts: &JpmParts, splits: &dyn SplitSource,
         put_f32(&mut body, s.error);
         put_f32(&mut body, s.split_distance);
         put_f32(&mut body, s.radius);
+        put_u32(&mut body, previous);
         let with_wedges = k > 0;
         let consistent = if with_wedges {
             s.new_wedges.len() % k == 0 && s.moved_wedges.len() == s.moved.len() && s.ring_wedges.len() == s.ring.len() && s.new_triangle_wedges.len() == s.new_triangles.len()
@@ -546,6 +617,7 @@ impl<'a> JpmReader<'a> {
         need("page index", HEADER_BYTES as u64, pages as u64 * PAGE_ENTRY_BYTES as u64)?;
         let mut entries = Vec::with_capacity(pages as usize);
         let mut next_split = 0u64;
+        let (mut tris, mut wedges) = (base_triangles, base_wedges);
         for i in 0..pages as usize {
             let o = HEADER_BYTES + i * PAGE_ENTRY_BYTES;
             let e = PageEntry {
@@ -557,10 +629,16 @@ impl<'a> JpmReader<'a> {
                 radius: f32_at(data, o + 32),
                 max_split_distance: f32_at(data, o + 36),
                 max_error: f32_at(data, o + 40),
+                first_triangle: u32_at(data, o + 48),
+                first_wedge: u32_at(data, o + 52),
             };
             if e.first_split as u64 != next_split || e.splits == 0 {
                 return Err(JpmError::Invalid(format!("page {i} covers splits {}..+{}, expected to start at {next_split}", e.first_split, e.splits)));
             }
+            if e.first_triangle < tris || e.first_triangle > full[1] || e.first_wedge < wedges || e.first_wedge > full[2].max(base_wedges) || (i == 0 && (e.first_triangle, e.first_wedge) != (base_triangles, base_wedges)) {
+                return Err(JpmError::Invalid(format!("page {i} starts at triangle {} and wedge {}, out of order", e.first_triangle, e.first_wedge)));
+            }
+            (tris, wedges) = (e.first_triangle, e.first_wedge);
             next_split += e.splits as u64;
             entries.push(e);
         }
@@ -568,6 +646,28 @@ impl<'a> JpmReader<'a> {
             return Err(JpmError::Invalid(format!("pages cover {next_split} splits, header says {splits}")));
         }
         Ok(JpmReader { data, base_vertices, base_triangles, splits, pages: entries, bbox, layout, base_wedges, offsets, full })
+    }
+
+    /// The page holding split `j`.
+    pub fn page_of_split(&self, j: u32) -> usize {
+        self.pages.partition_point(|e| e.first_split <= j).saturating_sub(1)
+    }
+
+    /// The page whose splits add triangle `t` (`None` for a base triangle).
+    pub fn page_of_triangle(&self, t: u32) -> Option<usize> {
+        (t >= self.base_triangles).then(|| self.pages.partition_point(|e| e.first_triangle <= t).saturating_sub(1))
+    }
+
+    /// Page `i`'s splits, checked against the sizes the index gives.
+    pub fn page_alone(&self, i: usize) -> Result<Vec<Split>, JpmError> {
+        let mut at = self.page_start(i);
+        self.page(i, &mut at)
+    }
+
+    /// The mesh sizes before page `i`'s first split, in file numbering.
+    pub fn page_start(&self, i: usize) -> MeshCounts {
+        let e = &self.pages[i];
+        MeshCounts { vertices: self.base_vertices as u64 + e.first_split as u64, triangles: e.first_triangle as u64, wedges: e.first_wedge as u64 }
     }
 
     /// Vertices and triangles of the fully refined mesh, as the header says.
@@ -634,6 +734,9 @@ impl<'a> JpmReader<'a> {
     /// is advanced past its last.
     pub fn page(&self, i: usize, at: &mut MeshCounts) -> Result<Vec<Split>, JpmError> {
         let e = self.pages.get(i).ok_or_else(|| JpmError::Invalid(format!("no page {i}")))?;
+        if *at != self.page_start(i) {
+            return Err(JpmError::Invalid(format!("page {i} starts at {:?} by the index, not at {at:?}", self.page_start(i))));
+        }
         let d = self.slice("page", e.offset, e.bytes as u64)?;
         let k = self.layout.components();
         let mut o = 0usize;
@@ -650,6 +753,10 @@ impl<'a> JpmReader<'a> {
             let f = |i: usize| f32_at(d, o + 12 + 4 * i);
             let (vertex_at, new_at) = ([f(0), f(1), f(2)], [f(3), f(4), f(5)]);
             let (error, split_distance, radius) = (f(6), f(7), f(8));
+            let previous = Some(u32_at(d, o + 48)).filter(|&p| p != NO_SPLIT);
+            if previous.is_some_and(|p| p as u64 >= split) {
+                return Err(bad(format!("its previous split {} is not an earlier one", previous.unwrap_or(0))));
+            }
             if k == 0 && (nr != 0 || nw != 0) {
                 return Err(bad(format!("{nr} ring triangles and {nw} wedges in a file without attributes")));
             }
@@ -692,7 +799,7 @@ impl<'a> JpmReader<'a> {
             at.vertices += 1;
             at.triangles += nt as u64;
             at.wedges = wedges_now;
-            out.push(Split { vertex, vertex_at, new_at, moved, new_triangles, error, split_distance, radius, ring, new_wedges, moved_wedges, ring_wedges, new_triangle_wedges });
+            out.push(Split { vertex, vertex_at, new_at, moved, new_triangles, error, split_distance, radius, previous, ring, new_wedges, moved_wedges, ring_wedges, new_triangle_wedges });
             o = end;
         }
         if o != d.len() {
@@ -710,12 +817,98 @@ impl<'a> JpmReader<'a> {
         for i in 0..self.pages.len() {
             splits.extend(self.page(i, &mut at)?);
         }
+        let mut prev = PreviousSplits::new(self.base_vertices as usize);
+        for (j, s) in splits.iter().enumerate() {
+            if prev.next(j as u32, s.vertex) != s.previous {
+                return Err(JpmError::BadSplit { split: j as u64, msg: format!("names {:?} as the previous split of vertex {}", s.previous, s.vertex) });
+            }
+        }
         let full = MeshCounts { vertices: self.full[0] as u64, triangles: self.full[1] as u64, wedges: self.full[2] as u64 };
         if at != full {
             return Err(JpmError::Invalid(format!("splits give {at:?}, the header says {full:?}")));
         }
         let (vertex_order, triangle_order) = self.orders()?;
         Ok(ProgressiveMesh { base_positions, base_triangles, splits, vertex_order, triangle_order, bbox: self.bbox, layout: self.layout, base_wedges, base_corner_wedges })
+    }
+}
+
+/// The splits a set of wanted splits needs, for a reader that has only
+/// some pages (a view-dependent client): each split needs the split that
+/// created its vertex, the previous split of that vertex, the splits that
+/// created the triangles it moves and keeps, and those that created the
+/// vertices of its new triangles. Applied in file order, a set closed under
+/// this gives a valid mesh, each split meeting the vertex, triangles and
+/// ring it was made for. Pages are loaded on demand, each once.
+pub struct Closure<'r, 'a> {
+    reader: &'r JpmReader<'a>,
+    pages: std::collections::HashMap<usize, Vec<Split>>,
+}
+
+impl<'r, 'a> Closure<'r, 'a> {
+    pub fn new(reader: &'r JpmReader<'a>) -> Self {
+        Closure { reader, pages: Default::default() }
+    }
+
+    /// Pages loaded so far.
+    pub fn loaded(&self) -> impl Iterator<Item = usize> + '_ {
+        self.pages.keys().copied()
+    }
+
+    /// Split `j`, loading its page with `load` if needed.
+    pub fn split(&mut self, j: u32, load: &mut dyn FnMut(usize) -> Result<Vec<Split>, JpmError>) -> Result<&Split, JpmError> {
+        if j >= self.reader.splits {
+            return Err(JpmError::Invalid(format!("no split {j}")));
+        }
+        let p = self.reader.page_of_split(j);
+        if !self.pages.contains_key(&p) {
+            let splits = load(p)?;
+            if splits.len() != self.reader.pages[p].splits as usize {
+                return Err(JpmError::Invalid(format!("page {p} gave {} splits, the index says {}", splits.len(), self.reader.pages[p].splits)));
+            }
+            self.pages.insert(p, splits);
+        }
+        Ok(&self.pages[&p][(j - self.reader.pages[p].first_split) as usize])
+    }
+
+    /// The split that created triangle `t` (`None`: a base triangle).
+    fn creator_of_triangle(&mut self, t: u32, load: &mut dyn FnMut(usize) -> Result<Vec<Split>, JpmError>) -> Result<Option<u32>, JpmError> {
+        let Some(p) = self.reader.page_of_triangle(t) else { return Ok(None) };
+        let e = self.reader.pages[p];
+        self.split(e.first_split, load)?;
+        let mut id = e.first_triangle;
+        for (i, s) in self.pages[&p].iter().enumerate() {
+            id += s.new_triangles.len() as u32;
+            if t < id {
+                return Ok(Some(e.first_split + i as u32));
+            }
+        }
+        Err(JpmError::Invalid(format!("triangle {t} is not added by page {p}, which the index names")))
+    }
+
+    /// `wanted` and everything it needs, sorted (file order).
+    pub fn of(&mut self, wanted: impl IntoIterator<Item = u32>, load: &mut dyn FnMut(usize) -> Result<Vec<Split>, JpmError>) -> Result<Vec<u32>, JpmError> {
+        let (b, n) = (self.reader.base_vertices, self.reader.splits);
+        let mut seen = vec![false; n as usize];
+        let mut stack: Vec<u32> = wanted.into_iter().collect();
+        let mut deps = Vec::new();
+        while let Some(j) = stack.pop() {
+            if j >= n || std::mem::replace(&mut seen[j as usize], true) {
+                continue;
+            }
+            let s = self.split(j, load)?;
+            deps.clear();
+            deps.extend(s.previous);
+            let new_vertex = b + j;
+            let created = |v: u32| (v >= b && v != new_vertex).then(|| v - b);
+            deps.extend(created(s.vertex));
+            deps.extend(s.new_triangles.iter().flatten().filter(|&&u| u != s.vertex).filter_map(|&u| created(u)));
+            let tris: Vec<u32> = s.moved.iter().chain(&s.ring).copied().collect();
+            for t in tris {
+                deps.extend(self.creator_of_triangle(t, load)?);
+            }
+            stack.extend(deps.iter().copied().filter(|&d| d < j));
+        }
+        Ok((0..n).filter(|&j| seen[j as usize]).collect())
     }
 }
 
