@@ -12,6 +12,7 @@ mod bench_simplify;
 mod cmd;
 mod cmd_lightfield;
 mod cmd_pm;
+mod cmd_view;
 mod config;
 mod jobs;
 mod metrics;
@@ -70,6 +71,8 @@ enum Command {
     Lightfield(cmd_lightfield::LightfieldArgs),
     /// Reconstruct a light-field pack under a light direction.
     Relight(cmd_lightfield::RelightArgs),
+    /// Refine a .jpm (file or URL) for one camera, fetching only what it needs.
+    View(cmd_view::ViewArgs),
     /// Run-time-versus-quality tables for a stage.
     Bench(bench::BenchArgs),
 }
@@ -115,6 +118,7 @@ fn main() -> ExitCode {
         Command::Extract(a) => (a.json, cmd_pm::extract(a)),
         Command::Lightfield(a) => (a.json, cmd_lightfield::lightfield(a, &cfg)),
         Command::Relight(a) => (a.json, cmd_lightfield::relight(a, &cfg)),
+        Command::View(a) => (a.json, cmd_view::view(a)),
         Command::Bench(a) => (a.json, bench::run(a, &cfg)),
     };
     match result {

@@ -734,10 +734,26 @@ impl<'a> JpmReader<'a> {
     /// is advanced past its last.
     pub fn page(&self, i: usize, at: &mut MeshCounts) -> Result<Vec<Split>, JpmError> {
         let e = self.pages.get(i).ok_or_else(|| JpmError::Invalid(format!("no page {i}")))?;
+        let d = self.slice("page", e.offset, e.bytes as u64)?;
+        self.decode_page(i, d, at)
+    }
+
+    /// Bytes before the first vertex-order byte: header, page index and
+    /// base mesh — what a client reads before any page.
+    pub fn prefix_bytes(&self) -> u64 {
+        self.offsets[2]
+    }
+
+    /// Decode page `i` from its bytes `d` (fetched by a client that holds
+    /// only some of the file), checked as [`JpmReader::page`] does.
+    pub fn decode_page(&self, i: usize, d: &[u8], at: &mut MeshCounts) -> Result<Vec<Split>, JpmError> {
+        let e = self.pages.get(i).ok_or_else(|| JpmError::Invalid(format!("no page {i}")))?;
         if *at != self.page_start(i) {
             return Err(JpmError::Invalid(format!("page {i} starts at {:?} by the index, not at {at:?}", self.page_start(i))));
         }
-        let d = self.slice("page", e.offset, e.bytes as u64)?;
+        if d.len() != e.bytes as usize {
+            return Err(JpmError::Invalid(format!("page {i}: {} bytes, the index says {}", d.len(), e.bytes)));
+        }
         let k = self.layout.components();
         let mut o = 0usize;
         let mut out = Vec::with_capacity((e.bytes as usize / SPLIT_FIXED_BYTES).min(e.splits as usize));

@@ -187,3 +187,51 @@ fn bad_folder_and_address_are_errors() {
     assert_eq!(out.status.code(), Some(1));
     assert!(String::from_utf8_lossy(&out.stderr).contains("not-an-address"));
 }
+
+/// `jnd view` over HTTP from `jnd serve` fetches exactly what it fetches
+/// from the file, a far view only a small part of it, and writes a mesh.
+#[test]
+fn view_over_http_matches_the_file_and_fetches_little_from_afar() {
+    let dir = tempfile::tempdir().unwrap();
+    let (inbox, outbox) = (dir.path().join("in"), dir.path().join("out"));
+    std::fs::create_dir_all(&inbox).unwrap();
+    assert!(jnd(&["gen", "noisy-scan", "--triangles", "60000", "-o", inbox.join("scan.ply").to_str().unwrap()], &[]).status.success());
+    let out = jnd(&["process", inbox.join("scan.ply").to_str().unwrap(), "--outbox", outbox.to_str().unwrap()], &[]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let file = outbox.join("scan/scan.jpm");
+    let stats = json_of(&jnd(&["stats", file.to_str().unwrap(), "--json"], &[]));
+    let b = &stats["bbox"];
+    let c: Vec<f64> = (0..3).map(|k| (b[0][k].as_f64().unwrap() + b[1][k].as_f64().unwrap()) / 2.0).collect();
+    let radius = (0..3).map(|k| (b[1][k].as_f64().unwrap() - b[0][k].as_f64().unwrap()).powi(2)).sum::<f64>().sqrt() / 2.0;
+    let server = Server::start(&outbox);
+    let url = format!("{}/scan/scan.jpm", server.base);
+    let target = format!("{},{},{}", c[0], c[1], c[2]);
+    for dist in [10.0, 1.5] {
+        let eye = format!("{},{},{}", c[0], c[1], c[2] + dist * radius);
+        let view = |src: &str, extra: &[&str]| {
+            let mut args = vec!["view", src, "--eye", &eye, "--target", &target, "--json"];
+            args.extend_from_slice(extra);
+            let out = jnd(&args, &[]);
+            assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+            json_of(&out)
+        };
+        let mesh_out = dir.path().join(format!("view{dist}.ply"));
+        let http = view(&url, &["-o", mesh_out.to_str().unwrap()]);
+        let local = view(file.to_str().unwrap(), &[]);
+        for key in ["triangles", "splits_applied", "pages_fetched", "bytes_fetched"] {
+            assert_eq!(http[key], local[key], "{key} at {dist} radii: {http} / {local}");
+        }
+        let (fetched, total) = (http["bytes_fetched"].as_u64().unwrap(), http["file_bytes"].as_u64().unwrap());
+        if dist == 10.0 {
+            assert!(fetched * 20 <= total, "from 10 radii: {fetched} of {total} bytes");
+        }
+        let written = json_of(&jnd(&["stats", mesh_out.to_str().unwrap(), "--json"], &[]));
+        assert_eq!(written["triangles"], http["triangles"]);
+        assert_eq!((written["boundary_edges"].as_u64(), written["non_manifold_edges"].as_u64()), (Some(0), Some(0)), "{written}");
+        eprintln!("{dist} radii: {http}");
+    }
+    let bad = jnd(&["view", &format!("{}/scan/none.jpm", server.base), "--eye", "0,0,5", "--target", "0,0,0"], &[]);
+    assert_eq!(bad.status.code(), Some(1));
+    assert!(String::from_utf8_lossy(&bad.stderr).contains("404"));
+    drop(server);
+}

@@ -1,0 +1,30 @@
+//! `jnd-client`: view-dependent refinement of a progressive mesh (`.jpm`,
+//! docs/jpm.md) that reads only what a camera needs (Hoppe 1997; DESIGN §3).
+//!
+//! [`source`] reads byte ranges from a file or over HTTP (`jnd serve`);
+//! [`lod::LodMesh`] opens a `.jpm` with one request for the header, page
+//! index and base mesh (two when they exceed the first guess), then for a
+//! [`view::Camera`] fetches the pages whose splits the view wants and the
+//! pages those splits need, and applies them.
+
+pub mod lod;
+pub mod source;
+pub mod view;
+
+pub use lod::{LodMesh, RefineStats};
+pub use source::{open_source, Source};
+pub use view::Camera;
+
+#[derive(Debug, thiserror::Error)]
+pub enum ClientError {
+    #[error("{what}: {msg}")]
+    Io { what: String, msg: String },
+    #[error("{url}: {msg}")]
+    Http { url: String, msg: String },
+    #[error("{what}: {source}")]
+    Jpm {
+        what: String,
+        #[source]
+        source: jnd_storage::jpm::JpmError,
+    },
+}

@@ -1,0 +1,240 @@
+//! A progressive mesh refined for views, holding only the pages it fetched.
+//!
+//! Opening reads the prefix of the file — header, page index, base mesh —
+//! in one request (two if it is longer than [`FIRST_READ`]). `refine`
+//! fetches the pages whose bounding sphere a camera wants (their largest
+//! split distance reaches the eye, their sphere meets the view cone; runs
+//! of adjacent pages in one request), takes from them the splits it wants,
+//! closes that set under what each split needs (`jnd_storage::jpm::Closure`,
+//! fetching the pages that hold them) and applies the new ones in file
+//! order. The mesh is valid after every refine, whatever was fetched (see
+//! docs/jpm.md); a page that does not decode is an error naming it, and
+//! the mesh stays as it was.
+//! Positions and triangles only; attributes stay in the file for now.
+
+use std::collections::HashMap;
+use std::time::Instant;
+
+use jnd_storage::jpm::{Closure, JpmError, JpmReader, Split};
+
+use crate::source::Source;
+use crate::view::Camera;
+use crate::ClientError;
+
+/// Bytes asked for first, hoping header, index and base mesh fit.
+pub const FIRST_READ: u64 = 64 << 10;
+
+/// A decoded page and the file id of the first triangle of each split.
+struct Page {
+    splits: Vec<Split>,
+    first_triangle: Vec<u32>,
+}
+
+pub struct LodMesh {
+    source: Box<dyn Source>,
+    prefix: Vec<u8>,
+    cache: HashMap<usize, Page>,
+    applied: Vec<bool>,
+    positions: Vec<[f32; 3]>,
+    has_vertex: Vec<bool>,
+    triangles: Vec<[u32; 3]>,
+    has_triangle: Vec<bool>,
+}
+
+/// What one `refine` did and what the client holds after it.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct RefineStats {
+    pub wanted: usize,
+    pub applied: usize,
+    pub splits_applied_total: usize,
+    pub triangles: usize,
+    pub pages_fetched: usize,
+    pub pages: usize,
+    pub requests: u64,
+    pub bytes_fetched: u64,
+    pub file_bytes: u64,
+    pub refine_seconds: f64,
+}
+
+fn jpm(what: &str) -> impl Fn(JpmError) -> ClientError + '_ {
+    move |source| ClientError::Jpm { what: what.to_string(), source }
+}
+
+impl LodMesh {
+    pub fn open(source: Box<dyn Source>) -> Result<LodMesh, ClientError> {
+        let name = source.name().to_string();
+        let mut prefix = source.read(0, FIRST_READ.min(source.len()))?;
+        let need = JpmReader::new(&prefix).map_err(jpm(&name))?.prefix_bytes();
+        if need > source.len() {
+            return Err(ClientError::Jpm { what: name, source: JpmError::Invalid(format!("its base mesh ends at byte {need}, past the end")) });
+        }
+        if need > prefix.len() as u64 {
+            let rest = source.read(prefix.len() as u64, need - prefix.len() as u64)?;
+            prefix.extend_from_slice(&rest);
+        }
+        prefix.truncate(need as usize);
+        let r = JpmReader::new(&prefix).map_err(jpm(&name))?;
+        let (positions, triangles) = r.base_mesh().map_err(jpm(&name))?;
+        let splits = r.splits as usize;
+        drop(r);
+        Ok(LodMesh {
+            source,
+            prefix,
+            cache: HashMap::new(),
+            applied: vec![false; splits],
+            has_vertex: vec![true; positions.len()],
+            has_triangle: vec![true; triangles.len()],
+            positions,
+            triangles,
+        })
+    }
+
+    pub fn reader(&self) -> JpmReader<'_> {
+        JpmReader::new(&self.prefix).expect("checked when opened")
+    }
+
+    /// Fetch and decode the pages `want` that `cache` lacks, adjacent ones in one request.
+    fn fetch(r: &JpmReader, source: &dyn Source, cache: &mut HashMap<usize, Page>, want: &[usize]) -> Result<(), ClientError> {
+        let mut missing: Vec<usize> = want.iter().copied().filter(|p| !cache.contains_key(p)).collect();
+        missing.sort_unstable();
+        missing.dedup();
+        let mut i = 0;
+        while i < missing.len() {
+            let mut j = i + 1;
+            while j < missing.len() && missing[j] == missing[j - 1] + 1 {
+                j += 1;
+            }
+            let (first, last) = (r.pages[missing[i]], r.pages[missing[j - 1]]);
+            let bytes = source.read(first.offset, last.offset + last.bytes as u64 - first.offset)?;
+            for &p in &missing[i..j] {
+                let e = r.pages[p];
+                let at = (e.offset - first.offset) as usize;
+                let what = format!("{} page {p}", source.name());
+                let slice = bytes.get(at..at + e.bytes as usize).ok_or_else(|| ClientError::Jpm { what: what.clone(), source: JpmError::Invalid("short read".into()) })?;
+                let splits = r.decode_page(p, slice, &mut r.page_start(p)).map_err(jpm(&what))?;
+                let mut first_triangle = Vec::with_capacity(splits.len());
+                let mut t = e.first_triangle;
+                for s in &splits {
+                    first_triangle.push(t);
+                    t += s.new_triangles.len() as u32;
+                }
+                cache.insert(p, Page { splits, first_triangle });
+            }
+            i = j;
+        }
+        Ok(())
+    }
+
+    /// Refine for `camera`: apply every split it wants and what they need.
+    pub fn refine(&mut self, camera: &Camera) -> Result<RefineStats, ClientError> {
+        let t = Instant::now();
+        let before = self.cache.len();
+        let r = JpmReader::new(&self.prefix).expect("checked when opened");
+        let candidates: Vec<usize> = (0..r.pages.len()).filter(|&p| camera.wants(r.pages[p].max_split_distance, r.pages[p].center, r.pages[p].radius)).collect();
+        Self::fetch(&r, &*self.source, &mut self.cache, &candidates)?;
+        let mut wanted = Vec::new();
+        for &p in &candidates {
+            let first = r.pages[p].first_split;
+            for (k, s) in self.cache[&p].splits.iter().enumerate() {
+                let j = first + k as u32;
+                if !self.applied[j as usize] && camera.wants(s.split_distance, s.vertex_at, s.radius) {
+                    wanted.push(j);
+                }
+            }
+        }
+        // What the wanted splits need, fetching the pages that hold it.
+        let (source, cache) = (&*self.source, &mut self.cache);
+        let mut failed = None;
+        let chosen = Closure::new(&r).of(wanted.iter().copied(), &mut |p| {
+            if let Err(e) = Self::fetch(&r, source, cache, &[p]) {
+                let msg = e.to_string();
+                failed = Some(e);
+                return Err(JpmError::Invalid(msg));
+            }
+            Ok(cache[&p].splits.clone())
+        });
+        let chosen = match (chosen, failed) {
+            (_, Some(e)) => return Err(e),
+            (Err(e), None) => return Err(ClientError::Jpm { what: source.name().to_string(), source: e }),
+            (Ok(c), None) => c,
+        };
+        drop(r);
+        let mut applied = 0;
+        for j in chosen {
+            if !self.applied[j as usize] {
+                self.apply(j);
+                applied += 1;
+            }
+        }
+        let (requests, bytes_fetched) = self.source.fetched();
+        Ok(RefineStats {
+            wanted: wanted.len(),
+            applied,
+            splits_applied_total: self.applied.iter().filter(|&&a| a).count(),
+            triangles: self.has_triangle.iter().filter(|&&h| h).count(),
+            pages_fetched: self.cache.len() - before,
+            pages: self.cache.len(),
+            requests,
+            bytes_fetched,
+            file_bytes: self.source.len(),
+            refine_seconds: t.elapsed().as_secs_f64(),
+        })
+    }
+
+    /// Apply split `j`, whose page is held and whose needs are applied.
+    fn apply(&mut self, j: u32) {
+        let r = JpmReader::new(&self.prefix).expect("checked when opened");
+        let p = r.page_of_split(j);
+        let k = (j - r.pages[p].first_split) as usize;
+        let new = (r.base_vertices + j) as usize;
+        let page = &self.cache[&p];
+        let s = &page.splits[k];
+        let grow = |n: usize, v: &mut Vec<[f32; 3]>, h: &mut Vec<bool>| {
+            if v.len() < n {
+                v.resize(n, [0.0; 3]);
+                h.resize(n, false);
+            }
+        };
+        grow(new + 1, &mut self.positions, &mut self.has_vertex);
+        self.positions[s.vertex as usize] = s.vertex_at;
+        self.positions[new] = s.new_at;
+        self.has_vertex[new] = true;
+        for &m in &s.moved {
+            for c in self.triangles[m as usize].iter_mut().filter(|c| **c == s.vertex) {
+                *c = new as u32;
+            }
+        }
+        let first = page.first_triangle[k] as usize;
+        let end = first + s.new_triangles.len();
+        if self.triangles.len() < end {
+            self.triangles.resize(end, [0; 3]);
+            self.has_triangle.resize(end, false);
+        }
+        for (i, t) in s.new_triangles.iter().enumerate() {
+            self.triangles[first + i] = *t;
+            self.has_triangle[first + i] = true;
+        }
+        self.applied[j as usize] = true;
+    }
+
+    /// Pages held (fetched), sorted.
+    pub fn pages_held(&self) -> Vec<usize> {
+        let mut p: Vec<usize> = self.cache.keys().copied().collect();
+        p.sort_unstable();
+        p
+    }
+
+    /// The current mesh, compacted: (positions, triangles).
+    pub fn mesh(&self) -> (Vec<[f32; 3]>, Vec<[u32; 3]>) {
+        let mut id = vec![u32::MAX; self.positions.len()];
+        let mut pos = Vec::new();
+        for (v, p) in self.positions.iter().enumerate() {
+            if self.has_vertex[v] {
+                id[v] = pos.len() as u32;
+                pos.push(*p);
+            }
+        }
+        let tris = self.triangles.iter().zip(&self.has_triangle).filter(|(_, &h)| h).map(|(t, _)| t.map(|v| id[v as usize])).collect();
+        (pos, tris)
+    }
+}

@@ -1,0 +1,117 @@
+//! View-dependent refinement from a local file: what is fetched for far and
+//! close views, that the mesh stays valid through any sequence of views,
+//! and that a corrupt page is an error that leaves the mesh alone.
+
+use jnd_client::{Camera, LodMesh};
+use jnd_mesh::generate::noisy_scan;
+use jnd_mesh::simplify::{simplify, SimplifyOptions};
+
+fn write_jpm(triangles: usize, page_bytes: usize) -> (tempfile::TempDir, std::path::PathBuf, [[f32; 3]; 2]) {
+    let m = noisy_scan(triangles);
+    let dir = tempfile::tempdir().unwrap();
+    let bbox = jnd_storage::store::bbox_of(m.positions.iter().copied());
+    let r = simplify(&m.positions, &m.triangles, bbox, &SimplifyOptions::default(), None, dir.path()).unwrap();
+    let pm = jnd_mesh::progressive::build(&m.positions, &m.triangles, &r, bbox, dir.path()).unwrap();
+    let path = dir.path().join("scan.jpm");
+    std::fs::write(&path, pm.to_bytes(page_bytes)).unwrap();
+    (dir, path, bbox)
+}
+
+fn open(path: &std::path::Path) -> LodMesh {
+    LodMesh::open(jnd_client::open_source(path.to_str().unwrap()).unwrap()).unwrap()
+}
+
+fn camera(eye: [f64; 3], target: [f64; 3]) -> Camera {
+    Camera { eye, target, fov_deg: 60.0, viewport: (1024, 768) }
+}
+
+/// Closed, manifold, Euler characteristic 2: the scan's topology.
+fn assert_valid(lod: &LodMesh, what: &str) {
+    let (pos, tris) = lod.mesh();
+    let st = jnd_mesh::stats::mesh_stats(&pos, &tris, jnd_storage::store::bbox_of(pos.iter().copied()));
+    assert_eq!((st.boundary_edges, st.non_manifold_edges, st.degenerate_triangles, st.duplicate_triangles), (0, 0, 0, 0), "{what}");
+    assert_eq!(st.vertices as i64 - st.edges as i64 + st.triangles as i64, 2, "{what}: Euler characteristic");
+}
+
+#[test]
+fn far_views_fetch_little_and_close_views_fetch_their_side() {
+    let (_dir, path, bbox) = write_jpm(80_000, 16 << 10);
+    let file_bytes = std::fs::metadata(&path).unwrap().len();
+    let center = [0, 1, 2].map(|k| (bbox[0][k] + bbox[1][k]) as f64 / 2.0);
+    let radius = jnd_storage::store::bbox_diagonal(bbox) / 2.0;
+    let n = open(&path).reader().pages.len();
+    assert!(n >= 40, "{n} pages");
+
+    // Ten bounding radii away: the header, index, base and a few pages.
+    let mut far = open(&path);
+    let st = far.refine(&camera([center[0], center[1], center[2] + 10.0 * radius], center)).unwrap();
+    assert!(st.bytes_fetched * 20 <= file_bytes, "far view fetched {} of {file_bytes} bytes", st.bytes_fetched);
+    assert!(st.pages * 10 <= n, "far view fetched {} of {n} pages", st.pages);
+    assert_valid(&far, "far");
+
+    // Close to the +x side, looking at it: the pages fetched lie on that side.
+    let mut near = open(&path);
+    let eye = [center[0] + 1.2 * radius, center[1], center[2]];
+    let st = near.refine(&camera(eye, center)).unwrap();
+    let r = near.reader();
+    let held = near.pages_held();
+    let plus = held.iter().filter(|&&p| r.pages[p].center[0] as f64 > center[0]).count();
+    assert!(st.pages > far.pages_held().len(), "closer fetches more");
+    assert!(plus * 10 >= held.len() * 6, "{plus} of {} fetched pages on the +x side", held.len());
+    assert!(held.len() < n, "not every page");
+    assert_valid(&near, "near +x");
+    eprintln!("far: {} of {n} pages, near +x: {} pages ({plus} on +x)", far.pages_held().len(), held.len());
+}
+
+#[test]
+fn any_sequence_of_views_keeps_a_valid_mesh() {
+    let (_dir, path, bbox) = write_jpm(20_000, 4 << 10);
+    let center = [0, 1, 2].map(|k| (bbox[0][k] + bbox[1][k]) as f64 / 2.0);
+    let radius = jnd_storage::store::bbox_diagonal(bbox) / 2.0;
+    let mut lod = open(&path);
+    let mut last = 0;
+    for (i, (dir, dist)) in [([0.0, 0.0, 1.0], 20.0), ([1.0, 0.0, 0.0], 3.0), ([-1.0, 0.0, 0.0], 1.5), ([0.0, 1.0, 0.0], 1.1), ([0.0, 0.0, -1.0], 0.9)].into_iter().enumerate() {
+        let eye = [0, 1, 2].map(|k| center[k] + dir[k] * dist * radius);
+        let st = lod.refine(&camera(eye, center)).unwrap();
+        assert!(st.splits_applied_total >= last, "refining only adds");
+        last = st.splits_applied_total;
+        assert_valid(&lod, &format!("view {i}"));
+    }
+    // From the centre, looking every way: everything within its split
+    // distance of the eye — most of the mesh, not the splits whose step is
+    // below a just-noticeable angle from there.
+    let (_, full_tris) = lod.reader().full_counts();
+    let inside = camera(center, [center[0] + 1.0, center[1], center[2]]);
+    let mut all = open(&path);
+    for d in [[1.0, 0.0, 0.0], [-1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, -1.0, 0.0], [0.0, 0.0, 1.0], [0.0, 0.0, -1.0]] {
+        all.refine(&Camera { target: [0, 1, 2].map(|k| center[k] + d[k]), ..inside }).unwrap();
+    }
+    assert_valid(&all, "from inside");
+    let (_, tris) = all.mesh();
+    assert!(tris.len() as u32 * 2 >= full_tris && (tris.len() as u32) < full_tris, "{} of {full_tris} triangles from inside", tris.len());
+}
+
+#[test]
+fn a_corrupt_page_is_an_error_and_the_mesh_stays() {
+    let (_dir, path, bbox) = write_jpm(20_000, 4 << 10);
+    let center = [0, 1, 2].map(|k| (bbox[0][k] + bbox[1][k]) as f64 / 2.0);
+    let radius = jnd_storage::store::bbox_diagonal(bbox) / 2.0;
+    let mut bytes = std::fs::read(&path).unwrap();
+    let reader = jnd_storage::jpm::JpmReader::new(&bytes).unwrap();
+    let last = *reader.pages.last().unwrap();
+    let base = reader.base_counts();
+    drop(reader);
+    // The last page's first record names a vertex that does not exist yet.
+    bytes[last.offset as usize..last.offset as usize + 4].copy_from_slice(&u32::MAX.to_le_bytes());
+    std::fs::write(&path, &bytes).unwrap();
+    let mut lod = open(&path);
+    let before = lod.mesh();
+    assert_eq!(before.1.len() as u64, base.triangles);
+    let err = lod.refine(&camera(center, [center[0] + radius, center[1], center[2]])).unwrap_err().to_string();
+    assert!(err.contains("page") && err.contains("scan.jpm"), "{err}");
+    assert_eq!(lod.mesh(), before, "nothing applied");
+    // A truncated file: the open fails, naming it.
+    std::fs::write(&path, &bytes[..100]).unwrap();
+    let err = LodMesh::open(jnd_client::open_source(path.to_str().unwrap()).unwrap()).err().unwrap().to_string();
+    assert!(err.contains("scan.jpm"), "{err}");
+}

@@ -1,0 +1,71 @@
+//! `jnd view SRC --eye x,y,z --target x,y,z`: refine a `.jpm` from a file
+//! or a `jnd serve` URL for one camera, fetching only what it needs
+//! (`jnd-client`), and report what was fetched; `-o` writes the refined
+//! mesh. Rendering to PNG is not here yet.
+
+use std::path::PathBuf;
+
+use anyhow::Result;
+use clap::Args;
+use serde_json::{json, Value};
+
+#[derive(Args)]
+pub struct ViewArgs {
+    /// A .jpm path or an http:// URL (e.g. from `jnd serve`).
+    pub source: String,
+    /// Eye position, object units.
+    #[arg(long, value_parser = parse_point, allow_hyphen_values = true)]
+    pub eye: [f64; 3],
+    /// The point looked at.
+    #[arg(long, value_parser = parse_point, allow_hyphen_values = true)]
+    pub target: [f64; 3],
+    /// Vertical field of view, degrees.
+    #[arg(long, default_value_t = 60.0)]
+    pub fov: f64,
+    /// Viewport WxH in pixels.
+    #[arg(long, default_value = "1024x768", value_parser = crate::cmd_lightfield::parse_size)]
+    pub size: (usize, usize),
+    /// Write the refined mesh (.ply, .obj, .off or .glb).
+    #[arg(short, long)]
+    pub output: Option<PathBuf>,
+    #[arg(long)]
+    pub json: bool,
+}
+
+fn parse_point(s: &str) -> Result<[f64; 3], String> {
+    let v: Vec<f64> = s.split(',').map(|x| x.trim().parse::<f64>()).collect::<Result<_, _>>().map_err(|e| format!("{s}: {e}"))?;
+    match v.as_slice() {
+        [x, y, z] if v.iter().all(|c| c.is_finite()) => Ok([*x, *y, *z]),
+        _ => Err(format!("{s}: expected three finite numbers x,y,z")),
+    }
+}
+
+pub fn view(a: &ViewArgs) -> Result<Value> {
+    if !(a.fov > 0.0 && a.fov < 180.0) {
+        anyhow::bail!("--fov must be between 0 and 180 degrees");
+    }
+    let mut lod = jnd_client::LodMesh::open(jnd_client::open_source(&a.source)?)?;
+    let camera = jnd_client::Camera { eye: a.eye, target: a.target, fov_deg: a.fov, viewport: (a.size.0 as u32, a.size.1 as u32) };
+    let st = lod.refine(&camera)?;
+    let total_pages = lod.reader().pages.len();
+    eprintln!(
+        "{}: {} triangles after {} splits; fetched {} of {} pages, {} of {} bytes in {} requests; refined in {:.3} s",
+        a.source, st.triangles, st.splits_applied_total, st.pages, total_pages, st.bytes_fetched, st.file_bytes, st.requests, st.refine_seconds
+    );
+    if let Some(out) = &a.output {
+        let (positions, triangles) = lod.mesh();
+        crate::cmd::write_mesh_file(out, &jnd_storage::ply::MeshArrays { positions: &positions, normals: None, uvs: None, colors: None, triangles: &triangles })?;
+        eprintln!("wrote {}", out.display());
+    }
+    Ok(json!({
+        "triangles": st.triangles,
+        "splits_applied": st.splits_applied_total,
+        "pages_fetched": st.pages,
+        "pages": total_pages,
+        "bytes_fetched": st.bytes_fetched,
+        "file_bytes": st.file_bytes,
+        "requests": st.requests,
+        "refine_seconds": st.refine_seconds,
+        "output": a.output,
+    }))
+}
