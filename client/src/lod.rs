@@ -6,8 +6,8 @@
 //! split distance reaches the eye, their sphere meets the view cone; runs
 //! of adjacent pages in one request), takes from them the splits it wants,
 //! closes that set under what each split needs (`jnd_storage::jpm::Closure`,
-//! fetching the pages that hold them) and applies the new ones in file
-//! order. The mesh is valid after every refine, whatever was fetched (see
+//! fetching the pages that hold them), undoes the applied splits outside
+//! it (latest first) and applies the new ones in file order. The mesh is valid after every refine, whatever was fetched (see
 //! docs/jpm.md); a page that does not decode is an error naming it, and
 //! the mesh stays as it was.
 //! Positions and triangles only; attributes stay in the file for now.
@@ -36,6 +36,7 @@ pub struct LodMesh {
     cache: HashMap<usize, Page>,
     applied: Vec<bool>,
     positions: Vec<[f32; 3]>,
+    base_positions: Vec<[f32; 3]>,
     has_vertex: Vec<bool>,
     triangles: Vec<[u32; 3]>,
     has_triangle: Vec<bool>,
@@ -46,6 +47,8 @@ pub struct LodMesh {
 pub struct RefineStats {
     pub wanted: usize,
     pub applied: usize,
+    /// Splits undone because the view no longer wants them (coarsening).
+    pub undone: usize,
     pub splits_applied_total: usize,
     pub triangles: usize,
     pub pages_fetched: usize,
@@ -83,6 +86,7 @@ impl LodMesh {
             cache: HashMap::new(),
             applied: vec![false; splits],
             has_vertex: vec![true; positions.len()],
+            base_positions: positions.clone(),
             has_triangle: vec![true; triangles.len()],
             positions,
             triangles,
@@ -125,7 +129,8 @@ impl LodMesh {
         Ok(())
     }
 
-    /// Refine for `camera`: apply every split it wants and what they need.
+    /// Refine and coarsen for `camera`: afterwards exactly the splits it
+    /// wants and what they need are applied.
     pub fn refine(&mut self, camera: &Camera) -> Result<RefineStats, ClientError> {
         let t = Instant::now();
         let before = self.cache.len();
@@ -137,7 +142,7 @@ impl LodMesh {
             let first = r.pages[p].first_split;
             for (k, s) in self.cache[&p].splits.iter().enumerate() {
                 let j = first + k as u32;
-                if !self.applied[j as usize] && camera.wants(s.split_distance, s.vertex_at, s.radius) {
+                if camera.wants(s.split_distance, s.vertex_at, s.radius) {
                     wanted.push(j);
                 }
             }
@@ -159,6 +164,21 @@ impl LodMesh {
             (Ok(c), None) => c,
         };
         drop(r);
+        // Coarsen: undo what the view no longer needs, latest first (no
+        // split still applied needs them, or they would be in `chosen`),
+        // then refine: apply what it needs, in file order. Independent
+        // splits commute, so the mesh depends on `chosen` alone.
+        let mut keep = vec![false; self.applied.len()];
+        for &j in &chosen {
+            keep[j as usize] = true;
+        }
+        let mut undone = 0;
+        for j in (0..self.applied.len()).rev() {
+            if self.applied[j] && !keep[j] {
+                self.undo(j as u32);
+                undone += 1;
+            }
+        }
         let mut applied = 0;
         for j in chosen {
             if !self.applied[j as usize] {
@@ -170,6 +190,7 @@ impl LodMesh {
         Ok(RefineStats {
             wanted: wanted.len(),
             applied,
+            undone,
             splits_applied_total: self.applied.iter().filter(|&&a| a).count(),
             triangles: self.has_triangle.iter().filter(|&&h| h).count(),
             pages_fetched: self.cache.len() - before,
@@ -215,6 +236,36 @@ impl LodMesh {
             self.has_triangle[first + i] = true;
         }
         self.applied[j as usize] = true;
+    }
+
+    /// Undo split `j`, applied, with no applied split needing it.
+    fn undo(&mut self, j: u32) {
+        let r = JpmReader::new(&self.prefix).expect("checked when opened");
+        let b = r.base_vertices;
+        let record = |cache: &HashMap<usize, Page>, i: u32| -> Split {
+            let p = r.page_of_split(i);
+            cache[&p].splits[(i - r.pages[p].first_split) as usize].clone()
+        };
+        let s = record(&self.cache, j);
+        let new = b + j;
+        // Where its vertex was before: as its previous split left it, as
+        // the split that created it placed it, or as in the base mesh.
+        let before = match s.previous {
+            Some(p) => record(&self.cache, p).vertex_at,
+            None if s.vertex >= b => record(&self.cache, s.vertex - b).new_at,
+            None => self.base_positions[s.vertex as usize],
+        };
+        self.positions[s.vertex as usize] = before;
+        for &m in &s.moved {
+            for c in self.triangles[m as usize].iter_mut().filter(|c| **c == new) {
+                *c = s.vertex;
+            }
+        }
+        let p = r.page_of_split(j);
+        let first = self.cache[&p].first_triangle[(j - r.pages[p].first_split) as usize] as usize;
+        self.has_triangle[first..first + s.new_triangles.len()].fill(false);
+        self.has_vertex[new as usize] = false;
+        self.applied[j as usize] = false;
     }
 
     /// Pages held (fetched), sorted.

@@ -73,22 +73,50 @@ fn any_sequence_of_views_keeps_a_valid_mesh() {
     for (i, (dir, dist)) in [([0.0, 0.0, 1.0], 20.0), ([1.0, 0.0, 0.0], 3.0), ([-1.0, 0.0, 0.0], 1.5), ([0.0, 1.0, 0.0], 1.1), ([0.0, 0.0, -1.0], 0.9)].into_iter().enumerate() {
         let eye = [0, 1, 2].map(|k| center[k] + dir[k] * dist * radius);
         let st = lod.refine(&camera(eye, center)).unwrap();
-        assert!(st.splits_applied_total >= last, "refining only adds");
+        assert!(st.splits_applied_total > 0 && st.splits_applied_total != last, "view {i} changes the mesh");
         last = st.splits_applied_total;
         assert_valid(&lod, &format!("view {i}"));
     }
-    // From the centre, looking every way: everything within its split
-    // distance of the eye — most of the mesh, not the splits whose step is
-    // below a just-noticeable angle from there.
+    // From the centre, with a field of view of almost a half-sphere:
+    // everything there within its split distance of the eye, valid too.
     let (_, full_tris) = lod.reader().full_counts();
-    let inside = camera(center, [center[0] + 1.0, center[1], center[2]]);
-    let mut all = open(&path);
-    for d in [[1.0, 0.0, 0.0], [-1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, -1.0, 0.0], [0.0, 0.0, 1.0], [0.0, 0.0, -1.0]] {
-        all.refine(&Camera { target: [0, 1, 2].map(|k| center[k] + d[k]), ..inside }).unwrap();
+    let wide = Camera { eye: center, target: [center[0] + 1.0, center[1], center[2]], fov_deg: 170.0, viewport: (1024, 1024) };
+    let st = lod.refine(&wide).unwrap();
+    assert_valid(&lod, "from inside");
+    assert!(st.triangles as u32 * 4 >= full_tris && (st.triangles as u32) < full_tris, "{} of {full_tris} triangles from inside", st.triangles);
+}
+
+/// Moving away coarsens; coming back gives the very same mesh, and a
+/// fresh client for that view agrees.
+#[test]
+fn refine_and_coarsen_back_and_forth_return_to_the_same_mesh() {
+    let (_dir, path, bbox) = write_jpm(20_000, 4 << 10);
+    let center = [0, 1, 2].map(|k| (bbox[0][k] + bbox[1][k]) as f64 / 2.0);
+    let radius = jnd_storage::store::bbox_diagonal(bbox) / 2.0;
+    let close = camera([center[0] + 1.3 * radius, center[1], center[2]], center);
+    let other = camera([center[0], center[1] - 1.3 * radius, center[2]], center);
+    let far = camera([center[0], center[1], center[2] + 30.0 * radius], center);
+    let mut fresh = open(&path);
+    fresh.refine(&close).unwrap();
+    let expected = fresh.mesh();
+    let mut lod = open(&path);
+    let base = lod.mesh();
+    let first = lod.refine(&close).unwrap();
+    assert_eq!(lod.mesh(), expected);
+    for round in 0..3 {
+        let st = lod.refine(&far).unwrap();
+        assert!(st.undone > 0 && st.triangles < first.triangles, "round {round}: moving away coarsens");
+        assert_valid(&lod, "far");
+        lod.refine(&other).unwrap();
+        assert_valid(&lod, "other side");
+        let st = lod.refine(&close).unwrap();
+        assert_eq!(lod.mesh(), expected, "round {round}: back to the same mesh");
+        assert_eq!(st.triangles, first.triangles);
     }
-    assert_valid(&all, "from inside");
-    let (_, tris) = all.mesh();
-    assert!(tris.len() as u32 * 2 >= full_tris && (tris.len() as u32) < full_tris, "{} of {full_tris} triangles from inside", tris.len());
+    // Out of every view: the base mesh again.
+    let nowhere = camera([center[0], center[1], center[2] + 1e6 * radius], [center[0], center[1], center[2] + 2e6 * radius]);
+    lod.refine(&nowhere).unwrap();
+    assert_eq!(lod.mesh(), base);
 }
 
 #[test]
