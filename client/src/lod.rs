@@ -15,7 +15,7 @@
 use std::collections::HashMap;
 use std::time::Instant;
 
-use jnd_storage::jpm::{Closure, JpmError, JpmReader, Split};
+use jnd_storage::jpm::{page_of_split, Closure, JpmError, JpmReader, PageEntry, Split};
 
 use crate::source::Source;
 use crate::view::Camera;
@@ -33,7 +33,13 @@ struct Page {
 pub struct LodMesh {
     source: Box<dyn Source>,
     prefix: Vec<u8>,
+    /// What the first read brought beyond the prefix (the first pages, in
+    /// a small file): used instead of asking again.
+    head: Vec<u8>,
     cache: HashMap<usize, Page>,
+    /// The page index and base vertex count, parsed once.
+    index: Vec<PageEntry>,
+    base_vertices: u32,
     applied: Vec<bool>,
     positions: Vec<[f32; 3]>,
     base_positions: Vec<[f32; 3]>,
@@ -57,6 +63,8 @@ pub struct RefineStats {
     pub bytes_fetched: u64,
     pub file_bytes: u64,
     pub refine_seconds: f64,
+    /// Of which undoing and applying splits (no fetching, no closure).
+    pub apply_seconds: f64,
 }
 
 fn jpm(what: &str) -> impl Fn(JpmError) -> ClientError + '_ {
@@ -75,15 +83,19 @@ impl LodMesh {
             let rest = source.read(prefix.len() as u64, need - prefix.len() as u64)?;
             prefix.extend_from_slice(&rest);
         }
-        prefix.truncate(need as usize);
+        let head = prefix.split_off(need as usize);
         let r = JpmReader::new(&prefix).map_err(jpm(&name))?;
         let (positions, triangles) = r.base_mesh().map_err(jpm(&name))?;
         let splits = r.splits as usize;
+        let (index, base_vertices) = (r.pages.clone(), r.base_vertices);
         drop(r);
         Ok(LodMesh {
             source,
             prefix,
+            head,
             cache: HashMap::new(),
+            index,
+            base_vertices,
             applied: vec![false; splits],
             has_vertex: vec![true; positions.len()],
             base_positions: positions.clone(),
@@ -98,7 +110,7 @@ impl LodMesh {
     }
 
     /// Fetch and decode the pages `want` that `cache` lacks, adjacent ones in one request.
-    fn fetch(r: &JpmReader, source: &dyn Source, cache: &mut HashMap<usize, Page>, want: &[usize]) -> Result<(), ClientError> {
+    fn fetch(r: &JpmReader, source: &dyn Source, head: &[u8], cache: &mut HashMap<usize, Page>, want: &[usize]) -> Result<(), ClientError> {
         let mut missing: Vec<usize> = want.iter().copied().filter(|p| !cache.contains_key(p)).collect();
         missing.sort_unstable();
         missing.dedup();
@@ -109,7 +121,18 @@ impl LodMesh {
                 j += 1;
             }
             let (first, last) = (r.pages[missing[i]], r.pages[missing[j - 1]]);
-            let bytes = source.read(first.offset, last.offset + last.bytes as u64 - first.offset)?;
+            let (start, end) = (first.offset, last.offset + last.bytes as u64);
+            let held = r.prefix_bytes()..r.prefix_bytes() + head.len() as u64;
+            // What the first read brought is not asked for again.
+            let bytes = if held.contains(&start) {
+                let mut b = head[(start - held.start) as usize..(end.min(held.end) - held.start) as usize].to_vec();
+                if end > held.end {
+                    b.extend(source.read(held.end, end - held.end)?);
+                }
+                b
+            } else {
+                source.read(start, end - start)?
+            };
             for &p in &missing[i..j] {
                 let e = r.pages[p];
                 let at = (e.offset - first.offset) as usize;
@@ -136,7 +159,7 @@ impl LodMesh {
         let before = self.cache.len();
         let r = JpmReader::new(&self.prefix).expect("checked when opened");
         let candidates: Vec<usize> = (0..r.pages.len()).filter(|&p| camera.wants(r.pages[p].max_split_distance, r.pages[p].center, r.pages[p].radius)).collect();
-        Self::fetch(&r, &*self.source, &mut self.cache, &candidates)?;
+        Self::fetch(&r, &*self.source, &self.head, &mut self.cache, &candidates)?;
         let mut wanted = Vec::new();
         for &p in &candidates {
             let first = r.pages[p].first_split;
@@ -148,10 +171,10 @@ impl LodMesh {
             }
         }
         // What the wanted splits need, fetching the pages that hold it.
-        let (source, cache) = (&*self.source, &mut self.cache);
+        let (source, head, cache) = (&*self.source, &self.head, &mut self.cache);
         let mut failed = None;
         let chosen = Closure::new(&r).of(wanted.iter().copied(), &mut |p| {
-            if let Err(e) = Self::fetch(&r, source, cache, &[p]) {
+            if let Err(e) = Self::fetch(&r, source, head, cache, &[p]) {
                 let msg = e.to_string();
                 failed = Some(e);
                 return Err(JpmError::Invalid(msg));
@@ -168,6 +191,7 @@ impl LodMesh {
         // split still applied needs them, or they would be in `chosen`),
         // then refine: apply what it needs, in file order. Independent
         // splits commute, so the mesh depends on `chosen` alone.
+        let t_apply = Instant::now();
         let mut keep = vec![false; self.applied.len()];
         for &j in &chosen {
             keep[j as usize] = true;
@@ -186,6 +210,7 @@ impl LodMesh {
                 applied += 1;
             }
         }
+        let apply_seconds = t_apply.elapsed().as_secs_f64();
         let (requests, bytes_fetched) = self.source.fetched();
         Ok(RefineStats {
             wanted: wanted.len(),
@@ -199,15 +224,15 @@ impl LodMesh {
             bytes_fetched,
             file_bytes: self.source.len(),
             refine_seconds: t.elapsed().as_secs_f64(),
+            apply_seconds,
         })
     }
 
     /// Apply split `j`, whose page is held and whose needs are applied.
     fn apply(&mut self, j: u32) {
-        let r = JpmReader::new(&self.prefix).expect("checked when opened");
-        let p = r.page_of_split(j);
-        let k = (j - r.pages[p].first_split) as usize;
-        let new = (r.base_vertices + j) as usize;
+        let p = page_of_split(&self.index, j);
+        let k = (j - self.index[p].first_split) as usize;
+        let new = (self.base_vertices + j) as usize;
         let page = &self.cache[&p];
         let s = &page.splits[k];
         let grow = |n: usize, v: &mut Vec<[f32; 3]>, h: &mut Vec<bool>| {
@@ -240,11 +265,10 @@ impl LodMesh {
 
     /// Undo split `j`, applied, with no applied split needing it.
     fn undo(&mut self, j: u32) {
-        let r = JpmReader::new(&self.prefix).expect("checked when opened");
-        let b = r.base_vertices;
+        let (index, b) = (&self.index, self.base_vertices);
         let record = |cache: &HashMap<usize, Page>, i: u32| -> Split {
-            let p = r.page_of_split(i);
-            cache[&p].splits[(i - r.pages[p].first_split) as usize].clone()
+            let p = page_of_split(index, i);
+            cache[&p].splits[(i - index[p].first_split) as usize].clone()
         };
         let s = record(&self.cache, j);
         let new = b + j;
@@ -261,8 +285,8 @@ impl LodMesh {
                 *c = s.vertex;
             }
         }
-        let p = r.page_of_split(j);
-        let first = self.cache[&p].first_triangle[(j - r.pages[p].first_split) as usize] as usize;
+        let p = page_of_split(&self.index, j);
+        let first = self.cache[&p].first_triangle[(j - self.index[p].first_split) as usize] as usize;
         self.has_triangle[first..first + s.new_triangles.len()].fill(false);
         self.has_vertex[new as usize] = false;
         self.applied[j as usize] = false;

@@ -108,7 +108,8 @@ fn attribute_names(layout: AttributeLayout) -> Vec<&'static str> {
 /// What `simplify_to_jpm` made.
 pub struct Simplified {
     pub collapses: usize,
-    /// The running error bound of the last collapse (0 without collapses).
+    /// The largest error of any collapse (0 without collapses): the bound,
+    /// or estimate, for the base mesh.
     pub error: f64,
     pub base_positions: Vec<[f32; 3]>,
     pub base_triangles: Vec<[u32; 3]>,
@@ -145,7 +146,7 @@ pub fn simplify_to_jpm(pos: &[[f32; 3]], tris: &[[u32; 3]], bbox: [[f32; 3]; 2],
     crate::progress::stage(format_args!("simplify: {} collapses in {collapse_s:.2} s, split order and numbering {number_s:.2} s, .jpm written in {write_s:.2} s", r.collapses.len()));
     Ok(Simplified {
         collapses: r.collapses.len(),
-        error: r.collapses.last().map_or(0.0, |c| c.error),
+        error: r.collapses.iter().map(|c| c.error).fold(0.0, f64::max),
         base_positions: numbered.base_positions.clone(),
         base_triangles: numbered.base_triangles.clone(),
     })

@@ -99,9 +99,12 @@ impl Default for SimplifyOptions {
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, bytemuck::Pod, bytemuck::Zeroable)]
 pub struct Collapse {
-    /// Surface deviation so far, object units: with an error limit the
-    /// tracked Hausdorff bound (running maximum), else the running maximum
-    /// of the estimate `sqrt(quadric error / weight)`.
+    /// Local surface deviation, object units: the larger of this
+    /// collapse's own (with an error limit the tracked Hausdorff distance
+    /// of its star's samples, else the geometric estimate
+    /// `sqrt(quadric error / weight)`) and the errors of the collapses
+    /// merged into its two vertices before. The largest over all collapses
+    /// is the whole result's.
     pub error: f64,
     /// Largest distance from `target_to` to a vertex of the changed triangles.
     pub radius: f64,
@@ -349,7 +352,10 @@ struct Candidate {
     source: u32,
     target: u32,
     place: [f64; 3],
+    /// The priority: geometric and attribute error over the weight.
     error: f64,
+    /// Its geometric part alone (what a split records as its error).
+    geometric: f64,
 }
 
 /// The verdict on a collapse.
@@ -566,9 +572,9 @@ impl Mesh {
         };
         // A mean squared distance (quadric error over its weight), so
         // small and large triangles compete on distance.
-        let error = if q.w() > 0.0 { (q.error(place) + attr_error) / q.w() } else { 0.0 };
-        let error = error.max(self.flap_error(source, target, place, error));
-        Candidate { source, target, place, error }
+        let (error, geometric) = if q.w() > 0.0 { ((q.error(place) + attr_error) / q.w(), q.error(place) / q.w()) } else { (0.0, 0.0) };
+        let flap = self.flap_error(source, target, place, error);
+        Candidate { source, target, place, error: error.max(flap), geometric: geometric.max(flap) }
     }
 
     /// Squared distance (unit cube) from the original surface to the
@@ -713,8 +719,11 @@ impl Mesh {
     }
 
     /// The RMS distance the candidate's error stands for, object units.
+    /// The estimated surface deviation of a collapse, object units: its
+    /// geometric error alone (attribute deviations order collapses but
+    /// are not distances).
     fn distance_bound(&self, c: &Candidate) -> f64 {
-        c.error.sqrt() / self.norm.scale
+        c.geometric.sqrt() / self.norm.scale
     }
 
     /// Drop the corners of dead triangles from `v`'s list.
@@ -989,6 +998,12 @@ pub fn simplify(
     let mut bound = opts.max_error.is_finite().then(|| ErrorBound::new(&m.unit, tris, opts.max_error * m.norm.scale));
     // Vertices whose 1-ring changed in block `stamp[v]`.
     let mut stamp = ScratchVec::filled(scratch, "stamp.u32", n, 0u32)?;
+    // Per vertex, the largest deviation of the collapses merged into it:
+    // a collapse records the larger of its own and its two vertices', so
+    // errors are local (a far, flat region keeps small ones however large
+    // they are elsewhere) and never smaller than those of the collapses
+    // beneath them.
+    let mut vertex_error = ScratchVec::filled(scratch, "vertex_error.f64", n, 0f64)?;
     let mut block_no = 0u32;
     // Vertices with an edge found invalid that a change nearby may revive:
     // their edges are queued again when their 1-ring changes.
@@ -1010,6 +1025,7 @@ pub fn simplify(
                 collapses.release();
                 moved_pool.release();
                 stamp.release();
+                vertex_error.release();
                 parked.release();
                 mark.release();
             }
@@ -1128,7 +1144,9 @@ pub fn simplify(
                     estimate
                 }
             };
-            error_so_far = error_so_far.max(step);
+            let local = step.max(vertex_error[c.source as usize]).max(vertex_error[c.target as usize]);
+            vertex_error[c.target as usize] = local;
+            error_so_far = error_so_far.max(local);
             // Edges the target gains from the source need records of their
             // own; the target's other edges keep theirs (re-priced lazily).
             mark_no += 1;
@@ -1146,7 +1164,7 @@ pub fn simplify(
                     }
                 }
             }
-            let col = m.apply(&c, error_so_far, &mut moved_pool)?;
+            let col = m.apply(&c, local, &mut moved_pool)?;
             live_tris -= col.removed_len as usize;
             stamp[col.source as usize] = block_no;
             for c in m.corners(col.target) {
@@ -1202,8 +1220,17 @@ mod tests {
         assert!(r.remaining_triangles <= 500 && r.remaining_triangles > 400, "{}", r.remaining_triangles);
         // A closed genus-0 surface loses two triangles per collapse.
         assert!(r.collapses.iter().all(|c| c.removed().len() == 2));
-        let errors: Vec<f64> = r.collapses.iter().map(|c| c.error).collect();
-        assert!(errors.windows(2).all(|w| w[0] <= w[1]), "error bound is a running maximum");
+        // Errors are local, and never below those of the collapses merged
+        // into a collapse's two vertices before it.
+        let mut beneath = vec![0f64; m.positions.len()];
+        let (mut running, mut below_running) = (0f64, 0);
+        for c in r.collapses.iter() {
+            assert!(c.error >= beneath[c.source as usize] && c.error >= beneath[c.target as usize]);
+            beneath[c.target as usize] = c.error;
+            below_running += usize::from(c.error < running);
+            running = running.max(c.error);
+        }
+        assert!(below_running * 4 > r.collapses.len(), "local, not a running maximum: {below_running} of {}", r.collapses.len());
     }
 
     #[test]
@@ -1236,7 +1263,8 @@ mod tests {
         let one = run(&m.positions, &m.triangles, SimplifyOptions { target_triangles: 1_000, ..Default::default() });
         let four = run(&m.positions, &m.triangles, SimplifyOptions { target_triangles: 1_000, windows: 4, ..Default::default() });
         assert_eq!(four.remaining_triangles, one.remaining_triangles);
-        let (e1, e4) = (one.collapses.last().unwrap().error, four.collapses.last().unwrap().error);
+        let max = |r: &SimplifyResult| r.collapses.iter().map(|c| c.error).fold(0.0, f64::max);
+        let (e1, e4) = (max(&one), max(&four));
         assert!(e4 <= 1.5 * e1, "windowed error estimate {e4} against {e1}");
         let again = run(&m.positions, &m.triangles, SimplifyOptions { target_triangles: 1_000, windows: 4, ..Default::default() });
         assert_eq!(four, again, "deterministic");

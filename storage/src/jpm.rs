@@ -650,7 +650,7 @@ impl<'a> JpmReader<'a> {
 
     /// The page holding split `j`.
     pub fn page_of_split(&self, j: u32) -> usize {
-        self.pages.partition_point(|e| e.first_split <= j).saturating_sub(1)
+        page_of_split(&self.pages, j)
     }
 
     /// The page whose splits add triangle `t` (`None` for a base triangle).
@@ -846,6 +846,11 @@ impl<'a> JpmReader<'a> {
         let (vertex_order, triangle_order) = self.orders()?;
         Ok(ProgressiveMesh { base_positions, base_triangles, splits, vertex_order, triangle_order, bbox: self.bbox, layout: self.layout, base_wedges, base_corner_wedges })
     }
+}
+
+/// The page of `pages` (an index) holding split `j`.
+pub fn page_of_split(pages: &[PageEntry], j: u32) -> usize {
+    pages.partition_point(|e| e.first_split <= j).saturating_sub(1)
 }
 
 /// The splits a set of wanted splits needs, for a reader that has only
