@@ -1,7 +1,8 @@
 //! `jnd view SRC --eye x,y,z --target x,y,z`: refine a `.jpm` from a file
 //! or a `jnd serve` URL for one camera, fetching only what it needs
 //! (`jnd-client`), and report what was fetched; `-o` writes the refined
-//! mesh. Rendering to PNG is not here yet.
+//! mesh, or with `.png` renders it (`jnd_gpu::render`: the wgpu kernel, or
+//! its CPU twin without an adapter or with `--gpu off`).
 
 use std::path::PathBuf;
 
@@ -25,9 +26,12 @@ pub struct ViewArgs {
     /// Viewport WxH in pixels.
     #[arg(long, default_value = "1024x768", value_parser = crate::cmd_lightfield::parse_size)]
     pub size: (usize, usize),
-    /// Write the refined mesh (.ply, .obj, .off or .glb).
+    /// Write the refined mesh (.ply, .obj, .off or .glb), or render it (.png).
     #[arg(short, long)]
     pub output: Option<PathBuf>,
+    /// Rendering: auto, off (CPU) or require [default: gpu of the config].
+    #[arg(long, value_parser = ["auto", "off", "require"])]
+    pub gpu: Option<String>,
     #[arg(long)]
     pub json: bool,
 }
@@ -40,7 +44,7 @@ fn parse_point(s: &str) -> Result<[f64; 3], String> {
     }
 }
 
-pub fn view(a: &ViewArgs) -> Result<Value> {
+pub fn view(a: &ViewArgs, cfg: &crate::config::Config) -> Result<Value> {
     if !(a.fov > 0.0 && a.fov < 180.0) {
         anyhow::bail!("--fov must be between 0 and 180 degrees");
     }
@@ -52,10 +56,20 @@ pub fn view(a: &ViewArgs) -> Result<Value> {
         "{}: {} triangles after {} splits; fetched {} of {} pages, {} of {} bytes in {} requests; refined in {:.3} s",
         a.source, st.triangles, st.splits_applied_total, st.pages, total_pages, st.bytes_fetched, st.file_bytes, st.requests, st.refine_seconds
     );
+    let mut rendered_by = Value::Null;
     if let Some(out) = &a.output {
         let (positions, triangles) = lod.mesh();
-        crate::cmd::write_mesh_file(out, &jnd_storage::ply::MeshArrays { positions: &positions, normals: None, uvs: None, colors: None, triangles: &triangles })?;
-        eprintln!("wrote {}", out.display());
+        if out.extension().is_some_and(|e| e.eq_ignore_ascii_case("png")) {
+            let (w, h) = (a.size.0 as u32, a.size.1 as u32);
+            let t = std::time::Instant::now();
+            let (rgb, by) = render(&positions, &triangles, &camera, w, h, a.gpu.as_deref().unwrap_or(&cfg.gpu))?;
+            jnd_storage::hdr_image::write_png_rgb8(out, w, h, rgb)?;
+            eprintln!("rendered {} triangles ({by}) in {:.3} s → {}", triangles.len(), t.elapsed().as_secs_f64(), out.display());
+            rendered_by = json!(by);
+        } else {
+            crate::cmd::write_mesh_file(out, &jnd_storage::ply::MeshArrays { positions: &positions, normals: None, uvs: None, colors: None, triangles: &triangles })?;
+            eprintln!("wrote {}", out.display());
+        }
     }
     Ok(json!({
         "triangles": st.triangles,
@@ -67,5 +81,21 @@ pub fn view(a: &ViewArgs) -> Result<Value> {
         "requests": st.requests,
         "refine_seconds": st.refine_seconds,
         "output": a.output,
+        "rendered_by": rendered_by,
     }))
+}
+
+/// RGB8 of the mesh for the camera, and what drew it.
+fn render(positions: &[[f32; 3]], triangles: &[[u32; 3]], camera: &jnd_client::Camera, w: u32, h: u32, gpu: &str) -> Result<(Vec<u8>, String)> {
+    let bbox = jnd_storage::store::bbox_of(positions.iter().copied());
+    let c = [0, 1, 2].map(|k| (bbox[0][k] + bbox[1][k]) as f64 / 2.0);
+    let r = (jnd_storage::store::bbox_diagonal(bbox) / 2.0).max(1e-9);
+    let d = (0..3).map(|k| (camera.eye[k] - c[k]).powi(2)).sum::<f64>().sqrt();
+    let (near, far) = ((d - r).max(r * 1e-3) * 0.99, (d + r) * 1.01);
+    let frame = jnd_gpu::render::Frame::look_at(camera.eye, camera.target, camera.fov_deg, w, h, near, far);
+    let mode = jnd_gpu::GpuMode::parse(gpu).unwrap_or(jnd_gpu::GpuMode::Auto);
+    Ok(match jnd_gpu::GpuContext::for_mode(mode)? {
+        Some(ctx) => (jnd_gpu::render::MeshRenderer::new(&ctx).render(&ctx, positions, triangles, &frame)?, ctx.describe()),
+        None => (jnd_gpu::render::render_cpu(positions, triangles, &frame), "cpu".into()),
+    })
 }

@@ -119,7 +119,7 @@ fn main() -> ExitCode {
         Command::Extract(a) => (a.json, cmd_pm::extract(a)),
         Command::Lightfield(a) => (a.json, cmd_lightfield::lightfield(a, &cfg)),
         Command::Relight(a) => (a.json, cmd_lightfield::relight(a, &cfg)),
-        Command::View(a) => (a.json, cmd_view::view(a)),
+        Command::View(a) => (a.json, cmd_view::view(a, &cfg)),
         Command::Bench(a) => (a.json, bench::run(a, &cfg)),
     };
     match result {

@@ -172,6 +172,11 @@ pub fn dispatch_f32(
 
 /// Map a `MAP_READ` buffer, wait for the device, and copy it out as f32.
 pub fn read_back(ctx: &GpuContext, staging: &wgpu::Buffer) -> Result<Vec<f32>, GpuError> {
+    read_back_bytes(ctx, staging).map(|b| bytemuck::cast_slice::<u8, f32>(&b).to_vec())
+}
+
+/// Map a `MAP_READ` buffer, wait for the device, and copy its bytes out.
+pub fn read_back_bytes(ctx: &GpuContext, staging: &wgpu::Buffer) -> Result<Vec<u8>, GpuError> {
     // map_async's callback fires during poll; waiting makes this synchronous.
     let (tx, rx) = std::sync::mpsc::channel();
     staging.slice(..).map_async(wgpu::MapMode::Read, move |r| {
@@ -181,7 +186,7 @@ pub fn read_back(ctx: &GpuContext, staging: &wgpu::Buffer) -> Result<Vec<f32>, G
     rx.recv().map_err(|e| GpuError::Readback(e.to_string()))?.map_err(|e| GpuError::Readback(e.to_string()))?;
     let out = {
         let view = staging.slice(..).get_mapped_range().map_err(|e| GpuError::Readback(format!("{e:?}")))?;
-        bytemuck::cast_slice::<u8, f32>(&view).to_vec()
+        view.to_vec()
     };
     staging.unmap();
     Ok(out)

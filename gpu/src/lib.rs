@@ -2,7 +2,7 @@
 //!
 //! Knows buffers, not meshes. Getting a device ([`device::GpuContext`]) is
 //! separate from the work ([`laplacian::LaplacianKernel`],
-//! [`relight::RelightKernel`]); pipelines are
+//! [`relight::RelightKernel`], [`render::MeshRenderer`]); pipelines are
 //! built once and reused. Every kernel has a CPU twin (in the same module,
 //! or, for relight, beside the format it decodes in `jnd-texture`), and
 //! tests compare the two. WGSL sources live in the workspace `shaders/`
@@ -11,5 +11,6 @@
 pub mod device;
 pub mod laplacian;
 pub mod relight;
+pub mod render;
 
 pub use device::{GpuContext, GpuError, GpuMode};

@@ -230,6 +230,16 @@ fn view_over_http_matches_the_file_and_fetches_little_from_afar() {
         assert_eq!((written["boundary_edges"].as_u64(), written["non_manifold_edges"].as_u64()), (Some(0), Some(0)), "{written}");
         eprintln!("{dist} radii: {http}");
     }
+    // Rendered headless (the CPU twin here; the kernel is checked against
+    // it in jnd-gpu): a PNG of the asked size.
+    let png = dir.path().join("view.png");
+    let eye = format!("{},{},{}", c[0] + radius, c[1] + radius, c[2] + 2.0 * radius);
+    let out = jnd(&["view", &url, "--eye", &eye, "--target", &target, "--size", "320x200", "--gpu", "off", "-o", png.to_str().unwrap(), "--json"], &[]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert_eq!(json_of(&out)["rendered_by"], "cpu");
+    let bytes = std::fs::read(&png).unwrap();
+    assert_eq!(&bytes[1..4], b"PNG");
+    assert_eq!((u32::from_be_bytes(bytes[16..20].try_into().unwrap()), u32::from_be_bytes(bytes[20..24].try_into().unwrap())), (320, 200));
     let bad = jnd(&["view", &format!("{}/scan/none.jpm", server.base), "--eye", "0,0,5", "--target", "0,0,0"], &[]);
     assert_eq!(bad.status.code(), Some(1));
     assert!(String::from_utf8_lossy(&bad.stderr).contains("404"));
