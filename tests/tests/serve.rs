@@ -240,6 +240,16 @@ fn view_over_http_matches_the_file_and_fetches_little_from_afar() {
     let bytes = std::fs::read(&png).unwrap();
     assert_eq!(&bytes[1..4], b"PNG");
     assert_eq!((u32::from_be_bytes(bytes[16..20].try_into().unwrap()), u32::from_be_bytes(bytes[20..24].try_into().unwrap())), (320, 200));
+    // A turntable: three frames, refining and coarsening between them.
+    let orbit = dir.path().join("orbit.png");
+    let out = jnd(&["view", &url, "--eye", &eye, "--target", &target, "--size", "64x48", "--gpu", "off", "--orbit", "3", "-o", orbit.to_str().unwrap(), "--json"], &[]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let frames = json_of(&out)["frames"].as_array().unwrap().clone();
+    assert_eq!(frames.len(), 3);
+    assert!(frames[1]["undone"].as_u64().unwrap() + frames[2]["undone"].as_u64().unwrap() > 0, "turning coarsens what leaves the view: {frames:?}");
+    for i in 0..3 {
+        assert!(dir.path().join(format!("orbit_{i:03}.png")).is_file());
+    }
     let bad = jnd(&["view", &format!("{}/scan/none.jpm", server.base), "--eye", "0,0,5", "--target", "0,0,0"], &[]);
     assert_eq!(bad.status.code(), Some(1));
     assert!(String::from_utf8_lossy(&bad.stderr).contains("404"));
