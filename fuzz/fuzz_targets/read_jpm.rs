@@ -10,5 +10,11 @@ fuzz_target!(|data: &[u8]| {
             // Refinement of a checked file never indexes out of range.
             let _ = pm.refine(pm.splits.len());
         }
+        // What a view-dependent client does: pages alone, and the closure
+        // of the last split.
+        if r.splits > 0 {
+            let mut closure = jnd_storage::jpm::Closure::new(&r);
+            let _ = closure.of([r.splits - 1], &mut |p| r.page_alone(p));
+        }
     }
 });

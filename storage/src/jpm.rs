@@ -21,8 +21,10 @@
 //!
 //! Every count and offset is checked against the bytes present before it is
 //! used or allocated; a truncated or corrupt file gives a [`JpmError`], never
-//! a panic. The reader works on a byte slice (a memory map, or the header and
-//! page-index bytes a streaming client fetched).
+//! a panic. The reader works on a byte slice (a memory map, or the prefix a
+//! streaming client fetched, with pages decoded from their own bytes);
+//! [`Closure`] finds what a set of splits needs, so a client can apply
+//! only some of them.
 
 use std::fs::File;
 use std::io::{BufWriter, Write};
@@ -37,7 +39,9 @@ pub const PAGE_ENTRY_BYTES: usize = 64;
 /// Default page size: 64 KiB of split records.
 pub const DEFAULT_PAGE_BYTES: usize = 64 << 10;
 /// Fixed part of a split record: vertex, four counts, two positions,
-/// error, distance, radius.
+/// error, distance, radius, previous split.
+pub const SPLIT_FIXED_BYTES: usize = 4 + 2 + 2 + 2 + 2 + 12 + 12 + 4 + 4 + 4 + 4;
+
 /// `previous` of a split record for a vertex not split before.
 const NO_SPLIT: u32 = u32::MAX;
 
@@ -67,8 +71,6 @@ pub fn link_previous(splits: &mut [Split], base_vertices: usize) {
         s.previous = prev.next(j as u32, s.vertex);
     }
 }
-
-pub const SPLIT_FIXED_BYTES: usize = 4 + 2 + 2 + 2 + 2 + 12 + 12 + 4 + 4 + 4 + 4;
 
 /// The attributes a wedge carries, as bit flags; a wedge's values are f32,
 /// in this order: normal xyz, uv, colour RGBA in 0…1.
@@ -821,6 +823,12 @@ impl<'a> JpmReader<'a> {
         if o != d.len() {
             return Err(JpmError::Invalid(format!("page {i} has {} bytes after its last split", d.len() - o)));
         }
+        // The index's ids for the next page must be where this one ends
+        // (a client numbers pages by them without reading the ones before).
+        let next = if i + 1 < self.pages.len() { self.page_start(i + 1) } else { MeshCounts { vertices: self.full[0] as u64, triangles: self.full[1] as u64, wedges: (self.full[2] as u64).max(self.base_wedges as u64) } };
+        if *at != next {
+            return Err(JpmError::Invalid(format!("page {i} ends at {at:?}, but the index (or header) says {next:?}")));
+        }
         Ok(out)
     }
 
@@ -1021,11 +1029,18 @@ mod tests {
             let ok = JpmReader::new(cut).and_then(|r| r.read_all());
             assert!(ok.is_err(), "a {len}-byte prefix of {} was accepted", bytes.len());
         }
-        // Flip every byte once: an error or a different but checked mesh, never a panic.
+        // Flip every byte once: an error or a different but checked mesh,
+        // never a panic — also for a client that reads pages alone and
+        // follows what a split needs.
         for i in 0..bytes.len() {
             let mut b = bytes.clone();
             b[i] ^= 0xA5;
             let _ = JpmReader::new(&b).and_then(|r| r.read_all());
+            if let Ok(r) = JpmReader::new(&b) {
+                for j in 0..r.splits {
+                    let _ = Closure::new(&r).of([j], &mut |p| r.page_alone(p));
+                }
+            }
         }
         let mut b = bytes.clone();
         b[8] = 9;
