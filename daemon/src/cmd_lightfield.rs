@@ -133,11 +133,11 @@ pub struct RelightArgs {
 }
 
 fn parse_direction(s: &str) -> Result<[f32; 3], String> {
-    let v: Vec<f32> = s.split(',').map(|x| x.trim().parse::<f32>()).collect::<Result<_, _>>().map_err(|e| format!("{s}: {e}"))?;
-    match v.as_slice() {
-        [x, y, z] if v.iter().all(|c| c.is_finite()) && (x * x + y * y + z * z) > 1e-12 => Ok([*x, *y, *z]),
-        _ => Err(format!("{s}: expected three finite numbers x,y,z, not all zero")),
+    let [x, y, z] = crate::cmd_view::parse_point(s)?.map(|c| c as f32);
+    if !([x, y, z].iter().all(|c| c.is_finite()) && x * x + y * y + z * z > 1e-12) {
+        return Err(format!("{s}: expected three finite numbers x,y,z, not all zero"));
     }
+    Ok([x, y, z])
 }
 
 pub fn relight(a: &RelightArgs, cfg: &Config) -> Result<Value> {

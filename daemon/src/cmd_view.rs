@@ -40,7 +40,8 @@ pub struct ViewArgs {
     pub json: bool,
 }
 
-fn parse_point(s: &str) -> Result<[f64; 3], String> {
+/// `x,y,z` → three finite numbers.
+pub fn parse_point(s: &str) -> Result<[f64; 3], String> {
     let v: Vec<f64> = s.split(',').map(|x| x.trim().parse::<f64>()).collect::<Result<_, _>>().map_err(|e| format!("{s}: {e}"))?;
     match v.as_slice() {
         [x, y, z] if v.iter().all(|c| c.is_finite()) => Ok([*x, *y, *z]),
