@@ -21,10 +21,8 @@ pub enum ClientError {
     Io { what: String, msg: String },
     #[error("{url}: {msg}")]
     Http { url: String, msg: String },
-    #[error("{what}: {source}")]
-    Jpm {
-        what: String,
-        #[source]
-        source: jnd_storage::jpm::JpmError,
-    },
+    // (The cause is in the message, not a `source()`, so a report of the
+    // error chain does not say it twice.)
+    #[error("{what}: {error}")]
+    Jpm { what: String, error: jnd_storage::jpm::JpmError },
 }

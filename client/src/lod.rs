@@ -68,16 +68,16 @@ pub struct RefineStats {
 }
 
 fn jpm(what: &str) -> impl Fn(JpmError) -> ClientError + '_ {
-    move |source| ClientError::Jpm { what: what.to_string(), source }
+    move |source| ClientError::Jpm { what: what.to_string(), error: source }
 }
 
 impl LodMesh {
     pub fn open(source: Box<dyn Source>) -> Result<LodMesh, ClientError> {
         let name = source.name().to_string();
         let mut prefix = source.read(0, FIRST_READ.min(source.len()))?;
-        let need = JpmReader::new(&prefix).map_err(jpm(&name))?.prefix_bytes();
+        let need = JpmReader::prefix_len(&prefix).map_err(jpm(&name))?;
         if need > source.len() {
-            return Err(ClientError::Jpm { what: name, source: JpmError::Invalid(format!("its base mesh ends at byte {need}, past the end")) });
+            return Err(ClientError::Jpm { what: name, error: JpmError::Invalid(format!("its base mesh ends at byte {need}, past the end")) });
         }
         if need > prefix.len() as u64 {
             let rest = source.read(prefix.len() as u64, need - prefix.len() as u64)?;
@@ -137,7 +137,7 @@ impl LodMesh {
                 let e = r.pages[p];
                 let at = (e.offset - first.offset) as usize;
                 let what = format!("{} page {p}", source.name());
-                let slice = bytes.get(at..at + e.bytes as usize).ok_or_else(|| ClientError::Jpm { what: what.clone(), source: JpmError::Invalid("short read".into()) })?;
+                let slice = bytes.get(at..at + e.bytes as usize).ok_or_else(|| ClientError::Jpm { what: what.clone(), error: JpmError::Invalid("short read".into()) })?;
                 let splits = r.decode_page(p, slice, &mut r.page_start(p)).map_err(jpm(&what))?;
                 let mut first_triangle = Vec::with_capacity(splits.len());
                 let mut t = e.first_triangle;
@@ -183,7 +183,7 @@ impl LodMesh {
         });
         let chosen = match (chosen, failed) {
             (_, Some(e)) => return Err(e),
-            (Err(e), None) => return Err(ClientError::Jpm { what: source.name().to_string(), source: e }),
+            (Err(e), None) => return Err(ClientError::Jpm { what: source.name().to_string(), error: e }),
             (Ok(c), None) => c,
         };
         drop(r);

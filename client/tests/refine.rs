@@ -119,6 +119,22 @@ fn refine_and_coarsen_back_and_forth_return_to_the_same_mesh() {
     assert_eq!(lod.mesh(), base);
 }
 
+/// A page index larger than the first read (thousands of pages): the
+/// client learns the prefix length from the header and reads the rest.
+#[test]
+fn an_index_larger_than_the_first_read_is_fetched_whole() {
+    let (_dir, path, bbox) = write_jpm(20_000, 64);
+    let r_bytes = std::fs::read(&path).unwrap();
+    let r = jnd_storage::jpm::JpmReader::new(&r_bytes).unwrap();
+    assert!(r.header_and_index_bytes() > jnd_client::lod::FIRST_READ, "{} index bytes", r.header_and_index_bytes());
+    let center = [0, 1, 2].map(|k| (bbox[0][k] + bbox[1][k]) as f64 / 2.0);
+    let radius = jnd_storage::store::bbox_diagonal(bbox) / 2.0;
+    let mut lod = open(&path);
+    let st = lod.refine(&camera([center[0], center[1], center[2] + 2.0 * radius], center)).unwrap();
+    assert!(st.triangles > r.base_counts().triangles as usize && st.requests >= 2);
+    assert_valid(&lod, "many pages");
+}
+
 #[test]
 fn a_corrupt_page_is_an_error_and_the_mesh_stays() {
     let (_dir, path, bbox) = write_jpm(20_000, 4 << 10);

@@ -581,6 +581,22 @@ fn f32_at(d: &[u8], o: usize) -> f32 {
 }
 
 impl<'a> JpmReader<'a> {
+    /// From the header alone (the first [`HEADER_BYTES`]): how many bytes
+    /// the prefix — header, page index, base mesh — takes, so a client
+    /// knows what to fetch before it can parse the index.
+    pub fn prefix_len(data: &[u8]) -> Result<u64, JpmError> {
+        if data.len() < HEADER_BYTES {
+            return Err(JpmError::OutOfBounds { what: "header", offset: 0, len: HEADER_BYTES as u64, file: data.len() as u64 });
+        }
+        if data[0..8] != MAGIC {
+            return Err(JpmError::Magic);
+        }
+        match u32_at(data, 8) {
+            VERSION => Ok(u64_at(data, 72)),
+            v => Err(JpmError::Version(v)),
+        }
+    }
+
     /// Parse and check the header and page index. `data` may be just the
     /// first `header_and_index_bytes()` bytes of the file as long as only
     /// the index is used.
