@@ -412,22 +412,12 @@ struct Lod {
 }
 
 /// The pipeline's simplify stage: the ordered store at `store` to a `.jpm`
-/// at `output`, with the `[simplify]` settings; a mesh already at or below
-/// `simplify.triangles` gets a `.jpm` without splits.
+/// at `output`, with the `[simplify]` settings (`cmd_pm::simplify_store`).
 fn simplify_store(store: &Path, output: &Path, cfg: &Config, budget: u64) -> Result<Lod> {
     let t = Instant::now();
-    let store = MeshStore::open(store)?;
-    let diag = jnd_storage::store::bbox_diagonal(store.meta.bbox);
     let bounded = cfg.simplify.error > 0.0;
-    let opts = jnd_mesh::simplify::SimplifyOptions {
-        target_triangles: cfg.simplify.triangles,
-        max_error: if bounded { cfg.simplify.error * diag } else { f64::INFINITY },
-        memory_budget: Some(budget),
-        ..Default::default()
-    };
-    let wedges = if cfg.simplify.attributes { jnd_mesh::wedges::Wedges::from_store(&store) } else { None };
-    // With the target at or above the input's triangles no collapse is taken.
-    let pm = crate::cmd_pm::simplify_to_jpm(store.positions(), store.triangles(), store.meta.bbox, &opts, wedges.as_ref(), output, Some(&|| store.release()))?;
+    let store = MeshStore::open(store)?;
+    let (pm, _) = crate::cmd_pm::simplify_store(&store, bounded.then_some(cfg.simplify.error), cfg.simplify.triangles, cfg.simplify.attributes, budget, output)?;
     Ok(Lod {
         seconds: t.elapsed().as_secs_f64(),
         base_triangles: pm.base_triangles.len(),

@@ -13,6 +13,7 @@ use jnd_mesh::simplify::{simplify as run_simplify, SimplifyOptions};
 use jnd_mesh::wedges::Wedges;
 use jnd_storage::jpm::{AttributeLayout, JpmReader, ProgressiveMesh, Refined, DEFAULT_PAGE_BYTES};
 use jnd_storage::store::bbox_diagonal;
+use jnd_storage::MeshStore;
 
 use crate::cmd::{open_or_import, write_mesh_file};
 use crate::config::{parse_bytes, Config};
@@ -63,15 +64,7 @@ pub fn simplify(a: &SimplifyArgs, cfg: &Config) -> Result<Value> {
     let (store, _tmp) = open_or_import(&a.input, budget)?;
     let (pos, tris) = (store.positions(), store.triangles());
     let diag = bbox_diagonal(store.meta.bbox);
-    let opts = SimplifyOptions {
-        target_triangles: a.triangles.unwrap_or(0),
-        max_error: a.error.map_or(f64::INFINITY, |e| e * diag),
-        memory_budget: Some(budget),
-        ..SimplifyOptions::default()
-    };
-    let wedges = if a.no_attributes { None } else { Wedges::from_store(&store) };
-    let attributes = wedges.as_ref().map_or(vec![], |w| attribute_names(w.layout));
-    let pm = simplify_to_jpm(pos, tris, store.meta.bbox, &opts, wedges.as_ref(), &a.output, Some(&|| store.release()))?;
+    let (pm, attributes) = simplify_store(&store, a.error, a.triangles.unwrap_or(0), !a.no_attributes, budget, &a.output)?;
     let seconds = t.elapsed().as_secs_f64();
     let error_bound = pm.error;
     let measured = a.measure.then(|| {
@@ -103,6 +96,24 @@ pub fn simplify(a: &SimplifyArgs, cfg: &Config) -> Result<Value> {
 
 fn attribute_names(layout: AttributeLayout) -> Vec<&'static str> {
     [(AttributeLayout::NORMAL, "normal"), (AttributeLayout::UV, "uv"), (AttributeLayout::COLOR, "color")].into_iter().filter(|&(f, _)| layout.has(f)).map(|(_, n)| n).collect()
+}
+
+/// A store to a `.jpm` at `output`: the Hausdorff bound `error` (a
+/// fraction of the diagonal; `None`: the estimate only), down to `triangles`
+/// (0: as far as topology allows; at or above the input's, no splits),
+/// keeping attributes when asked and present, within `budget`. Also the
+/// names of the attributes kept.
+pub fn simplify_store(store: &MeshStore, error: Option<f64>, triangles: usize, attributes: bool, budget: u64, output: &Path) -> Result<(Simplified, Vec<&'static str>)> {
+    let opts = SimplifyOptions {
+        target_triangles: triangles,
+        max_error: error.map_or(f64::INFINITY, |e| e * bbox_diagonal(store.meta.bbox)),
+        memory_budget: Some(budget),
+        ..SimplifyOptions::default()
+    };
+    let wedges = if attributes { Wedges::from_store(store) } else { None };
+    let names = wedges.as_ref().map_or(vec![], |w| attribute_names(w.layout));
+    let pm = simplify_to_jpm(store.positions(), store.triangles(), store.meta.bbox, &opts, wedges.as_ref(), output, Some(&|| store.release()))?;
+    Ok((pm, names))
 }
 
 /// What `simplify_to_jpm` made.

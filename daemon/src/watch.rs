@@ -182,6 +182,14 @@ struct Claim {
     entries: Result<Vec<String>, String>,
 }
 
+/// The inbox entries of `name`: a sidecar's claim, or the entry alone.
+fn entries_of(claims: &HashMap<String, Claim>, name: &str) -> Vec<String> {
+    match claims.get(name) {
+        Some(Claim { entries: Ok(e), .. }) => e.clone(),
+        _ => vec![name.to_string()],
+    }
+}
+
 /// (files, bytes, newest mtime) summed over an asset's entries; `None`
 /// while one is missing (a sidecar's files still on their way).
 fn asset_signature(inbox: &Path, entries: &[String]) -> Option<(u64, u64, u128)> {
@@ -309,20 +317,16 @@ pub fn watch(a: &WatchArgs, cfg: &Config) -> Result<Value> {
             claims.retain(|name, _| names.contains(name));
             for name in names.iter().filter(|n| crate::asset_sidecar::is_sidecar(n)) {
                 let Ok(sig) = signature(&inbox.join(name)) else { continue };
-                let c = claims.entry(name.clone()).or_insert_with(|| Claim { sig: (0, 0, 0), entries: Err(String::new()) });
-                if c.sig != sig || c.entries.as_ref().is_err_and(|e| e.is_empty()) {
-                    *c = Claim { sig, entries: asset_entries(&inbox, name).map_err(|e| format!("{e:#}")) };
+                if claims.get(name).is_none_or(|c| c.sig != sig) {
+                    claims.insert(name.clone(), Claim { sig, entries: asset_entries(&inbox, name).map_err(|e| format!("{e:#}")) });
                 }
-                if let Ok(entries) = &c.entries {
+                if let Some(Claim { entries: Ok(entries), .. }) = claims.get(name) {
                     claimed.extend(entries[1..].iter().cloned());
                 }
             }
             let mut present = std::collections::HashSet::new();
             for name in names.into_iter().filter(|n| !claimed.contains(n)) {
-                let entries = match claims.get(&name) {
-                    Some(Claim { entries: Ok(e), .. }) => e.clone(),
-                    _ => vec![name.clone()],
-                };
+                let entries = entries_of(&claims, &name);
                 let Some(sig) = asset_signature(&inbox, &entries) else {
                     if waiting.insert(name.clone()) {
                         let missing: Vec<&String> = entries.iter().filter(|e| !inbox.join(e).exists()).collect();
@@ -348,10 +352,7 @@ pub fn watch(a: &WatchArgs, cfg: &Config) -> Result<Value> {
                 if s.submitted == Some(s.sig) || (now.duration_since(s.since) < settle && !s.renamed) {
                     continue;
                 }
-                let entries = match claims.get(name) {
-                    Some(Claim { entries: Ok(e), .. }) => e.clone(),
-                    _ => vec![name.clone()],
-                };
+                let entries = entries_of(&claims, name);
                 let hash = match content_hash(&inbox, &entries) {
                     Ok(h) => h,
                     Err(e) => {

@@ -18,6 +18,11 @@ fn status(outbox: &Path) -> serde_json::Value {
     json_of(&out)
 }
 
+/// The `manifest.json` of asset `name` in the outbox.
+fn manifest_of(outbox: &Path, name: &str) -> serde_json::Value {
+    serde_json::from_slice(&std::fs::read(outbox.join(name).join("manifest.json")).unwrap()).unwrap()
+}
+
 fn gen(kind: &str, triangles: &str, path: &Path) {
     let out = jnd(&["gen", kind, "--triangles", triangles, "-o", path.to_str().unwrap()], &[]);
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
@@ -61,7 +66,7 @@ fn processes_skips_unchanged_redoes_changed_and_fails_bad_input() {
     }
     let j = watch_until_idle(&inbox, &outbox, "100");
     assert_eq!((j["processed"].as_u64(), j["failed"].as_u64()), (Some(1), Some(1)), "{j}");
-    let manifest: serde_json::Value = serde_json::from_slice(&std::fs::read(outbox.join("torus/manifest.json")).unwrap()).unwrap();
+    let manifest = manifest_of(&outbox, "torus");
     assert_eq!(manifest["plan"], "mesh");
     assert!(manifest["content_hash"].as_str().unwrap().len() == 64 && manifest["settings_hash"].is_string());
     assert!(manifest["input"].as_str().unwrap().ends_with("in/torus.ply"), "the manifest names the inbox file: {manifest}");
@@ -78,7 +83,7 @@ fn processes_skips_unchanged_redoes_changed_and_fails_bad_input() {
     gen("torus", "4000", &inbox.join("torus.ply"));
     let j = watch_until_idle(&inbox, &outbox, "100");
     assert_eq!(j["processed"], 1, "{j}");
-    let manifest: serde_json::Value = serde_json::from_slice(&std::fs::read(outbox.join("torus/manifest.json")).unwrap()).unwrap();
+    let manifest = manifest_of(&outbox, "torus");
     assert!(manifest["triangles"].as_u64().unwrap() > 3000);
     let s = status(&outbox);
     assert_eq!((s["jobs"]["done"].as_i64(), s["jobs"]["failed"].as_i64()), (Some(2), Some(1)), "{s}");
@@ -112,7 +117,7 @@ fn a_file_still_being_written_waits_until_it_settles() {
     writer.join().unwrap();
     assert!(t.elapsed() > Duration::from_secs(30), "it waited for the writer");
     assert_eq!((j["processed"].as_u64(), j["failed"].as_u64()), (Some(1), Some(0)), "{j}");
-    let manifest: serde_json::Value = serde_json::from_slice(&std::fs::read(outbox.join("slow/manifest.json")).unwrap()).unwrap();
+    let manifest = manifest_of(&outbox, "slow");
     let full = json_of(&jnd(&["stats", dir.path().join("full.ply").to_str().unwrap(), "--json"], &[]));
     assert_eq!(manifest["triangles"], full["triangles"], "processed whole");
     assert_eq!(status(&outbox)["jobs"]["done"], 1);
@@ -200,7 +205,7 @@ fn a_folder_with_one_mesh_is_that_mesh() {
     gen("sphere", "500", &inbox.join("two/b.ply"));
     let j = watch_until_idle(&inbox, &outbox, "100");
     assert_eq!((j["processed"].as_u64(), j["failed"].as_u64()), (Some(1), Some(1)), "{j}");
-    let manifest: serde_json::Value = serde_json::from_slice(&std::fs::read(outbox.join("cube/manifest.json")).unwrap()).unwrap();
+    let manifest = manifest_of(&outbox, "cube");
     assert_eq!((manifest["plan"].as_str(), manifest["triangles"].as_u64()), (Some("mesh"), Some(4)));
     let report = std::fs::read_to_string(outbox.join("failed/two.error.txt")).unwrap();
     assert!(report.contains("a folder asset holds one mesh, this one has 2: a.ply, b.ply"), "{report}");
@@ -341,13 +346,13 @@ fn sidecars_group_files_and_set_settings() {
     std::fs::write(inbox.join("late.jnd.json"), r#"{"files": ["late.ply"]}"#).unwrap();
     let j = watch_until_idle(&inbox, &outbox, "100");
     assert_eq!((j["processed"].as_u64(), j["failed"].as_u64()), (Some(2), Some(1)), "{j}");
-    let grp: serde_json::Value = serde_json::from_slice(&std::fs::read(outbox.join("grp/manifest.json")).unwrap()).unwrap();
+    let grp = manifest_of(&outbox, "grp");
     assert_eq!(grp["settings"]["simplify"]["triangles"], 200, "{grp}");
     let base = grp["base_triangles"].as_u64().unwrap();
     assert!((150..=200).contains(&base), "simplify.triangles of the sidecar: {grp}");
     assert!(grp["input"].as_str().unwrap().ends_with("in/grp.jnd.json"));
     assert!(!outbox.join("part").exists() && !outbox.join("notes").exists(), "listed files are not assets of their own");
-    let ball: serde_json::Value = serde_json::from_slice(&std::fs::read(outbox.join("ball/manifest.json")).unwrap()).unwrap();
+    let ball = manifest_of(&outbox, "ball");
     assert_eq!((ball["splits"].as_u64(), ball["base_triangles"].as_u64()), (Some(0), ball["triangles"].as_u64()), "at or below the target: {ball}");
     assert!(ball["skipped"]["simplify"].is_string(), "{ball}");
     let report = std::fs::read_to_string(outbox.join("failed/odd.jnd.json.error.txt")).unwrap();
@@ -365,7 +370,7 @@ fn sidecars_group_files_and_set_settings() {
     std::fs::write(inbox.join("grp.jnd.json"), r#"{"files": ["part.obj", "notes.txt"], "settings": {"simplify": {"triangles": 400}}}"#).unwrap();
     let j = watch_until_idle(&inbox, &outbox, "100");
     assert_eq!(j["processed"], 1, "{j}");
-    let grp: serde_json::Value = serde_json::from_slice(&std::fs::read(outbox.join("grp/manifest.json")).unwrap()).unwrap();
+    let grp = manifest_of(&outbox, "grp");
     assert!(grp["base_triangles"].as_u64().unwrap() > 300, "{grp}");
     assert_outbox_whole(&outbox);
 }
