@@ -15,6 +15,7 @@ pub mod hausdorff;
 pub mod layout;
 pub mod morton;
 pub mod order;
+pub mod perceptual;
 pub mod progressive;
 pub mod quadric;
 pub mod simplify;

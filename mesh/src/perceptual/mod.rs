@@ -1,0 +1,282 @@
+//! The perception-based collapse test (thesis ch. 10 §2–§3, DESIGN §5):
+//! for a candidate collapse, the distance beyond which no observer sees
+//! its change, from the material's reflectance spectrum and the local
+//! frames and curvatures before and after.
+//!
+//! One file per step: `color` (sRGB → XYZ → LMS → JND → opponent), `csf`
+//! (table 10.1), `masking` (Daly), `sh_transform` (hemisphere SH with the
+//! regularized pseudo-inverse), `reflectance` (material spectra),
+//! `frame` (normals, curvatures, rotation angles), `visual_distance` (the
+//! per-term distance, CPU twin of `shaders/visual_distance.wgsl`) and
+//! `geometric_bound` (§1.1). `docs/perceptual.md` lists every formula.
+//!
+//! [`PerceptualModel`] holds what is precomputed once: the SH
+//! pseudo-inverse, the term frequencies, and one spectrum per material
+//! class — a store material with a vertex colour quantized to
+//! `colour_levels` steps per sRGB-encoded channel — computed the first
+//! time a class is met (`(lights + 1)·terms·3` f32 each; 41 KiB at the
+//! default sampling). Each collapse is compared three times (the thesis
+//! "checks three vertices"): the new vertex against the original source
+//! and target (the difference to the original model) and against the
+//! current target (the step between two levels, against popping). The
+//! comparisons of a block go to the GPU kernel in one dispatch when a
+//! device is open, else to the CPU twin on all cores.
+
+pub mod color;
+pub mod csf;
+pub mod frame;
+pub mod geometric_bound;
+pub mod masking;
+pub mod reflectance;
+pub mod sh_transform;
+pub mod visual_distance;
+
+use std::sync::OnceLock;
+
+use rayon::prelude::*;
+
+use frame::{carry_tangent, reference_tangent, rotation_angles, Look};
+use jnd_gpu::visual_distance::{VisualComparison, VisualDistanceKernel, VisualParams, MASK_BANDS};
+use jnd_gpu::GpuContext;
+use reflectance::{spectrum, Material, Sampling};
+use sh_transform::HemisphereTransform;
+use visual_distance::VisualDistance;
+
+/// The model's settings (`[perceptual]` in jnd.toml).
+#[derive(Debug, Clone, PartialEq)]
+pub struct PerceptualSettings {
+    pub sampling: Sampling,
+    /// Display peak luminance, cd/m².
+    pub peak_luminance: f64,
+    /// Quantization of vertex colours into material classes, per channel.
+    pub colour_levels: usize,
+    /// The store's materials (index = the material a vertex takes from its
+    /// first triangle); one default when the store has none.
+    pub materials: Vec<Material>,
+}
+
+impl Default for PerceptualSettings {
+    fn default() -> Self {
+        PerceptualSettings { sampling: Sampling::DEFAULT, peak_luminance: 1000.0, colour_levels: 8, materials: vec![Material::default()] }
+    }
+}
+
+impl Sampling {
+    /// jnd's default: 12 × 12 normals, 8 turns, 8 light angles, SH to degree 11.
+    pub const DEFAULT: Sampling = Sampling { tangential: 12, normal: 8, light: 8, degree: 11 };
+}
+
+/// One collapse as the test sees it: the looks of the original source and
+/// target vertices, of the current target, and of the new vertex, with the
+/// star's radius (object units). `material` is filled in by the model.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct CollapseLooks {
+    pub source: u32,
+    pub target: u32,
+    pub original_source: Look,
+    pub original_target: Look,
+    pub current: Look,
+    pub new: Look,
+    pub radius: f64,
+}
+
+pub struct PerceptualModel {
+    pub settings: PerceptualSettings,
+    transform: HemisphereTransform,
+    omegas: Vec<[f32; 4]>,
+    params: VisualParams,
+    slots: Vec<OnceLock<Vec<f32>>>,
+    /// The material of each original vertex (empty: all 0).
+    vertex_material: Vec<u32>,
+    gpu: Option<(GpuContext, VisualDistanceKernel)>,
+}
+
+impl PerceptualModel {
+    /// Precompute the transform; `vertex_material` may be empty (one
+    /// material); `gpu` runs the kernel when given.
+    pub fn new(settings: PerceptualSettings, vertex_material: Vec<u32>, gpu: Option<GpuContext>) -> PerceptualModel {
+        let s = settings.sampling;
+        let transform = HemisphereTransform::new(s.degree, s.tangential);
+        let omegas = s.omegas().into_iter().map(|w| [w[0], w[1], w[2], 0.0]).collect();
+        let params = visual_distance::params(s.terms(), s.light, [f32::INFINITY; MASK_BANDS]);
+        let levels = settings.colour_levels.max(2);
+        let classes = settings.materials.len().max(1) * levels * levels * levels;
+        let gpu = gpu.map(|ctx| {
+            let k = VisualDistanceKernel::new(&ctx);
+            (ctx, k)
+        });
+        PerceptualModel { settings, transform, omegas, params, slots: (0..classes).map(|_| OnceLock::new()).collect(), vertex_material, gpu }
+    }
+
+    /// The device the kernel runs on, or "CPU".
+    pub fn device(&self) -> String {
+        self.gpu.as_ref().map_or_else(|| "CPU".to_string(), |(c, _)| c.describe())
+    }
+
+    /// The geometric bound's distance per unit of deviation (§1.1).
+    pub fn distance_per_deviation(&self) -> f64 {
+        geometric_bound::distance_per_deviation(self.settings.peak_luminance)
+    }
+
+    fn material_of_vertex(&self, v: u32) -> u32 {
+        self.vertex_material.get(v as usize).copied().unwrap_or(0)
+    }
+
+    /// The class of a look: its material and its colour quantized in sRGB encoding.
+    pub fn class_of(&self, look: &Look) -> u32 {
+        let l = self.settings.colour_levels.max(2);
+        let q = |c: f32| {
+            let enc = if c <= 0.003_130_8 { 12.92 * c } else { 1.055 * c.max(0.0).powf(1.0 / 2.4) - 0.055 };
+            ((enc.clamp(0.0, 1.0) * (l - 1) as f32).round() as usize).min(l - 1)
+        };
+        let m = (look.material as usize).min(self.settings.materials.len().max(1) - 1);
+        (((m * l + q(look.colour[0])) * l + q(look.colour[1])) * l + q(look.colour[2])) as u32
+    }
+
+    /// The spectrum slot of a class, computed on first use.
+    pub fn slot(&self, class: u32) -> &[f32] {
+        self.slots[class as usize].get_or_init(|| {
+            let l = self.settings.colour_levels.max(2);
+            let c = class as usize;
+            let (m, rgb) = (c / (l * l * l), c % (l * l * l));
+            let level = |i: usize| color::srgb_to_linear(i as f64 / (l - 1) as f64);
+            let colour = [level(rgb / (l * l)), level(rgb / l % l), level(rgb % l)];
+            let base = self.settings.materials.get(m).copied().unwrap_or_default();
+            let mat = Material { base_colour: [0, 1, 2].map(|k| base.base_colour[k] * colour[k]), ..base };
+            let s = spectrum(&mat, &self.settings.sampling, &self.transform, self.settings.peak_luminance);
+            let mut out = s.per_light;
+            out.extend_from_slice(&s.max);
+            out
+        })
+    }
+
+    /// The comparison of look `a` against look `b` over a star of `radius`.
+    pub fn comparison(&self, a: &Look, b: &Look, radius: f64) -> VisualComparison {
+        let ta = reference_tangent(a.normal);
+        let tb = carry_tangent(ta, b.normal);
+        let alpha = rotation_angles(a.normal, ta, b.normal, tb);
+        let oa = color::opponent(a.colour.map(f64::from), self.settings.peak_luminance);
+        let ob = color::opponent(b.colour.map(f64::from), self.settings.peak_luminance);
+        VisualComparison {
+            alpha: alpha.map(|x| x as f32),
+            f_pos: (1.0 / (2.0 * radius.max(1e-30))) as f32,
+            kappa: [a.kappa_lo.min(b.kappa_lo) as f32, a.kappa_hi.min(b.kappa_hi) as f32, a.torsion.min(b.torsion) as f32],
+            class_a: self.class_of(a),
+            dc_diff: [0, 1, 2].map(|k| (oa[k] - ob[k]).abs() as f32),
+            class_b: self.class_of(b),
+            global_mask: [0.0; MASK_BANDS],
+        }
+    }
+
+    /// The three comparisons of a collapse (materials filled in by vertex).
+    pub fn comparisons_of(&self, c: &CollapseLooks) -> [VisualComparison; 3] {
+        let ms = self.material_of_vertex(c.source);
+        let mt = self.material_of_vertex(c.target);
+        let with = |l: &Look, m: u32| Look { material: m, ..*l };
+        let new = with(&c.new, mt);
+        [
+            self.comparison(&with(&c.original_source, ms), &new, c.radius),
+            self.comparison(&with(&c.original_target, mt), &new, c.radius),
+            self.comparison(&with(&c.current, mt), &new, c.radius),
+        ]
+    }
+
+    /// Distances of comparisons on the CPU twin (all cores).
+    pub fn distances_cpu(&self, comparisons: &[VisualComparison]) -> Vec<f32> {
+        self.prepare_slots(comparisons);
+        let vd = VisualDistance::new(self.params, &self.omegas);
+        comparisons.par_iter().map(|c| vd.distance(c, self.slot(c.class_a), self.slot(c.class_b))).collect()
+    }
+
+    /// Distances of comparisons on the GPU kernel, or `None` without a device.
+    pub fn distances_gpu(&self, comparisons: &[VisualComparison]) -> Option<Result<Vec<f32>, jnd_gpu::GpuError>> {
+        let (ctx, kernel) = self.gpu.as_ref()?;
+        self.prepare_slots(comparisons);
+        // Only the slots this batch uses, renumbered.
+        let mut used: Vec<u32> = comparisons.iter().flat_map(|c| [c.class_a, c.class_b]).collect();
+        used.sort_unstable();
+        used.dedup();
+        let spectra: Vec<f32> = used.iter().flat_map(|&c| self.slot(c).iter().copied()).collect();
+        let local = |c: u32| used.binary_search(&c).unwrap_or(0) as u32;
+        let renumbered: Vec<VisualComparison> = comparisons.iter().map(|c| VisualComparison { class_a: local(c.class_a), class_b: local(c.class_b), ..*c }).collect();
+        Some(kernel.run(ctx, &self.params, &spectra, &self.omegas, &renumbered))
+    }
+
+    fn prepare_slots(&self, comparisons: &[VisualComparison]) {
+        let mut classes: Vec<u32> = comparisons.iter().flat_map(|c| [c.class_a, c.class_b]).filter(|&c| self.slots[c as usize].get().is_none()).collect();
+        classes.sort_unstable();
+        classes.dedup();
+        classes.par_iter().for_each(|&c| {
+            self.slot(c);
+        });
+    }
+
+    /// Per collapse, the largest of its three comparisons' distances
+    /// (object units): the GPU when open (the CPU twin if it fails), else the CPU.
+    pub fn collapse_distances(&self, collapses: &[CollapseLooks]) -> Vec<f64> {
+        let comparisons: Vec<VisualComparison> = collapses.par_iter().flat_map_iter(|c| self.comparisons_of(c)).collect();
+        let d = match self.distances_gpu(&comparisons) {
+            Some(Ok(d)) => d,
+            Some(Err(e)) => {
+                eprintln!("jnd: perceptual kernel failed ({e}); using the CPU twin");
+                self.distances_cpu(&comparisons)
+            }
+            None => self.distances_cpu(&comparisons),
+        };
+        d.chunks(3).map(|c| c.iter().copied().fold(0f32, f32::max) as f64).collect()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn look(normal: [f64; 3], kappa: f64, colour: [f32; 3]) -> Look {
+        Look { normal: frame::normalize(normal), tangent: [0.0; 3], kappa_lo: kappa, kappa_hi: kappa, torsion: 0.0, colour, material: 0 }
+    }
+
+    fn collapse(model_normal: [f64; 3], new_normal: [f64; 3], colours: [[f32; 3]; 2], radius: f64) -> CollapseLooks {
+        let a = look(model_normal, 1.0, colours[0]);
+        let b = look(new_normal, 1.0, colours[1]);
+        CollapseLooks { source: 0, target: 1, original_source: a, original_target: a, current: a, new: b, radius }
+    }
+
+    #[test]
+    fn a_uniform_diffuse_plane_is_limited_by_geometry_only() {
+        let model = PerceptualModel::new(PerceptualSettings { materials: vec![Material { roughness: 1.0, ..Default::default() }], ..Default::default() }, vec![], None);
+        // Flat (κ = 0), same colour, no turn: nothing to see.
+        let mut c = collapse([0.0, 0.0, 1.0], [0.0, 0.0, 1.0], [[0.4; 3]; 2], 0.01);
+        for l in [&mut c.original_source, &mut c.original_target, &mut c.current, &mut c.new] {
+            l.kappa_lo = 0.0;
+            l.kappa_hi = 0.0;
+        }
+        assert_eq!(model.collapse_distances(&[c]), vec![0.0]);
+    }
+
+    #[test]
+    fn a_sharp_highlight_resists_more_than_a_diffuse_surface() {
+        let diffuse = PerceptualModel::new(PerceptualSettings { materials: vec![Material { roughness: 1.0, metallic: 0.0, ..Default::default() }], ..Default::default() }, vec![], None);
+        let glossy = PerceptualModel::new(PerceptualSettings { materials: vec![Material { roughness: 0.15, metallic: 1.0, base_colour: [0.9; 3], anisotropy: 0.0 }], ..Default::default() }, vec![], None);
+        // A small turn (0.004 rad): the highlight's difference is the larger.
+        let c = collapse([0.0, 0.0, 1.0], [0.004, 0.0, 1.0], [[0.8; 3]; 2], 0.01);
+        let (d, g) = (diffuse.collapse_distances(&[c])[0], glossy.collapse_distances(&[c])[0]);
+        assert!(g > 1.3 * d && d > 0.0, "glossy {g} diffuse {d}");
+    }
+
+    #[test]
+    fn split_distances_grow_with_the_deviation() {
+        let model = PerceptualModel::new(PerceptualSettings::default(), vec![], None);
+        let mut last = 0.0;
+        for i in 0..12 {
+            let t = 0.02 * i as f64;
+            let d = model.collapse_distances(&[collapse([0.0, 0.0, 1.0], [t.sin(), 0.0, t.cos()], [[0.5; 3]; 2], 0.01)])[0];
+            assert!(d >= last, "turn {t}: {d} < {last}");
+            last = d;
+        }
+        assert!(last > 0.0);
+        // A colour change is seen from farther than none.
+        let same = model.collapse_distances(&[collapse([0.0, 0.0, 1.0], [0.0, 0.0, 1.0], [[0.5; 3], [0.5; 3]], 0.01)])[0];
+        let changed = model.collapse_distances(&[collapse([0.0, 0.0, 1.0], [0.0, 0.0, 1.0], [[0.5; 3], [0.3, 0.5, 0.5]], 0.01)])[0];
+        assert!(changed > same, "{changed} vs {same}");
+    }
+}
