@@ -49,20 +49,17 @@ const TAU: f32 = 6.28318530717959;
 
 var<workgroup> partial: array<f32, 64>;
 
-fn csf_value(c: Csf, f: f32) -> f32 {
+// C(f) and dC/df sharing their exponentials.
+fn csf_value_and_derivative(c: Csf, f: f32) -> vec2<f32> {
     var v = 0.0;
+    var d = 0.0;
     for (var i = 0u; i < 3u; i++) {
-        v += c.weights[i] * exp(-(f * f) / (c.sigmas[i] * c.sigmas[i]));
+        let s2 = c.sigmas[i] * c.sigmas[i];
+        let e = c.weights[i] * exp(-(f * f) / s2);
+        v += e;
+        d += e * (-2.0 * f / s2);
     }
-    return v;
-}
-
-fn csf_derivative(c: Csf, f: f32) -> f32 {
-    var v = 0.0;
-    for (var i = 0u; i < 3u; i++) {
-        v += c.weights[i] * (-2.0 * f / (c.sigmas[i] * c.sigmas[i])) * exp(-(f * f) / (c.sigmas[i] * c.sigmas[i]));
-    }
-    return v;
+    return vec2<f32>(v, d);
 }
 
 fn frequency_bound(c: Csf, s: f32) -> f32 {
@@ -73,20 +70,25 @@ fn frequency_bound(c: Csf, s: f32) -> f32 {
 fn largest_frequency_at(c: Csf, s: f32) -> f32 {
     var lo = c.peak.x;
     var hi = max(frequency_bound(c, s), c.peak.x);
+    let goal = log(s);
     var f = hi;
     for (var i = 0u; i < p.newton_steps; i++) {
-        let v = csf_value(c, f);
-        let g = log(max(v, 1e-30)) - log(s);
+        let vd = csf_value_and_derivative(c, f);
+        let v = vd.x;
+        let g = log(max(v, 1e-30)) - goal;
         if (g > 0.0) {
             lo = f;
         } else {
             hi = f;
         }
-        let next = f - g * v / csf_derivative(c, f);
-        if (next > lo && next < hi) {
-            f = next;
-        } else {
-            f = 0.5 * (lo + hi);
+        var next = f - g * v / vd.y;
+        if (!(next > lo && next < hi)) {
+            next = 0.5 * (lo + hi);
+        }
+        let done = abs(next - f) <= 1e-6 * f;
+        f = next;
+        if (done) {
+            break;
         }
     }
     return f;

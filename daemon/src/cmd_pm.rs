@@ -9,6 +9,8 @@ use clap::Args;
 use serde_json::{json, Value};
 
 use jnd_mesh::hausdorff;
+use jnd_mesh::perceptual::reflectance::{Material, Sampling};
+use jnd_mesh::perceptual::{PerceptualModel, PerceptualSettings};
 use jnd_mesh::simplify::{simplify as run_simplify, SimplifyOptions};
 use jnd_mesh::wedges::Wedges;
 use jnd_storage::jpm::{AttributeLayout, JpmReader, ProgressiveMesh, Refined, DEFAULT_PAGE_BYTES};
@@ -33,9 +35,12 @@ pub struct SimplifyArgs {
     /// Stop at this many base triangles.
     #[arg(long)]
     pub triangles: Option<usize>,
-    /// Error measure deciding the order of collapses (only geometric for now).
-    #[arg(long, default_value = "geometric", value_parser = ["geometric"])]
-    pub metric: String,
+    /// What orders collapses and fills each split's distance: "perceptual"
+    /// (just-noticeable distance from material and local frames, or the
+    /// geometric-projection bound when larger) or "geometric" (the
+    /// deviation's 1/30° distance). Default: `simplify.metric` of the config.
+    #[arg(long, value_parser = ["perceptual", "geometric"])]
+    pub metric: Option<String>,
     /// Also measure the symmetric Hausdorff distance between input and base
     /// mesh by dense sampling (slow on very large meshes).
     #[arg(long)]
@@ -64,7 +69,9 @@ pub fn simplify(a: &SimplifyArgs, cfg: &Config) -> Result<Value> {
     let (store, _tmp) = open_or_import(&a.input, budget)?;
     let (pos, tris) = (store.positions(), store.triangles());
     let diag = bbox_diagonal(store.meta.bbox);
-    let (pm, attributes) = simplify_store(&store, a.error, a.triangles.unwrap_or(0), !a.no_attributes, budget, &a.output)?;
+    let metric = a.metric.clone().unwrap_or_else(|| cfg.simplify.metric.clone());
+    let request = SimplifyRequest { error: a.error, triangles: a.triangles.unwrap_or(0), attributes: !a.no_attributes, perceptual: metric == "perceptual" };
+    let (pm, attributes) = simplify_store(&store, &request, cfg, budget, &a.output)?;
     let seconds = t.elapsed().as_secs_f64();
     let error_bound = pm.error;
     let measured = a.measure.then(|| {
@@ -88,7 +95,8 @@ pub fn simplify(a: &SimplifyArgs, cfg: &Config) -> Result<Value> {
         "hausdorff_bound": if a.error.is_some() { json!(error_bound) } else { Value::Null },
         "error_estimate": if a.error.is_some() { Value::Null } else { json!(error_bound) },
         "hausdorff_measured": measured,
-        "metric": a.metric,
+        "metric": metric,
+        "perceptual_device": pm.perceptual_device,
         "attributes": attributes,
         "output": a.output,
     }))
@@ -98,22 +106,82 @@ fn attribute_names(layout: AttributeLayout) -> Vec<&'static str> {
     [(AttributeLayout::NORMAL, "normal"), (AttributeLayout::UV, "uv"), (AttributeLayout::COLOR, "color")].into_iter().filter(|&(f, _)| layout.has(f)).map(|(_, n)| n).collect()
 }
 
-/// A store to a `.jpm` at `output`: the Hausdorff bound `error` (a
-/// fraction of the diagonal; `None`: the estimate only), down to `triangles`
-/// (0: as far as topology allows; at or above the input's, no splits),
-/// keeping attributes when asked and present, within `budget`. Also the
-/// names of the attributes kept.
-pub fn simplify_store(store: &MeshStore, error: Option<f64>, triangles: usize, attributes: bool, budget: u64, output: &Path) -> Result<(Simplified, Vec<&'static str>)> {
+/// What to make of a store.
+pub struct SimplifyRequest {
+    /// The Hausdorff bound, a fraction of the diagonal; `None`: the estimate only.
+    pub error: Option<f64>,
+    /// Stop at this many base triangles (0: as far as topology allows; at
+    /// or above the input's, no splits).
+    pub triangles: usize,
+    /// Keep attributes when present.
+    pub attributes: bool,
+    /// The perceptual metric (`[perceptual]` of the config), else geometric.
+    pub perceptual: bool,
+}
+
+/// A store to a `.jpm` at `output` within `budget`. Also the names of the
+/// attributes kept.
+pub fn simplify_store(store: &MeshStore, request: &SimplifyRequest, cfg: &Config, budget: u64, output: &Path) -> Result<(Simplified, Vec<&'static str>)> {
+    let model = if request.perceptual { Some(perceptual_model(store, cfg)?) } else { None };
     let opts = SimplifyOptions {
-        target_triangles: triangles,
-        max_error: error.map_or(f64::INFINITY, |e| e * bbox_diagonal(store.meta.bbox)),
+        target_triangles: request.triangles,
+        max_error: request.error.map_or(f64::INFINITY, |e| e * bbox_diagonal(store.meta.bbox)),
         memory_budget: Some(budget),
+        visual: model.as_ref(),
         ..SimplifyOptions::default()
     };
-    let wedges = if attributes { Wedges::from_store(store) } else { None };
+    let wedges = if request.attributes { Wedges::from_store(store) } else { None };
     let names = wedges.as_ref().map_or(vec![], |w| attribute_names(w.layout));
-    let pm = simplify_to_jpm(store.positions(), store.triangles(), store.meta.bbox, &opts, wedges.as_ref(), output, Some(&|| store.release()))?;
+    let mut pm = simplify_to_jpm(store.positions(), store.triangles(), store.meta.bbox, &opts, wedges.as_ref(), output, Some(&|| store.release()))?;
+    pm.perceptual_device = model.as_ref().map(|m| m.device());
     Ok((pm, names))
+}
+
+/// The perceptual model for a store: the config's sampling and display,
+/// the store's materials (glTF metallic-roughness factors; base-colour
+/// textures are not sampled), and the GPU when `gpu` allows one that is
+/// not a software rasterizer (on llvmpipe the CPU twin is faster).
+pub fn perceptual_model(store: &MeshStore, cfg: &Config) -> Result<PerceptualModel> {
+    let p = &cfg.perceptual;
+    let fallback = Material { base_colour: [1.0; 3], metallic: p.metallic, roughness: p.roughness, anisotropy: 0.0 };
+    let mut materials: Vec<Material> = store
+        .meta
+        .materials
+        .iter()
+        .map(|m| Material {
+            base_colour: m.base_color.map_or([1.0; 3], |c| [c[0] as f64, c[1] as f64, c[2] as f64]),
+            metallic: m.metallic.map_or(p.metallic, f64::from),
+            roughness: m.roughness.map_or(p.roughness, f64::from),
+            anisotropy: 0.0,
+        })
+        .collect();
+    if materials.is_empty() {
+        materials.push(fallback);
+    }
+    // A vertex takes the material of its first triangle.
+    let vertex_material = match store.triangle_materials() {
+        Some(tm) if materials.len() > 1 => {
+            let mut vm = vec![u32::MAX; store.positions().len()];
+            for (t, tri) in store.triangles().iter().enumerate() {
+                for &v in tri {
+                    if vm[v as usize] == u32::MAX {
+                        vm[v as usize] = tm[t];
+                    }
+                }
+            }
+            vm.iter_mut().filter(|m| **m == u32::MAX).for_each(|m| *m = 0);
+            vm
+        }
+        _ => Vec::new(),
+    };
+    let mode = jnd_gpu::GpuMode::parse(&cfg.gpu).unwrap_or(jnd_gpu::GpuMode::Auto);
+    let gpu = match mode {
+        jnd_gpu::GpuMode::Auto => jnd_gpu::GpuContext::new().ok().filter(|c| !c.is_software()),
+        m => jnd_gpu::GpuContext::for_mode(m)?,
+    };
+    let [tangential, normal, light] = p.sampling;
+    let settings = PerceptualSettings { sampling: Sampling { tangential, normal, light, degree: p.sh_degree }, peak_luminance: p.peak_luminance, colour_levels: p.colour_levels, materials };
+    Ok(PerceptualModel::new(settings, vertex_material, gpu))
 }
 
 /// What `simplify_to_jpm` made.
@@ -124,6 +192,8 @@ pub struct Simplified {
     pub error: f64,
     pub base_positions: Vec<[f32; 3]>,
     pub base_triangles: Vec<[u32; 3]>,
+    /// Where the perceptual test ran ("CPU" or the adapter); `None`: geometric.
+    pub perceptual_device: Option<String>,
 }
 
 /// Simplify, number the progressive mesh and write it to `output`,
@@ -160,6 +230,7 @@ pub fn simplify_to_jpm(pos: &[[f32; 3]], tris: &[[u32; 3]], bbox: [[f32; 3]; 2],
         error: r.collapses.iter().map(|c| c.error).fold(0.0, f64::max),
         base_positions: numbered.base_positions.clone(),
         base_triangles: numbered.base_triangles.clone(),
+        perceptual_device: None,
     })
 }
 

@@ -17,6 +17,7 @@ pub struct Config {
     pub import: ImportConfig,
     pub spectral: SpectralConfig,
     pub simplify: SimplifyConfig,
+    pub perceptual: PerceptualConfig,
     pub lightfield: LightfieldConfig,
     pub watch: WatchConfig,
     pub serve: ServeConfig,
@@ -40,6 +41,26 @@ pub struct SimplifyConfig {
     pub triangles: usize,
     /// Keep normals, uv and colours (seams, merged values).
     pub attributes: bool,
+    /// "perceptual" or "geometric".
+    pub metric: String,
+}
+
+/// The perceptual collapse test (`simplify.metric = "perceptual"`).
+#[derive(Debug, Clone, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct PerceptualConfig {
+    /// Display peak luminance, cd/m².
+    pub peak_luminance: f64,
+    /// Hemispherical sampling: normals per tilt axis, turns about the
+    /// normal, light angles.
+    pub sampling: [usize; 3],
+    /// Spherical-harmonics degree over the tilt angles.
+    pub sh_degree: usize,
+    /// Vertex-colour steps per channel of the material classes.
+    pub colour_levels: usize,
+    /// The material of meshes that name none.
+    pub metallic: f64,
+    pub roughness: f64,
 }
 
 #[derive(Debug, Clone, Deserialize, Serialize)]
@@ -137,7 +158,7 @@ impl Config {
     /// The sections an asset sidecar may set (`settings` of `*.jnd.json`):
     /// those that shape a stage's output. The rest (memory, GPU, folders)
     /// belong to the daemon.
-    pub const PER_ASSET_SECTIONS: [&'static str; 4] = ["import", "spectral", "simplify", "lightfield"];
+    pub const PER_ASSET_SECTIONS: [&'static str; 5] = ["import", "spectral", "simplify", "perceptual", "lightfield"];
 
     /// This configuration with an asset's `settings` (a JSON object of
     /// config sections) merged over it, checked like a config file.
@@ -170,6 +191,20 @@ impl Config {
         }
         if !(cfg.simplify.error >= 0.0 && cfg.simplify.error.is_finite()) {
             bail!("simplify.error = {}: expected a fraction of the bounding-box diagonal ≥ 0 (0: no bound)", cfg.simplify.error);
+        }
+        if !matches!(cfg.simplify.metric.as_str(), "perceptual" | "geometric") {
+            bail!("simplify.metric = \"{}\": expected \"perceptual\" or \"geometric\"", cfg.simplify.metric);
+        }
+        let p = &cfg.perceptual;
+        let [tilt, turns, lights] = p.sampling;
+        if !(p.peak_luminance > 0.0 && p.peak_luminance.is_finite()) || !(2..=64).contains(&tilt) || !(1..=64).contains(&turns) || !(1..=64).contains(&lights) {
+            bail!("perceptual: peak_luminance must be > 0 cd/m² and sampling = [2…64, 1…64, 1…64], got {} and {:?}", p.peak_luminance, p.sampling);
+        }
+        if p.sh_degree > 31 || (p.sh_degree + 1) * (p.sh_degree + 1) > 4 * tilt * tilt || !(2..=32).contains(&p.colour_levels) {
+            bail!("perceptual: sh_degree must be ≤ 31 with (sh_degree + 1)² ≤ 4 × sampling[0]², colour_levels in 2…32");
+        }
+        if !(0.0..=1.0).contains(&p.metallic) || !(0.0..=1.0).contains(&p.roughness) {
+            bail!("perceptual: metallic and roughness must lie in 0…1");
         }
         if !matches!(cfg.lightfield.transform.as_str(), "log" | "linear") {
             bail!("lightfield.transform = \"{}\": expected \"log\" or \"linear\"", cfg.lightfield.transform);

@@ -87,6 +87,12 @@ impl GpuContext {
         }
     }
 
+    /// A CPU rasterizer such as llvmpipe (slower than jnd's CPU twins for
+    /// some kernels).
+    pub fn is_software(&self) -> bool {
+        self.info.device_type == wgpu::DeviceType::Cpu
+    }
+
     /// "name (device type, backend)", for logs and benchmark tables.
     pub fn describe(&self) -> String {
         format!("{} ({:?}, {:?})", self.info.name, self.info.device_type, self.info.backend)

@@ -12,9 +12,12 @@
 //! the orders map back. Wedges are numbered base first (in base-triangle
 //! corner order), then in the order the splits first name them.
 //!
-//! Split distance until the perceptual test lands: the distance at which
-//! the split's geometric error subtends 1/30° of visual angle,
-//! `error / tan(1/30°)` (a split of zero error is never noticeable: 0).
+//! Split distance: the collapse's (`Collapse::distance`). With the
+//! geometric metric that is the distance at which the split's geometric
+//! error subtends 1/30° of visual angle, `error / tan(1/30°)` (a split of
+//! zero error is never noticeable: 0); with the perceptual metric, the
+//! larger of the visual distance and the geometric-projection bound
+//! (`perceptual`).
 
 use std::path::Path;
 
@@ -377,7 +380,7 @@ impl SplitSource for Numbered<'_> {
         out.new_triangles.clear();
         out.new_triangles.extend(c.removed_tris().iter().map(|t| t.map(|v| self.vid[v as usize])));
         out.error = c.error as f32;
-        out.split_distance = geometric_split_distance(c.error) as f32;
+        out.split_distance = c.distance as f32;
         out.radius = c.radius as f32;
         out.ring.clear();
         out.new_wedges.clear();

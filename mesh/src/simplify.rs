@@ -47,6 +47,9 @@ use rayon::prelude::*;
 use smallvec::SmallVec;
 
 use crate::attribute_quadric::{AttributeQuadrics, AttributeWeights};
+use crate::perceptual::frame::{curvatures, Look};
+use crate::perceptual::{CollapseLooks, PerceptualModel};
+use crate::progressive::geometric_split_distance;
 use crate::error_bound::ErrorBound;
 use crate::wedges::Wedges;
 use crate::vec3::{cross, dot, norm, sub};
@@ -64,7 +67,7 @@ pub const MAX_NORMAL_TURN_COS: f64 = 0.7;
 pub const MIN_QUALITY: f64 = 0.02;
 
 #[derive(Debug, Clone, Copy)]
-pub struct SimplifyOptions {
+pub struct SimplifyOptions<'a> {
     /// Stop when this many triangles remain (0: as far as topology allows).
     pub target_triangles: usize,
     /// Symmetric Hausdorff limit in object units, enforced over the samples
@@ -84,11 +87,15 @@ pub struct SimplifyOptions {
     pub windows: usize,
     /// How attribute deviations weigh against distances.
     pub attribute_weights: AttributeWeights,
+    /// The perceptual test (`--metric perceptual`): collapses are ordered
+    /// and postponed by their split distance, the larger of the visual
+    /// distance and the geometric-projection bound; `None`: geometric.
+    pub visual: Option<&'a PerceptualModel>,
 }
 
-impl Default for SimplifyOptions {
+impl Default for SimplifyOptions<'_> {
     fn default() -> Self {
-        SimplifyOptions { target_triangles: 0, max_error: f64::INFINITY, block: 16384, memory_budget: None, windows: 0, attribute_weights: AttributeWeights::default() }
+        SimplifyOptions { target_triangles: 0, max_error: f64::INFINITY, block: 16384, memory_budget: None, windows: 0, attribute_weights: AttributeWeights::default(), visual: None }
     }
 }
 
@@ -108,6 +115,12 @@ pub struct Collapse {
     pub error: f64,
     /// Largest distance from `target_to` to a vertex of the changed triangles.
     pub radius: f64,
+    /// Split distance, object units: closer than this the step shows. The
+    /// larger of this collapse's own and those merged into its vertices
+    /// before (local, like `error`). Geometric metric:
+    /// `progressive::geometric_split_distance(error)`; perceptual: the
+    /// larger of the visual distance and the geometric-projection bound.
+    pub distance: f64,
     moved_start: u64,
     pub source: u32,
     pub target: u32,
@@ -268,6 +281,9 @@ struct Mesh {
     /// the drift-free reference of [`Mesh::flap_error`]; None when there is
     /// no boundary or the rim exceeds [`MAX_RIM_TRIANGLES`].
     rim: Option<crate::hausdorff::Grid>,
+    /// Perceptual metric: record priorities are split distances, this
+    /// many object units per unit of geometric deviation (§1.1 bound).
+    distance_factor: Option<f64>,
 }
 
 /// Rims larger than this many triangles are not kept (72 bytes each plus
@@ -715,7 +731,73 @@ impl Mesh {
     }
 
     fn record(&self, c: &Candidate) -> CollapseRecord {
-        CollapseRecord { priority: c.error as f32, target: c.target, source: c.source, generation: self.generation_of(c.source, c.target) }
+        let priority = match self.distance_factor {
+            Some(k) => k * self.distance_bound(c),
+            None => c.error,
+        };
+        CollapseRecord { priority: priority as f32, target: c.target, source: c.source, generation: self.generation_of(c.source, c.target) }
+    }
+
+    /// Unit normal at `v` from its live triangles (area-weighted).
+    fn vertex_normal(&self, v: u32) -> [f64; 3] {
+        let mut n = [0.0; 3];
+        for f in self.tris_around(v) {
+            let [a, b, c] = self.tris[f as usize].map(|u| self.unit[u as usize]);
+            let x = cross(sub(b, a), sub(c, a));
+            n = [n[0] + x[0], n[1] + x[1], n[2] + x[2]];
+        }
+        crate::perceptual::frame::normalize(n)
+    }
+
+    /// The look of live vertex `v` now (curvatures per object unit).
+    fn look_now(&self, v: u32) -> Look {
+        let n = self.vertex_normal(v);
+        let ring: SmallVec<[[f64; 3]; 32]> = self.neighbors(v).iter().map(|&u| self.unit[u as usize]).collect();
+        let (lo, hi, tors) = curvatures(self.unit[v as usize], n, &ring);
+        let k = self.norm.scale;
+        Look { normal: n, tangent: [0.0; 3], kappa_lo: lo * k, kappa_hi: hi * k, torsion: tors * k, colour: self.colour_now(v), material: 0 }
+    }
+
+    /// Linear RGB of `v`'s first corner's wedge, white without colours.
+    fn colour_now(&self, v: u32) -> [f32; 3] {
+        let Some(a) = &self.attrs else { return [1.0; 3] };
+        let Some(at) = a.quadrics.layout().color_at() else { return [1.0; 3] };
+        match self.corners(v).next() {
+            Some(c) => {
+                let w = self.wedge_value(a, a.wedge[c as usize]);
+                [w[at], w[at + 1], w[at + 2]]
+            }
+            None => [1.0; 3],
+        }
+    }
+
+    /// What the perceptual test compares for a (valid) collapse: the
+    /// original looks of its endpoints (`original`), the target's now, and
+    /// the new vertex's on its star (colour interpolated along the edge).
+    fn looks(&self, c: &Candidate, original: &ScratchVec<Look>) -> CollapseLooks {
+        let (s, t) = (c.source, c.target);
+        let (_, _, geom) = self.star(c);
+        let mut n = [0.0; 3];
+        let mut ring: SmallVec<[[f64; 3]; 32]> = SmallVec::new();
+        for tri in &geom {
+            let x = cross(sub(tri[1], tri[0]), sub(tri[2], tri[0]));
+            n = [n[0] + x[0], n[1] + x[1], n[2] + x[2]];
+            for &p in tri {
+                if p != c.place && !ring.contains(&p) {
+                    ring.push(p);
+                }
+            }
+        }
+        let n = crate::perceptual::frame::normalize(n);
+        let (lo, hi, tors) = curvatures(c.place, n, &ring);
+        let radius = ring.iter().map(|&p| norm(sub(p, c.place))).fold(0.0, f64::max) / self.norm.scale;
+        let (ds, dt) = (norm(sub(c.place, self.unit[s as usize])), norm(sub(c.place, self.unit[t as usize])));
+        let w = if ds + dt > 0.0 { (ds / (ds + dt)) as f32 } else { 0.5 };
+        let (cs, ct) = (self.colour_now(s), self.colour_now(t));
+        let colour = [0, 1, 2].map(|k| w * ct[k] + (1.0 - w) * cs[k]);
+        let k = self.norm.scale;
+        let new = Look { normal: n, tangent: [0.0; 3], kappa_lo: lo * k, kappa_hi: hi * k, torsion: tors * k, colour, material: 0 };
+        CollapseLooks { source: s, target: t, original_source: original[s as usize], original_target: original[t as usize], current: self.look_now(t), new, radius }
     }
 
     /// The RMS distance the candidate's error stands for, object units.
@@ -751,7 +833,7 @@ impl Mesh {
 
     /// Apply `c`; its moved triangles, then the rest of the target's ring,
     /// are appended to `moved_pool`.
-    fn apply(&mut self, c: &Candidate, error: f64, moved_pool: &mut ScratchVec<u32>) -> Result<Collapse, StoreError> {
+    fn apply(&mut self, c: &Candidate, error: f64, distance: f64, moved_pool: &mut ScratchVec<u32>) -> Result<Collapse, StoreError> {
         let (s, t) = (c.source, c.target);
         let mut removed = [NONE; 2];
         let mut removed_tris = [[NONE; 3]; 2];
@@ -864,6 +946,7 @@ impl Mesh {
             ring_len: ring_len as u32,
             error,
             radius: radius.sqrt() / self.norm.scale,
+            distance,
         })
     }
 
@@ -935,6 +1018,7 @@ pub fn simplify(
         norm,
         attrs: None,
         rim: None,
+        distance_factor: opts.visual.map(|v| v.distance_per_deviation()),
     };
     if over_budget() {
         m.release();
@@ -962,6 +1046,24 @@ pub fn simplify(
         }
         m.attrs = Some(a);
     }
+    // The perceptual test compares against the original surface: every
+    // vertex's look before any collapse.
+    let original_looks = match opts.visual {
+        Some(_) => {
+            let mut o = ScratchVec::filled(scratch, "original_look", n, <Look as bytemuck::Zeroable>::zeroed())?;
+            for lo in (0..n).step_by(CHUNK) {
+                let hi = (lo + CHUNK).min(n);
+                let looks: Vec<Look> = (lo as u32..hi as u32).into_par_iter().map(|v| m.look_now(v)).collect();
+                o[lo..hi].copy_from_slice(&looks);
+                if over_budget() {
+                    m.release();
+                    o.release();
+                }
+            }
+            Some(o)
+        }
+        None => None,
+    };
     let mut quadric = std::mem::replace(&mut m.quadric, ScratchVec::new(scratch, "quadric.swap")?);
     for chunk in tris.chunks(CHUNK) {
         vertex_quadrics(&mut quadric, positions, chunk, &norm, |a, b| m.is_boundary_edge(a, b));
@@ -1004,6 +1106,8 @@ pub fn simplify(
     // they are elsewhere) and never smaller than those of the collapses
     // beneath them.
     let mut vertex_error = ScratchVec::filled(scratch, "vertex_error.f64", n, 0f64)?;
+    // The same for split distances.
+    let mut vertex_distance = ScratchVec::filled(scratch, "vertex_distance.f64", n, 0f64)?;
     let mut block_no = 0u32;
     // Vertices with an edge found invalid that a change nearby may revive:
     // their edges are queued again when their 1-ring changes.
@@ -1026,6 +1130,7 @@ pub fn simplify(
                 moved_pool.release();
                 stamp.release();
                 vertex_error.release();
+                vertex_distance.release();
                 parked.release();
                 mark.release();
             }
@@ -1077,13 +1182,14 @@ pub fn simplify(
         }
         // Apply accepted ones by priority.
         tested.sort_unstable_by(|a, b| a.0.priority.total_cmp(&b.0.priority).then(a.0.target.cmp(&b.0.target)).then(a.0.source.cmp(&b.0.source)));
-        if let Some(b) = bound.as_ref() {
-            // The tracked bound costs a test of every sample a star owns,
-            // so it is paid only where the collapse could be applied: the
-            // collapses of this block whose neighbourhoods no earlier one
-            // (in priority order, assuming each is applied) would change.
-            // The others are postponed, as the loop below would postpone
-            // them; they are priced again at the end of the block.
+        if bound.is_some() || opts.visual.is_some() {
+            // The tracked bound and the perceptual test cost far more than
+            // the checks above, so they are paid only where the collapse
+            // could be applied: the collapses of this block whose
+            // neighbourhoods no earlier one (in priority order, assuming
+            // each is applied) would change. The others are postponed, as
+            // the loop below would postpone them; they are priced again at
+            // the end of the block.
             mark_no += 1;
             let selected_no = mark_no;
             tested.retain(|(_, c, _)| {
@@ -1099,6 +1205,8 @@ pub fn simplify(
                 }
                 true
             });
+        }
+        if let Some(b) = bound.as_ref() {
             let distances: Vec<Option<f64>> = tested.par_iter().map(|(_, c, _)| m.within_bound(c, b)).collect();
             let mut kept = distances.iter();
             tested.retain_mut(|(r, _, d)| match kept.next().copied().flatten() {
@@ -1112,6 +1220,29 @@ pub fn simplify(
                     false
                 }
             });
+        }
+        // The perceptual test (thesis ch. 10 §1.1): a collapse whose split
+        // distance — the larger of its visual distance and the geometric
+        // bound of its deviation — exceeds what this block covers is
+        // postponed with that distance; the others are applied nearest
+        // first. `d` becomes the split distance.
+        if let (Some(visual), Some(original), Some(k)) = (opts.visual, original_looks.as_ref(), m.distance_factor) {
+            let looks: Vec<CollapseLooks> = tested.par_iter().map(|(_, c, _)| m.looks(c, original)).collect();
+            let seen = visual.collapse_distances(&looks);
+            let mut seen = seen.into_iter();
+            let with_bound = bound.is_some();
+            tested.retain_mut(|(r, c, d)| {
+                let deviation = if with_bound { *d / m.norm.scale } else { m.distance_bound(c) };
+                let split = seen.next().unwrap_or(0.0).max(k * deviation);
+                if split as f32 > threshold {
+                    requeue.push(CollapseRecord { priority: split as f32, ..*r });
+                    return false;
+                }
+                r.priority = split as f32;
+                c.error = split;
+                true
+            });
+            tested.sort_unstable_by(|a, b| a.0.priority.total_cmp(&b.0.priority).then(a.0.target.cmp(&b.0.target)).then(a.0.source.cmp(&b.0.source)));
         }
         block_no += 1;
         for (r, c, d) in tested {
@@ -1147,6 +1278,10 @@ pub fn simplify(
             let local = step.max(vertex_error[c.source as usize]).max(vertex_error[c.target as usize]);
             vertex_error[c.target as usize] = local;
             error_so_far = error_so_far.max(local);
+            // Perceptual: the split distance found above (in `c.error`).
+            let own_distance = if opts.visual.is_some() { c.error } else { geometric_split_distance(step) };
+            let distance = own_distance.max(vertex_distance[c.source as usize]).max(vertex_distance[c.target as usize]);
+            vertex_distance[c.target as usize] = distance;
             // Edges the target gains from the source need records of their
             // own; the target's other edges keep theirs (re-priced lazily).
             mark_no += 1;
@@ -1164,7 +1299,7 @@ pub fn simplify(
                     }
                 }
             }
-            let col = m.apply(&c, local, &mut moved_pool)?;
+            let col = m.apply(&c, local, distance, &mut moved_pool)?;
             live_tris -= col.removed_len as usize;
             stamp[col.source as usize] = block_no;
             for c in m.corners(col.target) {

@@ -76,7 +76,9 @@ fn gpu_kernel_matches_the_cpu_twin_on_random_collapses() {
         })
         .collect();
     let comparisons: Vec<_> = collapses.iter().flat_map(|c| model.comparisons_of(c)).collect();
-    let cpu = model.distances_cpu(&comparisons);
+    let cpu = model.distances_cpu_all_terms(&comparisons);
+    // The ranked twin skips terms that cannot win: the same values.
+    assert_eq!(cpu, model.distances_cpu(&comparisons), "ranked and full CPU twins agree");
     let gpu = model.distances_gpu(&comparisons).expect("a device").expect("the kernel runs");
     assert_eq!(cpu.len(), gpu.len());
     let (mut visible, mut worst) = (0, 0f32);

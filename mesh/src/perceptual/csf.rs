@@ -17,8 +17,10 @@ pub const ACHROMATIC: [(f64, f64); 3] = [(1.98488, 9.45161), (1.06781, 7.07609),
 /// Table 10.1, chromatic: (w_i, σ_i cpd).
 pub const CHROMATIC: [(f64, f64); 2] = [(0.27519, 7.00112), (0.24116, 3.78524)];
 
-/// Newton steps of the inversion (CPU and GPU alike).
+/// Most Newton steps of the inversion (CPU and GPU alike); it stops
+/// earlier once a step moves the frequency by at most `CONVERGED` of it.
 pub const NEWTON_STEPS: usize = 16;
+pub const CONVERGED: f32 = 1e-6;
 
 /// A sum of Gaussians with its peak, padded to three terms (a zero weight
 /// for the chromatic one) so CPU and GPU share one shape.
@@ -86,6 +88,18 @@ impl Csf {
         (0..3).map(|i| self.weights[i] * (-(f * f) / (self.sigmas[i] * self.sigmas[i])).exp()).sum()
     }
 
+    /// `C(f)` and `dC/df` sharing their exponentials.
+    pub fn value_and_derivative(&self, f: f32) -> (f32, f32) {
+        let (mut v, mut d) = (0f32, 0f32);
+        for i in 0..3 {
+            let s2 = self.sigmas[i] * self.sigmas[i];
+            let e = self.weights[i] * (-(f * f) / s2).exp();
+            v += e;
+            d += e * (-2.0 * f / s2);
+        }
+        (v, d)
+    }
+
     /// `dC/df`.
     pub fn derivative(&self, f: f32) -> f32 {
         (0..3).map(|i| self.weights[i] * (-2.0 * f / (self.sigmas[i] * self.sigmas[i])) * (-(f * f) / (self.sigmas[i] * self.sigmas[i])).exp()).sum()
@@ -100,17 +114,23 @@ impl Csf {
             return None;
         }
         let (mut lo, mut hi) = (self.peak_frequency, self.frequency_bound(c).max(self.peak_frequency));
+        let target = c.ln();
         let mut f = hi;
         for _ in 0..NEWTON_STEPS {
-            let v = self.value(f);
-            let g = v.max(1e-30).ln() - c.ln();
+            let (v, d) = self.value_and_derivative(f);
+            let g = v.max(1e-30).ln() - target;
             if g > 0.0 {
                 lo = f;
             } else {
                 hi = f;
             }
-            let next = f - g * v / self.derivative(f);
-            f = if next > lo && next < hi { next } else { 0.5 * (lo + hi) };
+            let next = f - g * v / d;
+            let next = if next > lo && next < hi { next } else { 0.5 * (lo + hi) };
+            let done = (next - f).abs() <= CONVERGED * f;
+            f = next;
+            if done {
+                break;
+            }
         }
         Some(f)
     }

@@ -25,8 +25,9 @@
 
 use crate::vec3::{cross, dot, norm, sub};
 
-/// What the perceptual test needs of one vertex.
-#[derive(Debug, Clone, Copy, PartialEq)]
+/// What the perceptual test needs of one vertex (88 bytes).
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, bytemuck::Pod, bytemuck::Zeroable)]
 pub struct Look {
     pub normal: [f64; 3],
     pub tangent: [f64; 3],

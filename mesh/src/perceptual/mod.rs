@@ -80,15 +80,27 @@ pub struct CollapseLooks {
     pub radius: f64,
 }
 
+/// One material class's spectrum and its ranked terms.
+struct Slot {
+    data: Vec<f32>,
+    rank: Vec<(u32, f32)>,
+}
+
 pub struct PerceptualModel {
     pub settings: PerceptualSettings,
     transform: HemisphereTransform,
     omegas: Vec<[f32; 4]>,
     params: VisualParams,
-    slots: Vec<OnceLock<Vec<f32>>>,
+    slots: Vec<OnceLock<Slot>>,
     /// The material of each original vertex (empty: all 0).
     vertex_material: Vec<u32>,
     gpu: Option<(GpuContext, VisualDistanceKernel)>,
+}
+
+impl std::fmt::Debug for PerceptualModel {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "PerceptualModel({:?}, {} cd/m², on {})", self.settings.sampling, self.settings.peak_luminance, self.device())
+    }
 }
 
 impl PerceptualModel {
@@ -135,6 +147,10 @@ impl PerceptualModel {
 
     /// The spectrum slot of a class, computed on first use.
     pub fn slot(&self, class: u32) -> &[f32] {
+        &self.slot_ranked(class).data
+    }
+
+    fn slot_ranked(&self, class: u32) -> &Slot {
         self.slots[class as usize].get_or_init(|| {
             let l = self.settings.colour_levels.max(2);
             let c = class as usize;
@@ -144,9 +160,10 @@ impl PerceptualModel {
             let base = self.settings.materials.get(m).copied().unwrap_or_default();
             let mat = Material { base_colour: [0, 1, 2].map(|k| base.base_colour[k] * colour[k]), ..base };
             let s = spectrum(&mat, &self.settings.sampling, &self.transform, self.settings.peak_luminance);
-            let mut out = s.per_light;
-            out.extend_from_slice(&s.max);
-            out
+            let mut data = s.per_light;
+            data.extend_from_slice(&s.max);
+            let rank = VisualDistance::new(self.params, &self.omegas).rank(&data);
+            Slot { data, rank }
         })
     }
 
@@ -155,8 +172,11 @@ impl PerceptualModel {
         let ta = reference_tangent(a.normal);
         let tb = carry_tangent(ta, b.normal);
         let alpha = rotation_angles(a.normal, ta, b.normal, tb);
-        let oa = color::opponent(a.colour.map(f64::from), self.settings.peak_luminance);
-        let ob = color::opponent(b.colour.map(f64::from), self.settings.peak_luminance);
+        let lit = |l: &Look| {
+            let base = self.settings.materials.get(l.material as usize).copied().unwrap_or_default().base_colour;
+            color::opponent([0, 1, 2].map(|k| base[k] * l.colour[k] as f64), self.settings.peak_luminance)
+        };
+        let (oa, ob) = (lit(a), lit(b));
         VisualComparison {
             alpha: alpha.map(|x| x as f32),
             f_pos: (1.0 / (2.0 * radius.max(1e-30))) as f32,
@@ -181,8 +201,22 @@ impl PerceptualModel {
         ]
     }
 
-    /// Distances of comparisons on the CPU twin (all cores).
+    /// Distances of comparisons on the CPU twin (all cores), over ranked
+    /// terms (the same values as every term, `distance_ranked`).
     pub fn distances_cpu(&self, comparisons: &[VisualComparison]) -> Vec<f32> {
+        self.prepare_slots(comparisons);
+        let vd = VisualDistance::new(self.params, &self.omegas);
+        comparisons
+            .par_iter()
+            .map(|c| {
+                let (a, b) = (self.slot_ranked(c.class_a), self.slot_ranked(c.class_b));
+                vd.distance_ranked(c, &a.data, &b.data, &a.rank, &b.rank, 0.0)
+            })
+            .collect()
+    }
+
+    /// Distances of comparisons on the CPU twin, every term (as the kernel).
+    pub fn distances_cpu_all_terms(&self, comparisons: &[VisualComparison]) -> Vec<f32> {
         self.prepare_slots(comparisons);
         let vd = VisualDistance::new(self.params, &self.omegas);
         comparisons.par_iter().map(|c| vd.distance(c, self.slot(c.class_a), self.slot(c.class_b))).collect()
@@ -219,11 +253,27 @@ impl PerceptualModel {
             Some(Ok(d)) => d,
             Some(Err(e)) => {
                 eprintln!("jnd: perceptual kernel failed ({e}); using the CPU twin");
-                self.distances_cpu(&comparisons)
+                return self.collapse_distances_cpu(&comparisons);
             }
-            None => self.distances_cpu(&comparisons),
+            None => return self.collapse_distances_cpu(&comparisons),
         };
         d.chunks(3).map(|c| c.iter().copied().fold(0f32, f32::max) as f64).collect()
+    }
+
+    /// The CPU twin per collapse: its three comparisons share the best
+    /// distance so far, so the later ones stop early.
+    fn collapse_distances_cpu(&self, comparisons: &[VisualComparison]) -> Vec<f64> {
+        self.prepare_slots(comparisons);
+        let vd = VisualDistance::new(self.params, &self.omegas);
+        comparisons
+            .par_chunks(3)
+            .map(|three| {
+                three.iter().fold(0f32, |best, c| {
+                    let (a, b) = (self.slot_ranked(c.class_a), self.slot_ranked(c.class_b));
+                    vd.distance_ranked(c, &a.data, &b.data, &a.rank, &b.rank, best)
+                }) as f64
+            })
+            .collect()
     }
 }
 

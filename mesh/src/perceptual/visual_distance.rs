@@ -71,64 +71,109 @@ impl<'a> VisualDistance<'a> {
 
     /// The distance of one comparison whose two looks have the spectrum
     /// slots `slot_a` and `slot_b` (`class_stride` f32 each; the classes
-    /// are equal when `c.class_a == c.class_b`); terms whose distance
-    /// cannot exceed the best so far are skipped (the kernel evaluates
-    /// them all).
+    /// are equal when `c.class_a == c.class_b`): every term, as the kernel.
     pub fn distance(&self, c: &VisualComparison, slot_a: &[f32], slot_b: &[f32]) -> f32 {
-        let p = &self.params;
-        let (terms, lights) = (p.terms as usize, p.lights as usize);
-        let max_at = lights * terms * 3;
-        let same = c.class_a == c.class_b;
-        let two_pi = std::f32::consts::TAU;
         let mut best = 0f32;
-        for k in 0..terms {
-            let om = self.omegas[k];
-            let (p0, p1, p2) = (c.alpha[0] * om[0], c.alpha[1] * om[1], c.alpha[2] * om[2]);
-            let phi = (p0 * p0 + p1 * p1 + p2 * p2).sqrt();
-            let phi_max = phi.min(std::f32::consts::PI);
-            let shift = (2.0 - 2.0 * phi_max.cos()).max(0.0).sqrt();
-            let (w_lo, w_hi) = (om[0].min(om[1]), om[0].max(om[1]));
-            let f_min = c.kappa[0] * w_lo / two_pi;
-            let f_max = c.kappa[1] * w_hi / two_pi;
-            let f_n = c.kappa[2] * om[2] / two_pi;
-            let f = (f_min * f_min + f_max * f_max + f_n * f_n).sqrt().max(c.f_pos);
-            if !(f > 0.0) {
-                continue;
-            }
-            let band = (0..MASK_BANDS - 1).find(|&b| f <= p.band_edges[b]).unwrap_or(MASK_BANDS - 1);
+        for k in 0..self.params.terms as usize {
             for ch in 0..3 {
-                let (a1, a2) = (slot_a[max_at + k * 3 + ch], slot_b[max_at + k * 3 + ch]);
-                let mut delta = if same {
-                    a1 * shift
-                } else {
-                    let mut diff = 0f32;
-                    for t in 0..lights {
-                        diff = diff.max((slot_a[(t * terms + k) * 3 + ch] - slot_b[(t * terms + k) * 3 + ch]).abs());
-                    }
-                    diff + a1.min(a2) * shift
-                };
-                let local = if k == 0 {
-                    delta = delta.max(c.dc_diff[ch]);
-                    0.0
-                } else {
-                    a1.min(a2)
-                };
-                let csf = if ch == 0 { &self.achromatic } else { &self.chromatic };
-                if delta * csf.peak <= 1.0 {
-                    continue;
-                }
-                let masker = c.global_mask[band].max(local);
-                let Some(needed) = sensitivity_needed(delta, masker) else { continue };
-                let scale = 180.0 / (std::f32::consts::PI * f);
-                if csf.frequency_bound(needed) * scale <= best {
-                    continue;
-                }
-                if let Some(u) = csf.largest_frequency_at(needed) {
-                    best = best.max(u * scale);
-                }
+                best = self.term(c, k, ch, slot_a, slot_b, best);
             }
         }
         best
+    }
+
+    /// A slot's terms that can ever be visible, by how far they could be
+    /// (see [`VisualDistance::distance_ranked`]): `(3k + channel, key)`,
+    /// largest key first, the DC term left out.
+    pub fn rank(&self, slot: &[f32]) -> Vec<(u32, f32)> {
+        let max_at = self.params.lights as usize * self.params.terms as usize * 3;
+        let mut out: Vec<(u32, f32)> = slot[max_at..]
+            .iter()
+            .enumerate()
+            .skip(3)
+            .filter_map(|(i, &a)| {
+                let csf = if i % 3 == 0 { &self.achromatic } else { &self.chromatic };
+                (3.0 * a * csf.peak > 1.0).then(|| (i as u32, csf.frequency_bound(1.0 / (3.0 * a))))
+            })
+            .collect();
+        out.sort_unstable_by(|x, y| y.1.total_cmp(&x.1).then(x.0.cmp(&y.0)));
+        out
+    }
+
+    /// The larger of `start` and [`VisualDistance::distance`], over the
+    /// ranked terms of both slots, stopping once no term left could be
+    /// farther than the best (a collapse's comparisons share one). Exact:
+    /// a term's `δ ≤ 3·max(A1, A2)` (`|a1 − a2| ≤ max`, the shift ≤ 2), so
+    /// `C* ≥ 1/δ`, its frequency at most the key, and `f ≥ f_pos`; a term
+    /// in neither list has `3·max(A1, A2)·C_peak ≤ 1` and is never visible.
+    pub fn distance_ranked(&self, c: &VisualComparison, slot_a: &[f32], slot_b: &[f32], rank_a: &[(u32, f32)], rank_b: &[(u32, f32)], start: f32) -> f32 {
+        let mut best = start;
+        for ch in 0..3 {
+            best = self.term(c, 0, ch, slot_a, slot_b, best);
+        }
+        let reach = 180.0 / (std::f32::consts::PI * c.f_pos);
+        let ranks: &[&[(u32, f32)]] = if c.class_a == c.class_b { &[rank_a] } else { &[rank_a, rank_b] };
+        for rank in ranks {
+            for &(i, key) in rank.iter() {
+                if key * reach <= best {
+                    break;
+                }
+                best = self.term(c, i as usize / 3, i as usize % 3, slot_a, slot_b, best);
+            }
+        }
+        best
+    }
+
+    /// The larger of `best` and term `k`'s distance in channel `ch`.
+    fn term(&self, c: &VisualComparison, k: usize, ch: usize, slot_a: &[f32], slot_b: &[f32], best: f32) -> f32 {
+        let p = &self.params;
+        let (terms, lights) = (p.terms as usize, p.lights as usize);
+        let max_at = lights * terms * 3;
+        let two_pi = std::f32::consts::TAU;
+        let om = self.omegas[k];
+        let (p0, p1, p2) = (c.alpha[0] * om[0], c.alpha[1] * om[1], c.alpha[2] * om[2]);
+        let phi = (p0 * p0 + p1 * p1 + p2 * p2).sqrt();
+        let phi_max = phi.min(std::f32::consts::PI);
+        let shift = (2.0 - 2.0 * phi_max.cos()).max(0.0).sqrt();
+        let (w_lo, w_hi) = (om[0].min(om[1]), om[0].max(om[1]));
+        let f_min = c.kappa[0] * w_lo / two_pi;
+        let f_max = c.kappa[1] * w_hi / two_pi;
+        let f_n = c.kappa[2] * om[2] / two_pi;
+        let f = (f_min * f_min + f_max * f_max + f_n * f_n).sqrt().max(c.f_pos);
+        if !(f > 0.0) {
+            return best;
+        }
+        let band = (0..MASK_BANDS - 1).find(|&b| f <= p.band_edges[b]).unwrap_or(MASK_BANDS - 1);
+        let (a1, a2) = (slot_a[max_at + k * 3 + ch], slot_b[max_at + k * 3 + ch]);
+        let mut delta = if c.class_a == c.class_b {
+            a1 * shift
+        } else {
+            let mut diff = 0f32;
+            for t in 0..lights {
+                diff = diff.max((slot_a[(t * terms + k) * 3 + ch] - slot_b[(t * terms + k) * 3 + ch]).abs());
+            }
+            diff + a1.min(a2) * shift
+        };
+        let local = if k == 0 {
+            delta = delta.max(c.dc_diff[ch]);
+            0.0
+        } else {
+            a1.min(a2)
+        };
+        let csf = if ch == 0 { &self.achromatic } else { &self.chromatic };
+        if delta * csf.peak <= 1.0 {
+            return best;
+        }
+        let masker = c.global_mask[band].max(local);
+        let Some(needed) = sensitivity_needed(delta, masker) else { return best };
+        let scale = 180.0 / (std::f32::consts::PI * f);
+        if csf.frequency_bound(needed) * scale <= best {
+            return best;
+        }
+        match csf.largest_frequency_at(needed) {
+            Some(u) => best.max(u * scale),
+            None => best,
+        }
     }
 }
 
