@@ -121,10 +121,11 @@ fn visual_distance(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroup
             if (!(f > 0.0)) {
                 continue;
             }
-            var band = 3u;
-            for (var b = 0u; b < 3u; b++) {
+            // The first band whose upper edge is at or above f; beyond the last, no global masking.
+            var global = 0.0;
+            for (var b = 0u; b < 4u; b++) {
                 if (f <= p.band_edges[b]) {
-                    band = b;
+                    global = c.global_mask[b];
                     break;
                 }
             }
@@ -151,7 +152,7 @@ fn visual_distance(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroup
                 if (delta * csf.peak.y <= 1.0) {
                     continue;
                 }
-                let masker = max(c.global_mask[band], local);
+                let masker = max(global, local);
                 let d4 = delta * delta * delta * delta;
                 let m = p.k1 * masker;
                 let rest = d4 - m * m * m * m;

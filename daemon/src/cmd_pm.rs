@@ -9,11 +9,12 @@ use clap::Args;
 use serde_json::{json, Value};
 
 use jnd_mesh::hausdorff;
+use jnd_mesh::perceptual::global_masking::global_masking;
 use jnd_mesh::perceptual::reflectance::{Material, Sampling};
 use jnd_mesh::perceptual::{PerceptualModel, PerceptualSettings};
 use jnd_mesh::simplify::{simplify as run_simplify, SimplifyOptions};
 use jnd_mesh::wedges::Wedges;
-use jnd_storage::jpm::{AttributeLayout, JpmReader, ProgressiveMesh, Refined, DEFAULT_PAGE_BYTES};
+use jnd_storage::jpm::{AttributeLayout, Closure, JpmReader, Refined, DEFAULT_PAGE_BYTES};
 use jnd_storage::store::bbox_diagonal;
 use jnd_storage::MeshStore;
 
@@ -122,7 +123,8 @@ pub struct SimplifyRequest {
 /// A store to a `.jpm` at `output` within `budget`. Also the names of the
 /// attributes kept.
 pub fn simplify_store(store: &MeshStore, request: &SimplifyRequest, cfg: &Config, budget: u64, output: &Path) -> Result<(Simplified, Vec<&'static str>)> {
-    let model = if request.perceptual { Some(perceptual_model(store, cfg)?) } else { None };
+    let wedges = if request.attributes { Wedges::from_store(store) } else { None };
+    let model = if request.perceptual { Some(perceptual_model(store, wedges.as_ref(), cfg)?) } else { None };
     let opts = SimplifyOptions {
         target_triangles: request.triangles,
         max_error: request.error.map_or(f64::INFINITY, |e| e * bbox_diagonal(store.meta.bbox)),
@@ -130,7 +132,6 @@ pub fn simplify_store(store: &MeshStore, request: &SimplifyRequest, cfg: &Config
         visual: model.as_ref(),
         ..SimplifyOptions::default()
     };
-    let wedges = if request.attributes { Wedges::from_store(store) } else { None };
     let names = wedges.as_ref().map_or(vec![], |w| attribute_names(w.layout));
     let mut pm = simplify_to_jpm(store.positions(), store.triangles(), store.meta.bbox, &opts, wedges.as_ref(), output, Some(&|| store.release()))?;
     pm.perceptual_device = model.as_ref().map(|m| m.device());
@@ -139,9 +140,10 @@ pub fn simplify_store(store: &MeshStore, request: &SimplifyRequest, cfg: &Config
 
 /// The perceptual model for a store: the config's sampling and display,
 /// the store's materials (glTF metallic-roughness factors; base-colour
-/// textures are not sampled), and the GPU when `gpu` allows one that is
-/// not a software rasterizer (on llvmpipe the CPU twin is faster).
-pub fn perceptual_model(store: &MeshStore, cfg: &Config) -> Result<PerceptualModel> {
+/// textures are not sampled), global masking from renders with the vertex
+/// colours of `wedges`, and the GPU when `gpu` allows one that is not a
+/// software rasterizer (on llvmpipe the CPU twin is faster).
+pub fn perceptual_model(store: &MeshStore, wedges: Option<&Wedges>, cfg: &Config) -> Result<PerceptualModel> {
     let p = &cfg.perceptual;
     let fallback = Material { base_colour: [1.0; 3], metallic: p.metallic, roughness: p.roughness, anisotropy: 0.0 };
     let mut materials: Vec<Material> = store
@@ -181,7 +183,30 @@ pub fn perceptual_model(store: &MeshStore, cfg: &Config) -> Result<PerceptualMod
     };
     let [tangential, normal, light] = p.sampling;
     let settings = PerceptualSettings { sampling: Sampling { tangential, normal, light, degree: p.sh_degree }, peak_luminance: p.peak_luminance, colour_levels: p.colour_levels, materials };
-    Ok(PerceptualModel::new(settings, vertex_material, gpu))
+    let mut model = PerceptualModel::new(settings, vertex_material.clone(), gpu);
+    if p.masking_views > 0 {
+        let t = Instant::now();
+        // Per-vertex colour (of its first corner's wedge) times its material's base colour.
+        let colour_at = wedges.and_then(|w| w.layout.color_at().map(|at| (w, at)));
+        let mut colours = vec![[1.0f32; 3]; store.positions().len()];
+        if let Some((w, at)) = colour_at {
+            for (t, tri) in store.triangles().iter().enumerate().rev() {
+                for (k, &v) in tri.iter().enumerate() {
+                    let x = w.value(w.corners[t][k]);
+                    colours[v as usize] = [x[at], x[at + 1], x[at + 2]];
+                }
+            }
+        }
+        for (v, c) in colours.iter_mut().enumerate() {
+            let base = model.settings.materials[vertex_material.get(v).copied().unwrap_or(0) as usize].base_colour;
+            *c = [0, 1, 2].map(|k| c[k] * base[k] as f32);
+        }
+        let surface = Material { base_colour: [1.0; 3], ..model.settings.materials[0] };
+        let field = global_masking(store.positions(), store.triangles(), Some(&colours), &surface, p.peak_luminance, p.masking_views, p.masking_resolution);
+        crate::progress::stage(format_args!("perceptual: global masking from {} renders of {}² in {:.2} s", p.masking_views, p.masking_resolution, t.elapsed().as_secs_f64()));
+        model.set_masking(field);
+    }
+    Ok(model)
 }
 
 /// What `simplify_to_jpm` made.
@@ -255,15 +280,34 @@ pub struct ExtractArgs {
     pub json: bool,
 }
 
-pub fn read_jpm(path: &Path) -> Result<ProgressiveMesh> {
-    let bytes = std::fs::read(path).with_context(|| format!("reading {}", path.display()))?;
-    let r = JpmReader::new(&bytes).with_context(|| format!("{}", path.display()))?;
-    r.read_all().with_context(|| format!("{}", path.display()))
-}
-
 pub fn extract(a: &ExtractArgs) -> Result<Value> {
-    let pm = read_jpm(&a.input)?;
+    let bytes = std::fs::read(&a.input).with_context(|| format!("reading {}", a.input.display()))?;
+    let reader = JpmReader::new(&bytes).with_context(|| format!("{}", a.input.display()))?;
+    let pm = reader.read_all().with_context(|| format!("{}", a.input.display()))?;
     let diag = bbox_diagonal(pm.bbox);
+    // By error or distance: the splits wanted and everything they need
+    // (a closed set, applied in file order), as the streaming client
+    // refines for a viewer at a uniform distance.
+    let wanted: Option<Vec<u32>> = match (a.error, a.distance) {
+        (Some(e), _) => Some(pm.splits.iter().enumerate().filter(|(_, s)| s.error as f64 > e * diag).map(|(j, _)| j as u32).collect()),
+        (None, Some(d)) => Some(pm.splits.iter().enumerate().filter(|(_, s)| s.split_distance as f64 >= d).map(|(j, _)| j as u32).collect()),
+        _ => None,
+    };
+    if let Some(wanted) = wanted {
+        let chosen = Closure::new(&reader)
+            .of(wanted, &mut |p| {
+                let e = reader.pages[p];
+                Ok(pm.splits[e.first_split as usize..(e.first_split + e.splits) as usize].to_vec())
+            })
+            .with_context(|| format!("{}", a.input.display()))?;
+        let level = pm.refined_subset(&chosen);
+        let mut applied = vec![false; pm.splits.len()];
+        for &j in &chosen {
+            applied[j as usize] = true;
+        }
+        let left_out = || pm.splits.iter().zip(&applied).filter(|(_, &a)| !a).map(|(s, _)| s);
+        return write_extracted(a, &level, chosen.len(), pm.splits.len(), left_out().map(|s| s.error).fold(0.0, f32::max), left_out().map(|s| s.split_distance).fold(0.0, f32::max));
+    }
     let k = if let Some(n) = a.triangles {
         let mut tris = pm.base_triangles.len();
         let mut k = 0;
@@ -272,30 +316,27 @@ pub fn extract(a: &ExtractArgs) -> Result<Value> {
             k += 1;
         }
         k
-    } else if let Some(e) = a.error {
-        // Splits are spatially sorted inside bands, so errors are not
-        // monotone in file order: refine through the last split that is
-        // still needed (every split before it comes along; that prefix
-        // holds all its dependencies).
-        pm.splits.iter().rposition(|s| s.error as f64 > e * diag).map_or(0, |i| i + 1)
-    } else if let Some(d) = a.distance {
-        pm.splits.iter().rposition(|s| s.split_distance as f64 >= d).map_or(0, |i| i + 1)
     } else {
         pm.splits.len()
     };
     let level = pm.refined(k);
-    let (vertices, tris) = unweld(&level);
-    let o = crate::vertex_cache::optimize(&vertices, &tris);
-    write_level(&a.output, level.layout, &o.positions, &o.triangles)?;
     // The level's error and distance: the largest over the splits left out.
     let error = pm.splits[k..].iter().map(|s| s.error).fold(0.0f32, f32::max);
     let distance = pm.splits[k..].iter().map(|s| s.split_distance).fold(0.0f32, f32::max);
+    write_extracted(a, &level, k, pm.splits.len(), error, distance)
+}
+
+/// Write a refined level in vertex-cache order and say what it is.
+fn write_extracted(a: &ExtractArgs, level: &Refined, applied: usize, splits: usize, error: f32, distance: f32) -> Result<Value> {
+    let (vertices, tris) = unweld(level);
+    let o = crate::vertex_cache::optimize(&vertices, &tris);
+    write_level(&a.output, level.layout, &o.positions, &o.triangles)?;
     eprintln!(
         "extracted {} splits of {}: {} vertices, {} triangles, ACMR {:.3} → {:.3} (vertex-cache order) → {}",
-        k, pm.splits.len(), o.positions.len(), o.triangles.len(), o.acmr_before, o.acmr_after, a.output.display()
+        applied, splits, o.positions.len(), o.triangles.len(), o.acmr_before, o.acmr_after, a.output.display()
     );
     Ok(json!({
-        "vertices": o.positions.len(), "triangles": o.triangles.len(), "splits_applied": k, "error": error, "distance": distance,
+        "vertices": o.positions.len(), "triangles": o.triangles.len(), "splits_applied": applied, "error": error, "distance": distance,
         "acmr_before": o.acmr_before, "acmr": o.acmr_after, "attributes": attribute_names(level.layout), "output": a.output,
     }))
 }

@@ -61,6 +61,9 @@ pub struct PerceptualConfig {
     /// The material of meshes that name none.
     pub metallic: f64,
     pub roughness: f64,
+    /// Global masking: renders over the sphere (0: off) and their size.
+    pub masking_views: usize,
+    pub masking_resolution: usize,
 }
 
 #[derive(Debug, Clone, Deserialize, Serialize)]
@@ -205,6 +208,9 @@ impl Config {
         }
         if !(0.0..=1.0).contains(&p.metallic) || !(0.0..=1.0).contains(&p.roughness) {
             bail!("perceptual: metallic and roughness must lie in 0…1");
+        }
+        if p.masking_views > 1024 || (p.masking_views > 0 && !(16..=4096).contains(&p.masking_resolution)) {
+            bail!("perceptual: masking_views must be ≤ 1024 and masking_resolution in 16…4096");
         }
         if !matches!(cfg.lightfield.transform.as_str(), "log" | "linear") {
             bail!("lightfield.transform = \"{}\": expected \"log\" or \"linear\"", cfg.lightfield.transform);

@@ -29,48 +29,57 @@ pub struct Distance {
 /// Squared distance from `p` to triangle `t` (Ericson, Real-Time Collision
 /// Detection, §5.1.5).
 pub fn point_triangle_sq(p: [f64; 3], t: [[f64; 3]; 3]) -> f64 {
+    point_triangle_closest(p, t).1
+}
+
+/// The closest point of triangle `t` to `p` as barycentric weights of its
+/// corners, and the squared distance (Ericson §5.1.5).
+pub fn point_triangle_closest(p: [f64; 3], t: [[f64; 3]; 3]) -> ([f64; 3], f64) {
     let (a, b, c) = (t[0], t[1], t[2]);
     let ab = sub(b, a);
     let ac = sub(c, a);
     let ap = sub(p, a);
     let d1 = dot(ab, ap);
     let d2 = dot(ac, ap);
-    let at = |q: [f64; 3]| { let d = sub(p, q); dot(d, d) };
+    let at = |w: [f64; 3]| {
+        let q = [0, 1, 2].map(|k| w[0] * a[k] + w[1] * b[k] + w[2] * c[k]);
+        let d = sub(p, q);
+        (w, dot(d, d))
+    };
     if d1 <= 0.0 && d2 <= 0.0 {
-        return at(a);
+        return at([1.0, 0.0, 0.0]);
     }
     let bp = sub(p, b);
     let d3 = dot(ab, bp);
     let d4 = dot(ac, bp);
     if d3 >= 0.0 && d4 <= d3 {
-        return at(b);
+        return at([0.0, 1.0, 0.0]);
     }
     let vc = d1 * d4 - d3 * d2;
     if vc <= 0.0 && d1 >= 0.0 && d3 <= 0.0 {
         let v = d1 / (d1 - d3);
-        return at([a[0] + v * ab[0], a[1] + v * ab[1], a[2] + v * ab[2]]);
+        return at([1.0 - v, v, 0.0]);
     }
     let cp = sub(p, c);
     let d5 = dot(ab, cp);
     let d6 = dot(ac, cp);
     if d6 >= 0.0 && d5 <= d6 {
-        return at(c);
+        return at([0.0, 0.0, 1.0]);
     }
     let vb = d5 * d2 - d1 * d6;
     if vb <= 0.0 && d2 >= 0.0 && d6 <= 0.0 {
         let w = d2 / (d2 - d6);
-        return at([a[0] + w * ac[0], a[1] + w * ac[1], a[2] + w * ac[2]]);
+        return at([1.0 - w, 0.0, w]);
     }
     let va = d3 * d6 - d5 * d4;
     if va <= 0.0 && (d4 - d3) >= 0.0 && (d5 - d6) >= 0.0 {
         let w = (d4 - d3) / ((d4 - d3) + (d5 - d6));
-        let bc = sub(c, b);
-        return at([b[0] + w * bc[0], b[1] + w * bc[1], b[2] + w * bc[2]]);
+        return at([0.0, 1.0 - w, w]);
     }
     let denom = 1.0 / (va + vb + vc);
     let v = vb * denom;
     let w = vc * denom;
-    at([a[0] + ab[0] * v + ac[0] * w, a[1] + ab[1] * v + ac[1] * w, a[2] + ab[2] * v + ac[2] * w])
+    at([1.0 - v - w, v, w])
 }
 
 /// Triangles of one mesh in a uniform grid of their bounding boxes.

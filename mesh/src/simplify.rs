@@ -47,6 +47,7 @@ use rayon::prelude::*;
 use smallvec::SmallVec;
 
 use crate::attribute_quadric::{AttributeQuadrics, AttributeWeights};
+use crate::hausdorff::point_triangle_closest;
 use crate::perceptual::frame::{curvatures, Look};
 use crate::perceptual::{CollapseLooks, PerceptualModel};
 use crate::progressive::geometric_split_distance;
@@ -284,6 +285,41 @@ struct Mesh {
     /// Perceptual metric: record priorities are split distances, this
     /// many object units per unit of geometric deviation (§1.1 bound).
     distance_factor: Option<f64>,
+}
+
+/// The input surface as the perceptual test reads it: every vertex's look
+/// before any collapse and its triangles (CSR), in scratch files.
+struct OriginalSurface<'a> {
+    positions: &'a [[f32; 3]],
+    tris: &'a [[u32; 3]],
+    looks: ScratchVec<Look>,
+    first: ScratchVec<u32>,
+    corner_tri: ScratchVec<u32>,
+}
+
+impl OriginalSurface<'_> {
+    /// The original look at the closest point of the original triangles
+    /// around `near` to `p` (unit coordinates).
+    fn look_at(&self, p: [f64; 3], near: [u32; 2], norm: &Normalizer) -> Look {
+        let mut best = (f64::INFINITY, [0u32; 3], [1.0, 0.0, 0.0]);
+        for v in near {
+            for &f in &self.corner_tri[self.first[v as usize] as usize..self.first[v as usize + 1] as usize] {
+                let tri = self.tris[f as usize];
+                let (w, d) = point_triangle_closest(p, tri.map(|u| norm.to_unit(self.positions[u as usize])));
+                if d < best.0 {
+                    best = (d, tri, w);
+                }
+            }
+        }
+        let l = best.1.map(|u| &self.looks[u as usize]);
+        Look::blend(l, best.2)
+    }
+
+    fn release(&self) {
+        self.looks.release();
+        self.first.release();
+        self.corner_tri.release();
+    }
 }
 
 /// Rims larger than this many triangles are not kept (72 bytes each plus
@@ -758,25 +794,14 @@ impl Mesh {
         Look { normal: n, tangent: [0.0; 3], kappa_lo: lo * k, kappa_hi: hi * k, torsion: tors * k, colour: self.colour_now(v), material: 0 }
     }
 
-    /// Linear RGB of `v`'s first corner's wedge, white without colours.
-    fn colour_now(&self, v: u32) -> [f32; 3] {
-        let Some(a) = &self.attrs else { return [1.0; 3] };
-        let Some(at) = a.quadrics.layout().color_at() else { return [1.0; 3] };
-        match self.corners(v).next() {
-            Some(c) => {
-                let w = self.wedge_value(a, a.wedge[c as usize]);
-                [w[at], w[at + 1], w[at + 2]]
-            }
-            None => [1.0; 3],
-        }
-    }
-
-    /// What the perceptual test compares for a (valid) collapse: the
-    /// original looks of its endpoints (`original`), the target's now, and
-    /// the new vertex's on its star (colour interpolated along the edge).
-    fn looks(&self, c: &Candidate, original: &ScratchVec<Look>) -> CollapseLooks {
+    /// What the perceptual test compares for a (valid) collapse: at the
+    /// new vertex, the original surface's look at the closest point of the
+    /// original triangles around the endpoints (`original`), the current
+    /// mesh's at the closest point of the star, and its own on the new
+    /// star (colour interpolated along the edge).
+    fn looks(&self, c: &Candidate, original: &OriginalSurface) -> CollapseLooks {
         let (s, t) = (c.source, c.target);
-        let (_, _, geom) = self.star(c);
+        let (all, _, geom) = self.star(c);
         let mut n = [0.0; 3];
         let mut ring: SmallVec<[[f64; 3]; 32]> = SmallVec::new();
         for tri in &geom {
@@ -797,7 +822,31 @@ impl Mesh {
         let colour = [0, 1, 2].map(|k| w * ct[k] + (1.0 - w) * cs[k]);
         let k = self.norm.scale;
         let new = Look { normal: n, tangent: [0.0; 3], kappa_lo: lo * k, kappa_hi: hi * k, torsion: tors * k, colour, material: 0 };
-        CollapseLooks { source: s, target: t, original_source: original[s as usize], original_target: original[t as usize], current: self.look_now(t), new, radius }
+        // The mesh before the collapse, at the closest point of its star.
+        let mut best = (f64::INFINITY, [0u32; 3], [0.0; 3]);
+        for &f in &all {
+            let tri = self.tris[f as usize];
+            let (w, d) = point_triangle_closest(c.place, tri.map(|v| self.unit[v as usize]));
+            if d < best.0 {
+                best = (d, tri, w);
+            }
+        }
+        let corner = best.1.map(|v| self.look_now(v));
+        let previous = Look::blend([&corner[0], &corner[1], &corner[2]], best.2);
+        CollapseLooks { source: s, target: t, original: original.look_at(c.place, [s, t], &self.norm), previous, new, radius }
+    }
+
+    /// Linear RGB of `v`'s first corner's wedge, white without colours.
+    fn colour_now(&self, v: u32) -> [f32; 3] {
+        let Some(a) = &self.attrs else { return [1.0; 3] };
+        let Some(at) = a.quadrics.layout().color_at() else { return [1.0; 3] };
+        match self.corners(v).next() {
+            Some(c) => {
+                let w = self.wedge_value(a, a.wedge[c as usize]);
+                [w[at], w[at + 1], w[at + 2]]
+            }
+            None => [1.0; 3],
+        }
     }
 
     /// The RMS distance the candidate's error stands for, object units.
@@ -1048,19 +1097,37 @@ pub fn simplify(
     }
     // The perceptual test compares against the original surface: every
     // vertex's look before any collapse.
-    let original_looks = match opts.visual {
+    let original_surface = match opts.visual {
         Some(_) => {
-            let mut o = ScratchVec::filled(scratch, "original_look", n, <Look as bytemuck::Zeroable>::zeroed())?;
+            let mut looks = ScratchVec::filled(scratch, "original_look", n, <Look as bytemuck::Zeroable>::zeroed())?;
             for lo in (0..n).step_by(CHUNK) {
                 let hi = (lo + CHUNK).min(n);
-                let looks: Vec<Look> = (lo as u32..hi as u32).into_par_iter().map(|v| m.look_now(v)).collect();
-                o[lo..hi].copy_from_slice(&looks);
+                let l: Vec<Look> = (lo as u32..hi as u32).into_par_iter().map(|v| m.look_now(v)).collect();
+                looks[lo..hi].copy_from_slice(&l);
                 if over_budget() {
                     m.release();
-                    o.release();
+                    looks.release();
                 }
             }
-            Some(o)
+            let mut first = ScratchVec::filled(scratch, "original_first.u32", n + 1, 0u32)?;
+            for t in tris {
+                for &v in t {
+                    first[v as usize + 1] += 1;
+                }
+            }
+            for v in 0..n {
+                first[v + 1] += first[v];
+            }
+            let mut fill = ScratchVec::from_slice(scratch, "original_fill.u32", &first[..n])?;
+            let mut corner_tri = ScratchVec::filled(scratch, "original_corner_tri.u32", 3 * tris.len(), 0u32)?;
+            for (f, t) in tris.iter().enumerate() {
+                for &v in t {
+                    corner_tri[fill[v as usize] as usize] = f as u32;
+                    fill[v as usize] += 1;
+                }
+            }
+            drop(fill);
+            Some(OriginalSurface { positions, tris, looks, first, corner_tri })
         }
         None => None,
     };
@@ -1131,6 +1198,9 @@ pub fn simplify(
                 stamp.release();
                 vertex_error.release();
                 vertex_distance.release();
+                if let Some(o) = &original_surface {
+                    o.release();
+                }
                 parked.release();
                 mark.release();
             }
@@ -1226,7 +1296,7 @@ pub fn simplify(
         // bound of its deviation — exceeds what this block covers is
         // postponed with that distance; the others are applied nearest
         // first. `d` becomes the split distance.
-        if let (Some(visual), Some(original), Some(k)) = (opts.visual, original_looks.as_ref(), m.distance_factor) {
+        if let (Some(visual), Some(original), Some(k)) = (opts.visual, original_surface.as_ref(), m.distance_factor) {
             let looks: Vec<CollapseLooks> = tested.par_iter().map(|(_, c, _)| m.looks(c, original)).collect();
             let seen = visual.collapse_distances(&looks);
             let mut seen = seen.into_iter();

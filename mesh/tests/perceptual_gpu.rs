@@ -62,14 +62,13 @@ fn gpu_kernel_matches_the_cpu_twin_on_random_collapses() {
             if i % 4 == 0 {
                 // A flat, unchanged patch of one material: never visible.
                 let l = Look { kappa_lo: 0.0, kappa_hi: 0.0, torsion: 0.0, ..random_look(&mut r, base, 0.0) };
-                return CollapseLooks { source, target: source, original_source: l, original_target: l, current: l, new: l, radius };
+                return CollapseLooks { source, target: source, original: l, previous: l, new: l, radius };
             }
             CollapseLooks {
                 source,
                 target,
-                original_source: random_look(&mut r, base, turn),
-                original_target: random_look(&mut r, base, turn),
-                current: random_look(&mut r, base, turn),
+                original: random_look(&mut r, base, turn),
+                previous: random_look(&mut r, base, turn),
                 new: random_look(&mut r, base, turn),
                 radius,
             }

@@ -488,6 +488,92 @@ impl ProgressiveMesh {
         m
     }
 
+    /// The mesh after the splits `chosen` (ascending ids of a set closed
+    /// under what each needs, `Closure::of`), applied in file order on the
+    /// file's own numbering and then compacted: live triangles in file
+    /// order, the vertices and wedges they use in first-use order.
+    pub fn refined_subset(&self, chosen: &[u32]) -> Refined {
+        const NONE: u32 = u32::MAX;
+        let comps = self.layout.components();
+        let attrs = !self.layout.is_empty();
+        // Where each split's new triangles and wedges start in the file's numbering.
+        let (mut first_tri, mut first_wedge) = (Vec::with_capacity(self.splits.len()), Vec::with_capacity(self.splits.len()));
+        let (mut t, mut w) = (self.base_triangles.len(), self.base_wedges.len() / comps.max(1));
+        for sp in &self.splits {
+            first_tri.push(t);
+            first_wedge.push(w);
+            t += sp.new_triangles.len();
+            w += if comps > 0 { sp.new_wedges.len() / comps } else { 0 };
+        }
+        let base_v = self.base_positions.len();
+        let mut positions = self.base_positions.clone();
+        positions.resize(base_v + self.splits.len(), [0.0; 3]);
+        let mut triangles = self.base_triangles.clone();
+        triangles.resize(t, [NONE; 3]);
+        let mut corner_wedges = self.base_corner_wedges.clone();
+        let mut wedges = self.base_wedges.clone();
+        if attrs {
+            corner_wedges.resize(t, [NONE; 3]);
+            wedges.resize(w * comps, 0.0);
+        }
+        for &j in chosen {
+            let sp = &self.splits[j as usize];
+            let new = (base_v + j as usize) as u32;
+            positions[sp.vertex as usize] = sp.vertex_at;
+            positions[new as usize] = sp.new_at;
+            for (i, &m) in sp.moved.iter().enumerate() {
+                for k in 0..3 {
+                    if triangles[m as usize][k] == sp.vertex {
+                        triangles[m as usize][k] = new;
+                        if attrs {
+                            corner_wedges[m as usize][k] = sp.moved_wedges[i];
+                        }
+                    }
+                }
+            }
+            let at = first_tri[j as usize];
+            triangles[at..at + sp.new_triangles.len()].copy_from_slice(&sp.new_triangles);
+            if attrs {
+                for (i, &r) in sp.ring.iter().enumerate() {
+                    for k in 0..3 {
+                        if triangles[r as usize][k] == sp.vertex {
+                            corner_wedges[r as usize][k] = sp.ring_wedges[i];
+                        }
+                    }
+                }
+                corner_wedges[at..at + sp.new_triangles.len()].copy_from_slice(&sp.new_triangle_wedges);
+                let wa = first_wedge[j as usize] * comps;
+                wedges[wa..wa + sp.new_wedges.len()].copy_from_slice(&sp.new_wedges);
+            }
+        }
+        // Compact.
+        let mut vmap = vec![NONE; positions.len()];
+        let mut wmap = vec![NONE; if attrs { w } else { 0 }];
+        let mut out = Refined { positions: Vec::new(), triangles: Vec::new(), layout: self.layout, wedges: Vec::new(), corner_wedges: Vec::new() };
+        for (f, tri) in triangles.iter().enumerate() {
+            if tri[0] == NONE {
+                continue;
+            }
+            out.triangles.push(tri.map(|v| {
+                if vmap[v as usize] == NONE {
+                    vmap[v as usize] = out.positions.len() as u32;
+                    out.positions.push(positions[v as usize]);
+                }
+                vmap[v as usize]
+            }));
+            if attrs {
+                out.corner_wedges.push(corner_wedges[f].map(|x| {
+                    if wmap[x as usize] == NONE {
+                        wmap[x as usize] = (out.wedges.len() / comps) as u32;
+                        out.wedges.extend_from_slice(&wedges[x as usize * comps..(x as usize + 1) * comps]);
+                    }
+                    wmap[x as usize]
+                }));
+            }
+        }
+        out
+    }
+
     /// The mesh after the first `k` splits: (positions, triangles).
     pub fn refine(&self, k: usize) -> (Vec<[f32; 3]>, Vec<[u32; 3]>) {
         let m = self.refined(k);

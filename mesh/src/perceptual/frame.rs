@@ -42,6 +42,25 @@ pub struct Look {
     pub material: u32,
 }
 
+impl Look {
+    /// The look at a point of a triangle with barycentric weights `w` of
+    /// its corners' looks: normal, curvatures and colour interpolated, the
+    /// material of the heaviest corner.
+    pub fn blend(corners: [&Look; 3], w: [f64; 3]) -> Look {
+        let mix = |f: &dyn Fn(&Look) -> f64| w[0] * f(corners[0]) + w[1] * f(corners[1]) + w[2] * f(corners[2]);
+        let heaviest = (0..3).max_by(|&a, &b| w[a].total_cmp(&w[b])).unwrap_or(0);
+        Look {
+            normal: normalize([0, 1, 2].map(|k| mix(&|l: &Look| l.normal[k]))),
+            tangent: [0.0; 3],
+            kappa_lo: mix(&|l| l.kappa_lo),
+            kappa_hi: mix(&|l| l.kappa_hi),
+            torsion: mix(&|l| l.torsion),
+            colour: [0, 1, 2].map(|k| mix(&|l: &Look| l.colour[k] as f64) as f32),
+            material: corners[heaviest].material,
+        }
+    }
+}
+
 pub fn normalize(a: [f64; 3]) -> [f64; 3] {
     let l = norm(a);
     if l > 0.0 {

@@ -7,18 +7,21 @@
 //! (table 10.1), `masking` (Daly), `sh_transform` (hemisphere SH with the
 //! regularized pseudo-inverse), `reflectance` (material spectra),
 //! `frame` (normals, curvatures, rotation angles), `visual_distance` (the
-//! per-term distance, CPU twin of `shaders/visual_distance.wgsl`) and
-//! `geometric_bound` (§1.1). `docs/perceptual.md` lists every formula.
+//! per-term distance, CPU twin of `shaders/visual_distance.wgsl`),
+//! `global_masking` (renders over the sphere) and `geometric_bound` (§1.1). `docs/perceptual.md` lists every formula.
 //!
 //! [`PerceptualModel`] holds what is precomputed once: the SH
 //! pseudo-inverse, the term frequencies, and one spectrum per material
 //! class — a store material with a vertex colour quantized to
 //! `colour_levels` steps per sRGB-encoded channel — computed the first
 //! time a class is met (`(lights + 1)·terms·3` f32 each; 41 KiB at the
-//! default sampling). Each collapse is compared three times (the thesis
-//! "checks three vertices"): the new vertex against the original source
-//! and target (the difference to the original model) and against the
-//! current target (the step between two levels, against popping). The
+//! default sampling). Each collapse is compared twice at its new vertex
+//! (thesis §1.1: "the mesh before and after the current simplification
+//! operation", against popping, and "the difference to the original model
+//! additionally"): against the original surface at the closest point, and
+//! against the mesh before the collapse at the closest point; the thesis
+//! "checks three vertices" per operation, the third (the removed vertex)
+//! being covered here by the star's radius in `f_pos`. The
 //! comparisons of a block go to the GPU kernel in one dispatch when a
 //! device is open, else to the CPU twin on all cores.
 
@@ -26,6 +29,7 @@ pub mod color;
 pub mod csf;
 pub mod frame;
 pub mod geometric_bound;
+pub mod global_masking;
 pub mod masking;
 pub mod reflectance;
 pub mod sh_transform;
@@ -66,16 +70,19 @@ impl Sampling {
     pub const DEFAULT: Sampling = Sampling { tangential: 12, normal: 8, light: 8, degree: 11 };
 }
 
-/// One collapse as the test sees it: the looks of the original source and
-/// target vertices, of the current target, and of the new vertex, with the
-/// star's radius (object units). `material` is filled in by the model.
+/// Comparisons per collapse.
+pub const COMPARISONS: usize = 2;
+
+/// One collapse as the test sees it: at the new vertex's place, the look of
+/// the original surface and of the mesh before the collapse (each at the
+/// closest point, interpolated), and the new vertex's own, with the star's
+/// radius (object units). Materials are the target's.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct CollapseLooks {
     pub source: u32,
     pub target: u32,
-    pub original_source: Look,
-    pub original_target: Look,
-    pub current: Look,
+    pub original: Look,
+    pub previous: Look,
     pub new: Look,
     pub radius: f64,
 }
@@ -94,6 +101,8 @@ pub struct PerceptualModel {
     slots: Vec<OnceLock<Slot>>,
     /// The material of each original vertex (empty: all 0).
     vertex_material: Vec<u32>,
+    /// Global masking per original vertex (empty: none).
+    masking: Vec<[f32; MASK_BANDS]>,
     gpu: Option<(GpuContext, VisualDistanceKernel)>,
 }
 
@@ -117,7 +126,13 @@ impl PerceptualModel {
             let k = VisualDistanceKernel::new(&ctx);
             (ctx, k)
         });
-        PerceptualModel { settings, transform, omegas, params, slots: (0..classes).map(|_| OnceLock::new()).collect(), vertex_material, gpu }
+        PerceptualModel { settings, transform, omegas, params, slots: (0..classes).map(|_| OnceLock::new()).collect(), vertex_material, masking: Vec::new(), gpu }
+    }
+
+    /// Use a global masking field (one entry per original vertex).
+    pub fn set_masking(&mut self, field: global_masking::MaskingField) {
+        self.params.band_edges = field.band_edges();
+        self.masking = field.amplitude;
     }
 
     /// The device the kernel runs on, or "CPU".
@@ -188,17 +203,18 @@ impl PerceptualModel {
         }
     }
 
-    /// The three comparisons of a collapse (materials filled in by vertex).
-    pub fn comparisons_of(&self, c: &CollapseLooks) -> [VisualComparison; 3] {
-        let ms = self.material_of_vertex(c.source);
+    /// The comparisons of a collapse (the target's material throughout).
+    pub fn comparisons_of(&self, c: &CollapseLooks) -> [VisualComparison; COMPARISONS] {
         let mt = self.material_of_vertex(c.target);
-        let with = |l: &Look, m: u32| Look { material: m, ..*l };
-        let new = with(&c.new, mt);
-        [
-            self.comparison(&with(&c.original_source, ms), &new, c.radius),
-            self.comparison(&with(&c.original_target, mt), &new, c.radius),
-            self.comparison(&with(&c.current, mt), &new, c.radius),
-        ]
+        let with = |l: &Look| Look { material: mt, ..*l };
+        let new = with(&c.new);
+        let mut out = [self.comparison(&with(&c.original), &new, c.radius), self.comparison(&with(&c.previous), &new, c.radius)];
+        // The masking where both endpoints are masked (the smaller).
+        if let (Some(a), Some(b)) = (self.masking.get(c.source as usize), self.masking.get(c.target as usize)) {
+            let m: [f32; MASK_BANDS] = std::array::from_fn(|k| a[k].min(b[k]));
+            out.iter_mut().for_each(|o| o.global_mask = m);
+        }
+        out
     }
 
     /// Distances of comparisons on the CPU twin (all cores), over ranked
@@ -257,18 +273,18 @@ impl PerceptualModel {
             }
             None => return self.collapse_distances_cpu(&comparisons),
         };
-        d.chunks(3).map(|c| c.iter().copied().fold(0f32, f32::max) as f64).collect()
+        d.chunks(COMPARISONS).map(|c| c.iter().copied().fold(0f32, f32::max) as f64).collect()
     }
 
-    /// The CPU twin per collapse: its three comparisons share the best
-    /// distance so far, so the later ones stop early.
+    /// The CPU twin per collapse: its comparisons share the best distance
+    /// so far, so the later ones stop early.
     fn collapse_distances_cpu(&self, comparisons: &[VisualComparison]) -> Vec<f64> {
         self.prepare_slots(comparisons);
         let vd = VisualDistance::new(self.params, &self.omegas);
         comparisons
-            .par_chunks(3)
-            .map(|three| {
-                three.iter().fold(0f32, |best, c| {
+            .par_chunks(COMPARISONS)
+            .map(|these| {
+                these.iter().fold(0f32, |best, c| {
                     let (a, b) = (self.slot_ranked(c.class_a), self.slot_ranked(c.class_b));
                     vd.distance_ranked(c, &a.data, &b.data, &a.rank, &b.rank, best)
                 }) as f64
@@ -288,7 +304,7 @@ mod tests {
     fn collapse(model_normal: [f64; 3], new_normal: [f64; 3], colours: [[f32; 3]; 2], radius: f64) -> CollapseLooks {
         let a = look(model_normal, 1.0, colours[0]);
         let b = look(new_normal, 1.0, colours[1]);
-        CollapseLooks { source: 0, target: 1, original_source: a, original_target: a, current: a, new: b, radius }
+        CollapseLooks { source: 0, target: 1, original: a, previous: a, new: b, radius }
     }
 
     #[test]
@@ -296,7 +312,7 @@ mod tests {
         let model = PerceptualModel::new(PerceptualSettings { materials: vec![Material { roughness: 1.0, ..Default::default() }], ..Default::default() }, vec![], None);
         // Flat (κ = 0), same colour, no turn: nothing to see.
         let mut c = collapse([0.0, 0.0, 1.0], [0.0, 0.0, 1.0], [[0.4; 3]; 2], 0.01);
-        for l in [&mut c.original_source, &mut c.original_target, &mut c.current, &mut c.new] {
+        for l in [&mut c.original, &mut c.previous, &mut c.new] {
             l.kappa_lo = 0.0;
             l.kappa_hi = 0.0;
         }

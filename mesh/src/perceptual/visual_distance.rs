@@ -21,7 +21,8 @@
 //!    `f_n = τ·ω_n/2π` (cycles per unit), and `f_pos` half a cycle over the
 //!    collapse's star — a change confined to the star holds no lower
 //!    frequency;
-//! 4. masker `a_m = max(a_q(band of f), min(A1, A2))` (no local masking of
+//! 4. masker `a_m = max(a_q(band of f), min(A1, A2))` (`a_q = 0` beyond
+//!    the last band edge) (no local masking of
 //!    the DC term: an absolute level is not a contrast), `C*` from Daly's
 //!    function (`masking`), and the largest retinal frequency `u*` with
 //!    `C(u*) = C*` (`csf`, achromatic for W-K, chromatic for R-G, B-Y);
@@ -143,7 +144,9 @@ impl<'a> VisualDistance<'a> {
         if !(f > 0.0) {
             return best;
         }
-        let band = (0..MASK_BANDS - 1).find(|&b| f <= p.band_edges[b]).unwrap_or(MASK_BANDS - 1);
+        // The band whose upper edge is the first at or above f; beyond the
+        // last edge nothing masks.
+        let global = (0..MASK_BANDS).find(|&b| f <= p.band_edges[b]).map_or(0.0, |b| c.global_mask[b]);
         let (a1, a2) = (slot_a[max_at + k * 3 + ch], slot_b[max_at + k * 3 + ch]);
         let mut delta = if c.class_a == c.class_b {
             a1 * shift
@@ -164,7 +167,7 @@ impl<'a> VisualDistance<'a> {
         if delta * csf.peak <= 1.0 {
             return best;
         }
-        let masker = c.global_mask[band].max(local);
+        let masker = global.max(local);
         let Some(needed) = sensitivity_needed(delta, masker) else { return best };
         let scale = 180.0 / (std::f32::consts::PI * f);
         if csf.frequency_bound(needed) * scale <= best {
