@@ -98,6 +98,7 @@ pub fn simplify(a: &SimplifyArgs, cfg: &Config) -> Result<Value> {
         "hausdorff_measured": measured,
         "metric": metric,
         "perceptual_device": pm.perceptual_device,
+        "perceptual_tests": pm.perceptual_counts,
         "attributes": attributes,
         "output": a.output,
     }))
@@ -135,6 +136,7 @@ pub fn simplify_store(store: &MeshStore, request: &SimplifyRequest, cfg: &Config
     let names = wedges.as_ref().map_or(vec![], |w| attribute_names(w.layout));
     let mut pm = simplify_to_jpm(store.positions(), store.triangles(), store.meta.bbox, &opts, wedges.as_ref(), output, Some(&|| store.release()))?;
     pm.perceptual_device = model.as_ref().map(|m| m.device());
+    pm.perceptual_counts = model.as_ref().map(|m| m.counts());
     Ok((pm, names))
 }
 
@@ -219,6 +221,7 @@ pub struct Simplified {
     pub base_triangles: Vec<[u32; 3]>,
     /// Where the perceptual test ran ("CPU" or the adapter); `None`: geometric.
     pub perceptual_device: Option<String>,
+    pub perceptual_counts: Option<jnd_mesh::perceptual::PerceptualCounts>,
 }
 
 /// Simplify, number the progressive mesh and write it to `output`,
@@ -256,6 +259,7 @@ pub fn simplify_to_jpm(pos: &[[f32; 3]], tris: &[[u32; 3]], bbox: [[f32; 3]; 2],
         base_positions: numbered.base_positions.clone(),
         base_triangles: numbered.base_triangles.clone(),
         perceptual_device: None,
+        perceptual_counts: None,
     })
 }
 

@@ -19,12 +19,22 @@ pub const CHROMATIC: [(f64, f64); 2] = [(0.27519, 7.00112), (0.24116, 3.78524)];
 
 /// Most Newton steps of the inversion (CPU and GPU alike); it stops
 /// earlier once a step moves the frequency by at most `CONVERGED` of it.
+/// The CPU starts from its table, the GPU from the bracket's end; both
+/// converge to the same root.
 pub const NEWTON_STEPS: usize = 16;
 pub const CONVERGED: f32 = 1e-6;
+/// Rounding margin of [`Csf::table_bound`].
+pub const TABLE_MARGIN: f32 = 1.0001;
+
+/// Entries of the inverse table ([`Csf::table_frequency`]).
+const TABLE: usize = 512;
+/// The table covers sensitivities from `e^TABLE_LN_MIN` up to the peak.
+const TABLE_LN_MIN: f32 = -18.0;
 
 /// A sum of Gaussians with its peak, padded to three terms (a zero weight
-/// for the chromatic one) so CPU and GPU share one shape.
-#[derive(Debug, Clone, Copy, PartialEq)]
+/// for the chromatic one) so CPU and GPU share one shape, and a table of
+/// its inverse on the falling side (the CPU's starting guess).
+#[derive(Debug, Clone, PartialEq)]
 pub struct Csf {
     pub weights: [f32; 3],
     pub sigmas: [f32; 3],
@@ -34,6 +44,9 @@ pub struct Csf {
     /// `Σ max(w_i, 0)` and the largest σ: `C(f) ≤ bound_weight·exp(−f²/bound_sigma²)`.
     pub bound_weight: f32,
     pub bound_sigma: f32,
+    /// Falling-side frequency at `ln c = TABLE_LN_MIN + i·table_step`.
+    table: Vec<f32>,
+    table_step: f32,
 }
 
 impl Csf {
@@ -65,6 +78,24 @@ impl Csf {
             }
         }
         let at = if at == 0.0 && value(lo) <= value(0.0) { 0.0 } else { (lo + hi) / 2.0 };
+        let peak = value(at);
+        // The inverse by bisection in f64 on a grid of ln c up to just below the peak.
+        let table_step = ((peak * (1.0 - 1e-6)).ln() as f32 - TABLE_LN_MIN) / (TABLE - 1) as f32;
+        let table = (0..TABLE)
+            .map(|i| {
+                let c = ((TABLE_LN_MIN + i as f32 * table_step) as f64).exp().min(peak * (1.0 - 1e-6));
+                let (mut lo, mut hi) = (at, 1000.0);
+                for _ in 0..80 {
+                    let mid = 0.5 * (lo + hi);
+                    if value(mid) > c {
+                        lo = mid;
+                    } else {
+                        hi = mid;
+                    }
+                }
+                (0.5 * (lo + hi)) as f32
+            })
+            .collect();
         Csf {
             weights,
             sigmas,
@@ -72,15 +103,44 @@ impl Csf {
             peak: value(at) as f32,
             bound_weight: terms.iter().map(|t| t.0.max(0.0)).sum::<f64>() as f32,
             bound_sigma: terms.iter().map(|t| t.1).fold(0.0, f64::max) as f32,
+            table,
+            table_step,
         }
     }
 
-    pub fn achromatic() -> Csf {
-        Csf::new(&ACHROMATIC)
+    pub fn achromatic() -> &'static Csf {
+        static A: std::sync::OnceLock<Csf> = std::sync::OnceLock::new();
+        A.get_or_init(|| Csf::new(&ACHROMATIC))
     }
 
-    pub fn chromatic() -> Csf {
-        Csf::new(&CHROMATIC)
+    pub fn chromatic() -> &'static Csf {
+        static C: std::sync::OnceLock<Csf> = std::sync::OnceLock::new();
+        C.get_or_init(|| Csf::new(&CHROMATIC))
+    }
+
+    /// An upper bound of the falling-side frequency where `C = c`: the
+    /// table entry at or below `c` (the inverse falls as `c` grows); below
+    /// the table, the single-Gaussian bound.
+    pub fn table_bound(&self, c: f32) -> f32 {
+        let x = (c.ln() - TABLE_LN_MIN) / self.table_step;
+        if !(x >= 0.0) {
+            return self.frequency_bound(c);
+        }
+        self.table[(x as usize).min(TABLE - 1)] * TABLE_MARGIN
+    }
+
+    /// The falling-side frequency where `C = c` from the table (linear in
+    /// ln c; below the table, the single-Gaussian bound): within a small
+    /// fraction of a percent, the CPU's start for Newton and a tight bound
+    /// for pruning (times [`TABLE_MARGIN`]).
+    pub fn table_frequency(&self, c: f32) -> f32 {
+        let x = (c.ln() - TABLE_LN_MIN) / self.table_step;
+        if !(x >= 0.0) {
+            return self.frequency_bound(c);
+        }
+        let i = (x as usize).min(TABLE - 2);
+        let t = (x - i as f32).min(1.0);
+        self.table[i] + t * (self.table[i + 1] - self.table[i])
     }
 
     /// `C(f)`, f in cpd.
@@ -115,7 +175,8 @@ impl Csf {
         }
         let (mut lo, mut hi) = (self.peak_frequency, self.frequency_bound(c).max(self.peak_frequency));
         let target = c.ln();
-        let mut f = hi;
+        // The table's value is within the bracket and close: one or two steps.
+        let mut f = self.table_frequency(c).clamp(lo, hi);
         for _ in 0..NEWTON_STEPS {
             let (v, d) = self.value_and_derivative(f);
             let g = v.max(1e-30).ln() - target;
@@ -166,6 +227,15 @@ mod tests {
     #[test]
     fn inversion_finds_the_falling_side() {
         for csf in [Csf::achromatic(), Csf::chromatic()] {
+            for i in 0..400 {
+                let c = (-17.9 + i as f32 * 0.045).exp();
+                if let Some(f) = csf.largest_frequency_at(c) {
+                    assert!(csf.table_bound(c) >= f, "table bound at {c}: {} vs {f}", csf.table_bound(c));
+                    if c < 0.9 * csf.peak {
+                        assert!((csf.table_frequency(c) - f).abs() < 0.02 * f + 0.05, "table start at {c}: {} vs {f}", csf.table_frequency(c));
+                    }
+                }
+            }
             for &c in &[1e-5f32, 1e-3, 0.05, 0.3, 0.5] {
                 if c >= csf.peak {
                     assert!(csf.largest_frequency_at(c).is_none());

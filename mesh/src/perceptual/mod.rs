@@ -104,6 +104,21 @@ pub struct PerceptualModel {
     /// Global masking per original vertex (empty: none).
     masking: Vec<[f32; MASK_BANDS]>,
     gpu: Option<(GpuContext, VisualDistanceKernel)>,
+    /// Collapses and comparisons tested, and the seconds spent (ns).
+    tested: std::sync::atomic::AtomicU64,
+    compared: std::sync::atomic::AtomicU64,
+    nanos: std::sync::atomic::AtomicU64,
+}
+
+/// What the model has done so far.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+pub struct PerceptualCounts {
+    /// Collapses tested (a postponed one is tested again when it returns).
+    pub collapses: u64,
+    /// Comparisons (vertex tests) evaluated.
+    pub comparisons: u64,
+    /// Wall seconds inside the test (building comparisons and distances).
+    pub seconds: f64,
 }
 
 impl std::fmt::Debug for PerceptualModel {
@@ -126,7 +141,7 @@ impl PerceptualModel {
             let k = VisualDistanceKernel::new(&ctx);
             (ctx, k)
         });
-        PerceptualModel { settings, transform, omegas, params, slots: (0..classes).map(|_| OnceLock::new()).collect(), vertex_material, masking: Vec::new(), gpu }
+        PerceptualModel { settings, transform, omegas, params, slots: (0..classes).map(|_| OnceLock::new()).collect(), vertex_material, masking: Vec::new(), gpu, tested: Default::default(), compared: Default::default(), nanos: Default::default() }
     }
 
     /// Use a global masking field (one entry per original vertex).
@@ -264,6 +279,22 @@ impl PerceptualModel {
     /// Per collapse, the largest of its three comparisons' distances
     /// (object units): the GPU when open (the CPU twin if it fails), else the CPU.
     pub fn collapse_distances(&self, collapses: &[CollapseLooks]) -> Vec<f64> {
+        use std::sync::atomic::Ordering::Relaxed;
+        let t = std::time::Instant::now();
+        let d = self.collapse_distances_timed(collapses);
+        self.tested.fetch_add(collapses.len() as u64, Relaxed);
+        self.compared.fetch_add((COMPARISONS * collapses.len()) as u64, Relaxed);
+        self.nanos.fetch_add(t.elapsed().as_nanos() as u64, Relaxed);
+        d
+    }
+
+    /// Counts since the model was made.
+    pub fn counts(&self) -> PerceptualCounts {
+        use std::sync::atomic::Ordering::Relaxed;
+        PerceptualCounts { collapses: self.tested.load(Relaxed), comparisons: self.compared.load(Relaxed), seconds: self.nanos.load(Relaxed) as f64 * 1e-9 }
+    }
+
+    fn collapse_distances_timed(&self, collapses: &[CollapseLooks]) -> Vec<f64> {
         let comparisons: Vec<VisualComparison> = collapses.par_iter().flat_map_iter(|c| self.comparisons_of(c)).collect();
         let d = match self.distances_gpu(&comparisons) {
             Some(Ok(d)) => d,

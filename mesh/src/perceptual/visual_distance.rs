@@ -38,7 +38,7 @@ use jnd_gpu::visual_distance::{CsfParams, VisualComparison, VisualParams, MASK_B
 
 /// The model's constants and the spectra layout, as the kernel gets them.
 pub fn params(terms: usize, lights: usize, band_edges: [f32; MASK_BANDS]) -> VisualParams {
-    let pack = |c: Csf| CsfParams {
+    let pack = |c: &Csf| CsfParams {
         weights: [c.weights[0], c.weights[1], c.weights[2], 0.0],
         sigmas: [c.sigmas[0], c.sigmas[1], c.sigmas[2], 1.0],
         peak: [c.peak_frequency, c.peak, c.bound_weight, c.bound_sigma],
@@ -61,8 +61,8 @@ pub fn params(terms: usize, lights: usize, band_edges: [f32; MASK_BANDS]) -> Vis
 pub struct VisualDistance<'a> {
     pub params: VisualParams,
     pub omegas: &'a [[f32; 4]],
-    achromatic: Csf,
-    chromatic: Csf,
+    achromatic: &'static Csf,
+    chromatic: &'static Csf,
 }
 
 impl<'a> VisualDistance<'a> {
@@ -93,8 +93,8 @@ impl<'a> VisualDistance<'a> {
             .enumerate()
             .skip(3)
             .filter_map(|(i, &a)| {
-                let csf = if i % 3 == 0 { &self.achromatic } else { &self.chromatic };
-                (3.0 * a * csf.peak > 1.0).then(|| (i as u32, csf.frequency_bound(1.0 / (3.0 * a))))
+                let csf = if i % 3 == 0 { self.achromatic } else { self.chromatic };
+                (3.0 * a * csf.peak > 1.0).then(|| (i as u32, csf.table_bound(1.0 / (3.0 * a))))
             })
             .collect();
         out.sort_unstable_by(|x, y| y.1.total_cmp(&x.1).then(x.0.cmp(&y.0)));
@@ -163,14 +163,14 @@ impl<'a> VisualDistance<'a> {
         } else {
             a1.min(a2)
         };
-        let csf = if ch == 0 { &self.achromatic } else { &self.chromatic };
+        let csf = if ch == 0 { self.achromatic } else { self.chromatic };
         if delta * csf.peak <= 1.0 {
             return best;
         }
         let masker = global.max(local);
         let Some(needed) = sensitivity_needed(delta, masker) else { return best };
         let scale = 180.0 / (std::f32::consts::PI * f);
-        if csf.frequency_bound(needed) * scale <= best {
+        if csf.table_bound(needed) * scale <= best {
             return best;
         }
         match csf.largest_frequency_at(needed) {
