@@ -1,0 +1,84 @@
+//! The perceptual metric end to end in the collapse loop (issue: behaviour
+//! tests): a uniformly coloured diffuse plane is limited by geometry only;
+//! a sharp specular highlight resists simplification more than a diffuse
+//! surface of the same shape; a high-frequency texture (global masking)
+//! allows more collapses than a smooth one. "More collapses at distance D"
+//! is counted as the splits a viewer at D still needs (split distance ≥ D).
+
+use jnd_mesh::generate::{sphere, terrain, GeneratedMesh};
+use jnd_mesh::perceptual::global_masking::global_masking;
+use jnd_mesh::perceptual::reflectance::Material;
+use jnd_mesh::perceptual::{PerceptualModel, PerceptualSettings};
+use jnd_mesh::simplify::{simplify, SimplifyOptions, SimplifyResult};
+
+fn run(m: &GeneratedMesh, model: &PerceptualModel) -> SimplifyResult {
+    let dir = tempfile::tempdir().unwrap();
+    let bbox = jnd_storage::store::bbox_of(m.positions.iter().copied());
+    simplify(&m.positions, &m.triangles, bbox, &SimplifyOptions { visual: Some(model), ..Default::default() }, None, dir.path()).unwrap()
+}
+
+fn model(material: Material) -> PerceptualModel {
+    PerceptualModel::new(PerceptualSettings { materials: vec![material], ..Default::default() }, Vec::new(), None)
+}
+
+/// Splits a viewer at `d` still needs.
+fn needed(r: &SimplifyResult, d: f64) -> usize {
+    r.collapses.iter().filter(|c| c.distance >= d).count()
+}
+
+const DIFFUSE: Material = Material { base_colour: [0.6; 3], metallic: 0.0, roughness: 1.0, anisotropy: 0.0 };
+const GLOSSY: Material = Material { base_colour: [0.9; 3], metallic: 1.0, roughness: 0.15, anisotropy: 0.0 };
+
+#[test]
+fn a_uniform_diffuse_plane_is_limited_by_geometry_only() {
+    let mut m = terrain(5_000);
+    m.positions.iter_mut().for_each(|p| p[2] = 0.0);
+    let model = model(DIFFUSE);
+    let r = run(&m, &model);
+    let k = model.distance_per_deviation();
+    assert!(r.collapses.len() > 2_000, "{}", r.collapses.len());
+    // Every split distance is the geometric bound of its (local) deviation.
+    for c in r.collapses.iter() {
+        assert!(c.distance <= k * c.error * (1.0 + 1e-6) + 1e-12, "visual distance {} beyond the geometric bound {}", c.distance, k * c.error);
+    }
+    assert!(model.counts().comparisons > 0, "the test ran");
+}
+
+#[test]
+fn a_sharp_highlight_resists_simplification_more_than_a_diffuse_surface() {
+    let m = sphere(8_000);
+    let (diffuse, glossy) = (run(&m, &model(DIFFUSE)), run(&m, &model(GLOSSY)));
+    let diag = 2.0 * 3f64.sqrt();
+    let mut more = 0;
+    for d in [0.5, 1.0, 2.0, 4.0, 8.0].map(|x| x * diag) {
+        let (nd, ng) = (needed(&diffuse, d), needed(&glossy, d));
+        eprintln!("D = {d:.2}: diffuse {nd} splits, glossy {ng}");
+        more += usize::from(ng > nd);
+    }
+    assert!(more >= 4, "the glossy surface needs more splits at most distances");
+}
+
+#[test]
+fn a_high_frequency_texture_allows_more_collapses_than_a_smooth_one() {
+    // A gently rolling square; its colours only appear in the renders that
+    // give global masking (as a uv-mapped texture, which simplification
+    // keeps), so both runs simplify the same geometry.
+    let mut m = terrain(20_000);
+    m.positions.iter_mut().for_each(|p| p[2] *= 0.3);
+    let smooth: Vec<[f32; 3]> = m.positions.iter().map(|p| [0.3 + 0.4 * p[0]; 3]).collect();
+    let busy: Vec<[f32; 3]> = m.positions.iter().map(|p| if ((p[0] * 50.0) as i32 + (p[1] * 50.0) as i32) % 2 == 0 { [0.15; 3] } else { [0.85; 3] }).collect();
+    let with_masking = |colours: &[[f32; 3]]| {
+        let mut model = model(DIFFUSE);
+        model.set_masking(global_masking(&m.positions, &m.triangles, Some(colours), &DIFFUSE, 1000.0, 8, 256));
+        model
+    };
+    let (a, b) = (with_masking(&smooth), with_masking(&busy));
+    let (rs, rb) = (run(&m, &a), run(&m, &b));
+    let mut fewer = 0;
+    for d in [0.25, 0.5, 1.0, 2.0, 4.0] {
+        let (ns, nb) = (needed(&rs, d), needed(&rb, d));
+        eprintln!("D = {d}: smooth {ns} splits, busy {nb}");
+        fewer += usize::from(nb < ns);
+    }
+    assert!(fewer >= 4, "the busy texture masks: fewer splits needed at most distances");
+}
