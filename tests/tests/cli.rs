@@ -176,6 +176,42 @@ fn simplify_extract_and_jpm_stats() {
     assert!(!dir.path().join("x.ply").exists());
 }
 
+/// `--metric perceptual` end to end: the test runs and is reported, split
+/// distances order the levels `extract --distance` gives (farther, fewer
+/// triangles), every level is a closed manifold mesh, and a viewer at 0
+/// gets the input back.
+#[test]
+fn perceptual_metric_end_to_end() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = |n: &str| dir.path().join(n).to_str().unwrap().to_string();
+    assert!(jnd(&["gen", "sphere", "--triangles", "3000", "-o", &d("ball.ply")], &[]).status.success());
+    let out = jnd(&["simplify", &d("ball.ply"), "-o", &d("ball.jpm"), "--metric", "perceptual", "--json"], &[("JND_GPU", "off")]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let j = json_of(&out);
+    assert_eq!(j["metric"], "perceptual");
+    assert_eq!(j["perceptual_device"], "CPU");
+    let tests = &j["perceptual_tests"];
+    assert!(tests["comparisons"].as_u64().unwrap() >= 2 * tests["collapses"].as_u64().unwrap() && tests["collapses"].as_u64().unwrap() > 0, "{j}");
+    let input = j["input_triangles"].as_u64().unwrap();
+    let mut last = u64::MAX;
+    for dist in [0.0, 1.0, 10.0, 100.0, 1e9] {
+        let e = json_of(&jnd(&["extract", &d("ball.jpm"), "-o", &d("level.ply"), "--distance", &dist.to_string(), "--json"], &[]));
+        let t = e["triangles"].as_u64().unwrap();
+        assert!(t <= last, "farther, no more triangles: {t} at {dist} after {last}");
+        if dist == 0.0 {
+            assert_eq!(t, input);
+        }
+        let s = json_of(&jnd(&["stats", &d("level.ply"), "--json"], &[]));
+        assert_eq!((s["boundary_edges"].as_u64(), s["non_manifold_edges"].as_u64()), (Some(0), Some(0)), "level at {dist}: {s}");
+        last = t;
+    }
+    assert!(last < input / 10, "from very far the base mesh: {last}");
+    // A bad metric is a configuration error (exit 2) naming the key.
+    let out = jnd(&["simplify", &d("ball.ply"), "-o", &d("x.jpm")], &[("JND_SIMPLIFY_METRIC", "visual")]);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("simplify.metric"), "{}", String::from_utf8_lossy(&out.stderr));
+}
+
 #[test]
 fn attributes_survive_simplify_and_extract() {
     let dir = tempfile::tempdir().unwrap();
