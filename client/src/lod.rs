@@ -18,7 +18,7 @@ use std::time::Instant;
 use jnd_storage::jpm::{page_of_split, Closure, JpmError, JpmReader, PageEntry, Split};
 
 use crate::source::Source;
-use crate::view::Camera;
+use crate::view::View;
 use crate::ClientError;
 
 /// Bytes asked for first, hoping header, index and base mesh fit.
@@ -152,9 +152,9 @@ impl LodMesh {
         Ok(())
     }
 
-    /// Refine and coarsen for `camera`: afterwards exactly the splits it
-    /// wants and what they need are applied.
-    pub fn refine(&mut self, camera: &Camera) -> Result<RefineStats, ClientError> {
+    /// Refine and coarsen for `camera` (or any [`View`]): afterwards
+    /// exactly the splits it wants and what they need are applied.
+    pub fn refine(&mut self, camera: &impl View) -> Result<RefineStats, ClientError> {
         let t = Instant::now();
         let before = self.cache.len();
         let r = JpmReader::new(&self.prefix).expect("checked when opened");

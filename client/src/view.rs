@@ -48,3 +48,27 @@ impl Camera {
         visible && split_distance as f64 >= d
     }
 }
+
+/// What a refinement asks of a file: whether a split (or a page, by its
+/// largest split distance and bounding sphere) is wanted.
+pub trait View {
+    fn wants(&self, split_distance: f32, center: [f32; 3], radius: f32) -> bool;
+}
+
+impl View for Camera {
+    fn wants(&self, split_distance: f32, center: [f32; 3], radius: f32) -> bool {
+        Camera::wants(self, split_distance, center, radius)
+    }
+}
+
+/// A viewer at this distance (object units) from every part of the object,
+/// nothing culled: every split whose distance is at least it — the level
+/// `jnd extract --distance` writes.
+#[derive(Debug, Clone, Copy)]
+pub struct UniformDistance(pub f64);
+
+impl View for UniformDistance {
+    fn wants(&self, split_distance: f32, _center: [f32; 3], _radius: f32) -> bool {
+        split_distance as f64 >= self.0
+    }
+}

@@ -159,3 +159,47 @@ fn a_corrupt_page_is_an_error_and_the_mesh_stays() {
     let err = LodMesh::open(jnd_client::open_source(path.to_str().unwrap()).unwrap()).err().unwrap().to_string();
     assert!(err.contains("scan.jpm"), "{err}");
 }
+
+/// Triangles as their corner positions (smallest first, orientation kept),
+/// sorted: two meshes numbered differently compare equal when alike.
+fn shape(pos: &[[f32; 3]], tris: &[[u32; 3]]) -> Vec<[[u32; 3]; 3]> {
+    let mut out: Vec<[[u32; 3]; 3]> = tris
+        .iter()
+        .map(|t| {
+            let mut c = t.map(|v| pos[v as usize].map(f32::to_bits));
+            let k = (0..3).min_by_key(|&k| c[k]).unwrap();
+            c.rotate_left(k);
+            c
+        })
+        .collect();
+    out.sort_unstable();
+    out
+}
+
+#[test]
+fn a_uniform_distance_gives_the_level_extract_writes() {
+    let (_dir, path, bbox) = write_jpm(20_000, 16 << 10);
+    let bytes = std::fs::read(&path).unwrap();
+    let reader = jnd_storage::jpm::JpmReader::new(&bytes).unwrap();
+    let pm = reader.read_all().unwrap();
+    let diag = jnd_storage::store::bbox_diagonal(bbox);
+    let mut lod = open(&path);
+    // Back and forth: each level is the one `jnd extract --distance` writes
+    // (the wanted splits and their closure, applied in file order).
+    for k in [30.0, 1.0, 0.1, 3.0, 30.0, 0.0] {
+        let d = k * diag;
+        lod.refine(&jnd_client::UniformDistance(d)).unwrap();
+        let wanted: Vec<u32> = pm.splits.iter().enumerate().filter(|(_, s)| s.split_distance as f64 >= d).map(|(j, _)| j as u32).collect();
+        let chosen = jnd_storage::jpm::Closure::new(&reader)
+            .of(wanted, &mut |p| {
+                let e = reader.pages[p];
+                Ok(pm.splits[e.first_split as usize..(e.first_split + e.splits) as usize].to_vec())
+            })
+            .unwrap();
+        let level = pm.refined_subset(&chosen);
+        let (pos, tris) = lod.mesh();
+        assert_eq!(shape(&pos, &tris), shape(&level.positions, &level.triangles), "at {k} diagonals");
+        assert_valid(&lod, &format!("uniform {k}"));
+    }
+    assert_eq!(lod.mesh().1.len(), 20_480, "at 0 the whole mesh");
+}

@@ -8,7 +8,7 @@
 //! Peak RSS is reset before each measured step (Linux `clear_refs`). The
 //! peer comparison for PLY reading is `storage/examples/ply_peer.rs`;
 //! `jnd bench simplify` is `bench_simplify.rs`, `jnd bench client`
-//! `bench_client.rs`.
+//! `bench_client.rs`, `jnd bench perceptual` `bench_perceptual.rs`.
 
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -27,9 +27,10 @@ use crate::rss::{peak_rss_bytes, reset_peak_rss};
 #[derive(Args)]
 pub struct BenchArgs {
     /// Stage to measure: import, simplify (side by side with meshopt),
-    /// lightfield (pack stages, RMS against terms, BC1 encoders) or client
-    /// (view-dependent fetching and refinement).
-    #[arg(value_parser = ["import", "simplify", "lightfield", "client"])]
+    /// lightfield (pack stages, RMS against terms, BC1 encoders), client
+    /// (view-dependent fetching and refinement) or perceptual (the
+    /// perceptual test against geometric simplification).
+    #[arg(value_parser = ["import", "simplify", "lightfield", "client", "perceptual"])]
     pub stage: String,
     /// Generated terrain sizes in triangles, comma-separated [default:
     /// 1000000 for import; 1000000,4000000,16000000 for simplify].
@@ -149,6 +150,9 @@ pub fn run(a: &BenchArgs, cfg: &Config) -> Result<Value> {
     }
     if a.stage == "client" {
         return crate::bench_client::run(a, &inputs, work.path(), cfg.memory_budget_bytes()?);
+    }
+    if a.stage == "perceptual" {
+        return crate::bench_perceptual::run(a, cfg, &inputs, work.path(), cfg.memory_budget_bytes()?);
     }
     if a.stage != "import" {
         bail!("unknown bench stage {}", a.stage);

@@ -14,7 +14,7 @@ use jnd_mesh::perceptual::reflectance::{Material, Sampling};
 use jnd_mesh::perceptual::{PerceptualModel, PerceptualSettings};
 use jnd_mesh::simplify::{simplify as run_simplify, SimplifyOptions};
 use jnd_mesh::wedges::Wedges;
-use jnd_storage::jpm::{AttributeLayout, Closure, JpmReader, Refined, DEFAULT_PAGE_BYTES};
+use jnd_storage::jpm::{AttributeLayout, Closure, JpmReader, ProgressiveMesh, Refined, DEFAULT_PAGE_BYTES};
 use jnd_storage::store::bbox_diagonal;
 use jnd_storage::MeshStore;
 
@@ -298,13 +298,7 @@ pub fn extract(a: &ExtractArgs) -> Result<Value> {
         _ => None,
     };
     if let Some(wanted) = wanted {
-        let chosen = Closure::new(&reader)
-            .of(wanted, &mut |p| {
-                let e = reader.pages[p];
-                Ok(pm.splits[e.first_split as usize..(e.first_split + e.splits) as usize].to_vec())
-            })
-            .with_context(|| format!("{}", a.input.display()))?;
-        let level = pm.refined_subset(&chosen);
+        let (level, chosen) = closed_level(&reader, &pm, wanted).with_context(|| format!("{}", a.input.display()))?;
         let mut applied = vec![false; pm.splits.len()];
         for &j in &chosen {
             applied[j as usize] = true;
@@ -328,6 +322,16 @@ pub fn extract(a: &ExtractArgs) -> Result<Value> {
     let error = pm.splits[k..].iter().map(|s| s.error).fold(0.0f32, f32::max);
     let distance = pm.splits[k..].iter().map(|s| s.split_distance).fold(0.0f32, f32::max);
     write_extracted(a, &level, k, pm.splits.len(), error, distance)
+}
+
+/// The level with the splits `wanted` and every split they need, and the
+/// splits applied (ascending).
+pub fn closed_level(reader: &JpmReader, pm: &ProgressiveMesh, wanted: Vec<u32>) -> Result<(Refined, Vec<u32>), jnd_storage::jpm::JpmError> {
+    let chosen = Closure::new(reader).of(wanted, &mut |p| {
+        let e = reader.pages[p];
+        Ok(pm.splits[e.first_split as usize..(e.first_split + e.splits) as usize].to_vec())
+    })?;
+    Ok((pm.refined_subset(&chosen), chosen))
 }
 
 /// Write a refined level in vertex-cache order and say what it is.

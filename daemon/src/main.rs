@@ -8,6 +8,7 @@
 mod asset_sidecar;
 mod bench;
 mod bench_client;
+mod bench_perceptual;
 mod bench_lightfield;
 mod bench_simplify;
 mod cmd;

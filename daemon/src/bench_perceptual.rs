@@ -1,0 +1,255 @@
+//! `jnd bench perceptual`: the perceptual collapse test against geometric
+//! simplification (issue 4's benchmark), three tables:
+//!
+//! 1. test throughput — 100 000 random comparisons (two per collapse) on the
+//!    CPU twin (ranked terms, the path simplification takes, and every term,
+//!    as the kernel) and on the GPU kernel when an adapter opens (llvmpipe
+//!    counts, labelled);
+//! 2. per input (stanford-bunny when present, generated noisy scans of
+//!    `--sizes`): geometric and perceptual simplification time to the
+//!    coarsest base, their ratio, collapse tests and comparisons, and the
+//!    comparisons per second inside simplification;
+//! 3. on the bunny, for viewers at 1, 3 and 10 diagonals: triangles a viewer
+//!    needs (`extract --distance`) with diffuse, glossy, and textured (low-
+//!    and high-frequency colours, as global masking sees them) materials,
+//!    against geometric-only at the error that maps to the same distance
+//!    (1/30° rule), and each level's rendered difference from the input
+//!    (flat-shaded CPU renders, 512², 30° field of view: mean |ΔRGB| over
+//!    the object's pixels and the share of pixels differing by more than 8).
+
+use std::path::Path;
+use std::time::Instant;
+
+use anyhow::Result;
+use serde_json::{json, Value};
+
+use jnd_mesh::perceptual::frame::{normalize, Look};
+use jnd_mesh::perceptual::global_masking::global_masking;
+use jnd_mesh::perceptual::reflectance::Material;
+use jnd_mesh::perceptual::{CollapseLooks, PerceptualModel, PerceptualSettings};
+use jnd_mesh::simplify::SimplifyOptions;
+use jnd_storage::jpm::JpmReader;
+
+use crate::bench::{machine, print_table, BenchArgs};
+use crate::config::Config;
+use crate::rss::{peak_rss_bytes, reset_peak_rss};
+
+const DIFFUSE: Material = Material { base_colour: [0.6; 3], metallic: 0.0, roughness: 1.0, anisotropy: 0.0 };
+const GLOSSY: Material = Material { base_colour: [0.9; 3], metallic: 1.0, roughness: 0.15, anisotropy: 0.0 };
+
+/// The config's perceptual settings with `material`.
+fn settings(cfg: &Config, material: Material) -> PerceptualSettings {
+    let p = &cfg.perceptual;
+    let [tangential, normal, light] = p.sampling;
+    PerceptualSettings {
+        sampling: jnd_mesh::perceptual::reflectance::Sampling { tangential, normal, light, degree: p.sh_degree },
+        peak_luminance: p.peak_luminance,
+        colour_levels: p.colour_levels,
+        materials: vec![material],
+    }
+}
+
+/// SplitMix64 in [0, 1).
+fn rng(state: &mut u64) -> f64 {
+    *state = state.wrapping_add(0x9E37_79B9_7F4A_7C15);
+    let mut z = *state;
+    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+    ((z ^ (z >> 31)) >> 11) as f64 / (1u64 << 53) as f64
+}
+
+fn throughput(cfg: &Config) -> (String, Value) {
+    let mut s = 11u64;
+    let look = |s: &mut u64, base: [f64; 3]| {
+        let n = normalize([base[0] + 0.05 * (rng(s) - 0.5), base[1] + 0.05 * (rng(s) - 0.5), base[2]]);
+        let k = 10f64.powf(2.0 * rng(s) - 1.0);
+        Look { normal: n, tangent: [0.0; 3], kappa_lo: k * rng(s), kappa_hi: k, torsion: 0.5 * k * rng(s), colour: [0.5 + 0.1 * rng(s) as f32; 3], material: 0 }
+    };
+    let collapses: Vec<CollapseLooks> = (0..50_000)
+        .map(|_| {
+            let base = normalize([rng(&mut s) - 0.5, rng(&mut s) - 0.5, 1.0]);
+            CollapseLooks { source: 0, target: 0, original: look(&mut s, base), previous: look(&mut s, base), new: look(&mut s, base), radius: 10f64.powf(-3.0 * rng(&mut s)) }
+        })
+        .collect();
+    let cpu = PerceptualModel::new(settings(cfg, DIFFUSE), Vec::new(), None);
+    let comparisons: Vec<_> = collapses.iter().flat_map(|c| cpu.comparisons_of(c)).collect();
+    cpu.distances_cpu(&comparisons[..2]); // spectra computed outside the timing
+    let time = |f: &dyn Fn() -> Vec<f32>| {
+        let t = Instant::now();
+        let d = f();
+        (t.elapsed().as_secs_f64(), d)
+    };
+    let (ranked_s, ranked) = time(&|| cpu.distances_cpu(&comparisons));
+    let (all_s, _) = time(&|| cpu.distances_cpu_all_terms(&comparisons));
+    let n = comparisons.len() as f64;
+    let mut table = format!("{:<44} {:>12} {:>14}\n", "path (random comparisons)", "seconds", "tests/s");
+    table += &format!("{:<44} {:>12.3} {:>14.0}\n", "CPU twin, ranked terms (simplify's path)", ranked_s, n / ranked_s);
+    table += &format!("{:<44} {:>12.3} {:>14.0}\n", "CPU twin, every term (as the kernel)", all_s, n / all_s);
+    let mut rows = vec![json!({"path": "cpu_ranked", "comparisons": n, "seconds": ranked_s}), json!({"path": "cpu_all_terms", "comparisons": n, "seconds": all_s})];
+    match jnd_gpu::GpuContext::new() {
+        Ok(ctx) => {
+            let device = ctx.describe();
+            let gpu = PerceptualModel::new(settings(cfg, DIFFUSE), Vec::new(), Some(ctx));
+            let _ = gpu.distances_gpu(&comparisons[..64]);
+            let t = Instant::now();
+            match gpu.distances_gpu(&comparisons) {
+                Some(Ok(d)) => {
+                    let s = t.elapsed().as_secs_f64();
+                    let worst = d.iter().zip(&ranked).map(|(a, b)| ((a - b).abs() / b.abs().max(1e-6)) as f64).fold(0.0, f64::max);
+                    table += &format!("{:<44} {:>12.3} {:>14.0}   worst relative difference to the CPU {worst:.1e}\n", "GPU kernel", s, n / s);
+                    table += &format!("  (on {device})\n");
+                    rows.push(json!({"path": "gpu", "device": device, "comparisons": n, "seconds": s, "worst_relative_difference": worst}));
+                }
+                Some(Err(e)) => table += &format!("GPU kernel on {device}: {e}\n"),
+                None => {}
+            }
+        }
+        Err(e) => table += &format!("GPU kernel: no adapter ({e})\n"),
+    }
+    (table, json!(rows))
+}
+
+fn simplify_once(pos: &[[f32; 3]], tris: &[[u32; 3]], model: Option<&PerceptualModel>, out: &Path) -> Result<f64> {
+    let bbox = jnd_storage::store::bbox_of(pos.iter().copied());
+    let t = Instant::now();
+    crate::cmd_pm::simplify_to_jpm(pos, tris, bbox, &SimplifyOptions { visual: model, ..Default::default() }, None, out, None)?;
+    Ok(t.elapsed().as_secs_f64())
+}
+
+fn timing(cfg: &Config, name: &str, pos: &[[f32; 3]], tris: &[[u32; 3]], work: &Path) -> Result<Value> {
+    eprintln!("bench: {name}: geometric and perceptual simplification of {} triangles …", tris.len());
+    reset_peak_rss();
+    let geometric = simplify_once(pos, tris, None, &work.join("g.jpm"))?;
+    let g_rss = peak_rss_bytes();
+    let mut model = PerceptualModel::new(settings(cfg, DIFFUSE), Vec::new(), None);
+    let t = Instant::now();
+    if cfg.perceptual.masking_views > 0 {
+        model.set_masking(global_masking(pos, tris, None, &DIFFUSE, cfg.perceptual.peak_luminance, cfg.perceptual.masking_views, cfg.perceptual.masking_resolution));
+    }
+    let masking = t.elapsed().as_secs_f64();
+    reset_peak_rss();
+    let perceptual = simplify_once(pos, tris, Some(&model), &work.join("p.jpm"))? + masking;
+    let c = model.counts();
+    Ok(json!({
+        "input": name, "triangles": tris.len(), "geometric_seconds": geometric, "perceptual_seconds": perceptual,
+        "masking_seconds": masking, "ratio": perceptual / geometric, "collapse_tests": c.collapses, "comparisons": c.comparisons,
+        "test_seconds": c.seconds, "geometric_peak_rss_bytes": g_rss, "perceptual_peak_rss_bytes": peak_rss_bytes(),
+    }))
+}
+
+/// Flat-shaded render of a mesh seen from `d` along +z.
+fn render(pos: &[[f32; 3]], tris: &[[u32; 3]], centre: [f64; 3], d: f64) -> Vec<u8> {
+    let eye = [centre[0], centre[1], centre[2] + d];
+    let frame = jnd_gpu::render::Frame::look_at(eye, centre, 30.0, 512, 512, d * 0.01, d * 10.0);
+    jnd_gpu::render::render_cpu(pos, tris, &frame)
+}
+
+/// Mean |ΔRGB| over pixels either image covers, and the share differing by more than 8.
+fn difference(a: &[u8], b: &[u8], background: &[u8]) -> (f64, f64) {
+    let (mut sum, mut n, mut over) = (0f64, 0usize, 0usize);
+    for ((pa, pb), bg) in a.chunks(3).zip(b.chunks(3)).zip(background.chunks(3)) {
+        if pa == bg && pb == bg {
+            continue;
+        }
+        let d = pa.iter().zip(pb).map(|(x, y)| (*x as f64 - *y as f64).abs()).sum::<f64>() / 3.0;
+        sum += d;
+        n += 1;
+        over += usize::from(d > 8.0);
+    }
+    (sum / n.max(1) as f64, over as f64 / n.max(1) as f64)
+}
+
+fn materials(cfg: &Config, pos: &[[f32; 3]], tris: &[[u32; 3]], work: &Path) -> Result<(String, Vec<Value>)> {
+    let bbox = jnd_storage::store::bbox_of(pos.iter().copied());
+    let diag = jnd_storage::store::bbox_diagonal(bbox);
+    let centre = [0, 1, 2].map(|k| (bbox[0][k] + bbox[1][k]) as f64 / 2.0);
+    let lo = bbox[0];
+    let extent = (0..3).map(|k| bbox[1][k] - bbox[0][k]).fold(0f32, f32::max).max(1e-30);
+    // Low frequency: a gradient over the object; high: a checkerboard of 1/40 of it.
+    let smooth: Vec<[f32; 3]> = pos.iter().map(|p| [0.3 + 0.4 * (p[0] - lo[0]) / extent; 3]).collect();
+    let busy: Vec<[f32; 3]> = pos.iter().map(|p| if ((((p[0] - lo[0]) / extent) * 40.0) as i32 + (((p[1] - lo[1]) / extent) * 40.0) as i32) % 2 == 0 { [0.15; 3] } else { [0.85; 3] }).collect();
+    let p = &cfg.perceptual;
+    let variants: Vec<(&str, Material, Option<&[[f32; 3]]>)> = vec![("diffuse", DIFFUSE, None), ("glossy", GLOSSY, None), ("textured, low frequency", DIFFUSE, Some(&smooth)), ("textured, high frequency", DIFFUSE, Some(&busy))];
+    let distances = [1.0, 3.0, 10.0];
+    let original: Vec<Vec<u8>> = distances.iter().map(|&k| render(pos, tris, centre, k * diag)).collect();
+    let background = render(&[], &[], centre, diag);
+    let mut rows = Vec::new();
+    let level_at = |file: &Path, wanted: &dyn Fn(&jnd_storage::jpm::Split) -> bool| -> Result<(Vec<[f32; 3]>, Vec<[u32; 3]>)> {
+        let bytes = std::fs::read(file)?;
+        let reader = JpmReader::new(&bytes)?;
+        let pm = reader.read_all()?;
+        let want: Vec<u32> = pm.splits.iter().enumerate().filter(|(_, s)| wanted(s)).map(|(j, _)| j as u32).collect();
+        let (level, _) = crate::cmd_pm::closed_level(&reader, &pm, want)?;
+        Ok((level.positions, level.triangles))
+    };
+    let measure = |label: &str, file: &Path, rows: &mut Vec<Value>, by_error: bool| -> Result<()> {
+        for (i, &k) in distances.iter().enumerate() {
+            let d = k * diag;
+            let e = d * jnd_mesh::progressive::JND_ANGLE_DEG.to_radians().tan();
+            let (lp, lt) = if by_error { level_at(file, &|s| s.error as f64 > e)? } else { level_at(file, &|s| s.split_distance as f64 >= d)? };
+            let (mean, share) = difference(&original[i], &render(&lp, &lt, centre, d), &background);
+            rows.push(json!({"material": label, "diagonals": k, "distance": d, "triangles": lt.len(), "image_mean_abs_difference": mean, "image_share_over_8": share}));
+        }
+        Ok(())
+    };
+    for (label, mat, colours) in &variants {
+        eprintln!("bench: bunny, {label} …");
+        let mut model = PerceptualModel::new(settings(cfg, *mat), Vec::new(), None);
+        if p.masking_views > 0 {
+            model.set_masking(global_masking(pos, tris, *colours, mat, p.peak_luminance, p.masking_views, p.masking_resolution));
+        }
+        let file = work.join("m.jpm");
+        simplify_once(pos, tris, Some(&model), &file)?;
+        measure(label, &file, &mut rows, false)?;
+    }
+    let file = work.join("g.jpm");
+    simplify_once(pos, tris, None, &file)?;
+    measure("geometric only (error = D·tan 1/30°)", &file, &mut rows, true)?;
+    let mut table = format!("{:<40} {:>10} {:>10} {:>12} {:>14}\n", "bunny, viewer at D", "diagonals", "triangles", "mean |ΔRGB|", "pixels Δ > 8");
+    for r in &rows {
+        table += &format!(
+            "{:<40} {:>10} {:>10} {:>12.2} {:>13.1}%\n",
+            r["material"].as_str().unwrap_or(""), r["diagonals"].as_f64().unwrap_or(0.0), r["triangles"].as_u64().unwrap_or(0), r["image_mean_abs_difference"].as_f64().unwrap_or(0.0), 100.0 * r["image_share_over_8"].as_f64().unwrap_or(0.0)
+        );
+    }
+    Ok((table, rows))
+}
+
+pub fn run(a: &BenchArgs, cfg: &Config, inputs: &[(std::path::PathBuf, String)], work: &Path, budget: u64) -> Result<Value> {
+    let (t1, throughput_rows) = throughput(cfg);
+    let mut timings = Vec::new();
+    let mut bunny: Option<(Vec<[f32; 3]>, Vec<[u32; 3]>)> = None;
+    for (path, name) in inputs.iter().filter(|(_, n)| n.starts_with("stanford-bunny")) {
+        let store_dir = work.join("input.store");
+        jnd_storage::import_mesh(path, &store_dir, budget)?;
+        let s = jnd_storage::MeshStore::open(&store_dir)?;
+        let (pos, tris) = (s.positions().to_vec(), s.triangles().to_vec());
+        drop(s);
+        let _ = std::fs::remove_dir_all(&store_dir);
+        timings.push(timing(cfg, name, &pos, &tris, work)?);
+        bunny = Some((pos, tris));
+    }
+    for &n in a.sizes.as_deref().unwrap_or(&[1_000_000]) {
+        let m = jnd_mesh::generate::noisy_scan(n);
+        timings.push(timing(cfg, &format!("noisy-scan {}", m.triangles.len()), &m.positions, &m.triangles, work)?);
+    }
+    let mut table = format!("jnd bench perceptual — {} — sampling {:?}, SH degree {}, {} masking views of {}²\n\n", machine(), cfg.perceptual.sampling, cfg.perceptual.sh_degree, cfg.perceptual.masking_views, cfg.perceptual.masking_resolution);
+    table += &t1;
+    table += &format!("\n{:<24} {:>10} {:>11} {:>12} {:>7} {:>12} {:>12} {:>14}\n", "input", "triangles", "geometric s", "perceptual s", "ratio", "tests", "comparisons", "comparisons/s");
+    for r in &timings {
+        let f = |k: &str| r[k].as_f64().unwrap_or(0.0);
+        table += &format!(
+            "{:<24} {:>10} {:>11.2} {:>12.2} {:>7.1} {:>12} {:>12} {:>14.0}\n",
+            r["input"].as_str().unwrap_or(""), r["triangles"].as_u64().unwrap_or(0), f("geometric_seconds"), f("perceptual_seconds"), f("ratio"), r["collapse_tests"].as_u64().unwrap_or(0), r["comparisons"].as_u64().unwrap_or(0), f("comparisons") / f("test_seconds").max(1e-9)
+        );
+    }
+    let mut material_rows = Vec::new();
+    if let Some((pos, tris)) = &bunny {
+        let (t3, rows) = materials(cfg, pos, tris, work)?;
+        table += "\n";
+        table += &t3;
+        material_rows = rows;
+    }
+    print_table(a.json, &table);
+    Ok(json!({"machine": machine(), "throughput": throughput_rows, "timing": timings, "materials": material_rows}))
+}
