@@ -24,7 +24,7 @@ use anyhow::Result;
 use serde_json::{json, Value};
 
 use jnd_mesh::perceptual::frame::{normalize, Look};
-use jnd_mesh::perceptual::global_masking::global_masking;
+use jnd_mesh::perceptual::global_masking::{global_masking, SurfaceColour};
 use jnd_mesh::perceptual::reflectance::Material;
 use jnd_mesh::perceptual::{CollapseLooks, PerceptualModel, PerceptualSettings};
 use jnd_mesh::simplify::SimplifyOptions;
@@ -124,7 +124,7 @@ fn timing(cfg: &Config, name: &str, pos: &[[f32; 3]], tris: &[[u32; 3]], work: &
     let mut model = PerceptualModel::new(settings(cfg, DIFFUSE), Vec::new(), None);
     let t = Instant::now();
     if cfg.perceptual.masking_views > 0 {
-        model.set_masking(global_masking(pos, tris, None, &DIFFUSE, cfg.perceptual.peak_luminance, cfg.perceptual.masking_views, cfg.perceptual.masking_resolution));
+        model.set_masking(global_masking(pos, tris, SurfaceColour::White, &DIFFUSE, cfg.perceptual.peak_luminance, cfg.perceptual.masking_views, cfg.perceptual.masking_resolution));
     }
     let masking = t.elapsed().as_secs_f64();
     reset_peak_rss();
@@ -196,7 +196,7 @@ fn materials(cfg: &Config, pos: &[[f32; 3]], tris: &[[u32; 3]], work: &Path) -> 
         eprintln!("bench: bunny, {label} …");
         let mut model = PerceptualModel::new(settings(cfg, *mat), Vec::new(), None);
         if p.masking_views > 0 {
-            model.set_masking(global_masking(pos, tris, *colours, mat, p.peak_luminance, p.masking_views, p.masking_resolution));
+            model.set_masking(global_masking(pos, tris, colours.map_or(SurfaceColour::White, SurfaceColour::PerVertex), mat, p.peak_luminance, p.masking_views, p.masking_resolution));
         }
         let file = work.join("m.jpm");
         simplify_once(pos, tris, Some(&model), &file)?;

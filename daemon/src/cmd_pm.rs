@@ -9,7 +9,8 @@ use clap::Args;
 use serde_json::{json, Value};
 
 use jnd_mesh::hausdorff;
-use jnd_mesh::perceptual::global_masking::global_masking;
+use jnd_mesh::perceptual::global_masking::{global_masking, SurfaceColour};
+use jnd_mesh::perceptual::texture::Texture;
 use jnd_mesh::perceptual::reflectance::{Material, Sampling};
 use jnd_mesh::perceptual::{PerceptualModel, PerceptualSettings};
 use jnd_mesh::simplify::{simplify as run_simplify, SimplifyOptions};
@@ -204,11 +205,49 @@ pub fn perceptual_model(store: &MeshStore, wedges: Option<&Wedges>, cfg: &Config
             *c = [0, 1, 2].map(|k| c[k] * base[k] as f32);
         }
         let surface = Material { base_colour: [1.0; 3], ..model.settings.materials[0] };
-        let field = global_masking(store.positions(), store.triangles(), Some(&colours), &surface, p.peak_luminance, p.masking_views, p.masking_resolution);
-        crate::progress::stage(format_args!("perceptual: global masking from {} renders of {}² in {:.2} s", p.masking_views, p.masking_resolution, t.elapsed().as_secs_f64()));
+        // Diffuse textures, sampled per pixel where the mesh has uv.
+        let textures = diffuse_textures(store);
+        let uv_at = wedges.and_then(|w| w.layout.uv_at().map(|at| (w, at)));
+        let corner_uv: Vec<[[f32; 2]; 3]> = match uv_at {
+            Some((w, at)) if textures.iter().any(Option::is_some) => w.corners.iter().map(|c| c.map(|x| { let v = w.value(x); [v[at], v[at + 1]] })).collect(),
+            _ => Vec::new(),
+        };
+        let colour = if corner_uv.is_empty() {
+            SurfaceColour::PerVertex(&colours)
+        } else {
+            SurfaceColour::Textured { uv: &corner_uv, material: store.triangle_materials(), textures: &textures, tint: &colours }
+        };
+        let field = global_masking(store.positions(), store.triangles(), colour, &surface, p.peak_luminance, p.masking_views, p.masking_resolution);
+        crate::progress::stage(format_args!(
+            "perceptual: global masking from {} renders of {}²{} in {:.2} s",
+            p.masking_views, p.masking_resolution, if corner_uv.is_empty() { "" } else { " with diffuse textures" }, t.elapsed().as_secs_f64()
+        ));
         model.set_masking(field);
     }
     Ok(model)
+}
+
+/// The store's materials' diffuse textures, decoded (PNG, EXR or HDR files
+/// beside the source, as its materials name them); one that is missing or
+/// does not decode is left out with a warning, never an error.
+fn diffuse_textures(store: &MeshStore) -> Vec<Option<Texture>> {
+    let dir = Path::new(&store.meta.source).parent().map(Path::to_path_buf).unwrap_or_default();
+    store
+        .meta
+        .materials
+        .iter()
+        .map(|m| {
+            let name = m.diffuse_texture.as_ref()?;
+            let path = dir.join(name);
+            match jnd_storage::hdr_image::read_rgb(&path) {
+                Ok((info, rgb, _)) => Some(Texture { width: info.width as usize, height: info.height as usize, rgb }),
+                Err(e) => {
+                    crate::progress::stage(format_args!("perceptual: texture {} of material {:?} not used: {e}", path.display(), m.name));
+                    None
+                }
+            }
+        })
+        .collect()
 }
 
 /// What `simplify_to_jpm` made.

@@ -6,7 +6,7 @@
 //! is counted as the splits a viewer at D still needs (split distance ≥ D).
 
 use jnd_mesh::generate::{sphere, terrain, GeneratedMesh};
-use jnd_mesh::perceptual::global_masking::global_masking;
+use jnd_mesh::perceptual::global_masking::{global_masking, SurfaceColour};
 use jnd_mesh::perceptual::reflectance::Material;
 use jnd_mesh::perceptual::{PerceptualModel, PerceptualSettings};
 use jnd_mesh::simplify::{simplify, SimplifyOptions, SimplifyResult};
@@ -69,7 +69,7 @@ fn a_high_frequency_texture_allows_more_collapses_than_a_smooth_one() {
     let busy: Vec<[f32; 3]> = m.positions.iter().map(|p| if ((p[0] * 50.0) as i32 + (p[1] * 50.0) as i32) % 2 == 0 { [0.15; 3] } else { [0.85; 3] }).collect();
     let with_masking = |colours: &[[f32; 3]]| {
         let mut model = model(DIFFUSE);
-        model.set_masking(global_masking(&m.positions, &m.triangles, Some(colours), &DIFFUSE, 1000.0, 8, 256));
+        model.set_masking(global_masking(&m.positions, &m.triangles, SurfaceColour::PerVertex(colours), &DIFFUSE, 1000.0, 8, 256));
         model
     };
     let (a, b) = (with_masking(&smooth), with_masking(&busy));

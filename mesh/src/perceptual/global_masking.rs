@@ -11,8 +11,8 @@
 //! self (binomial 1-4-6-4-1), centred near `1/(4·2^b)` cycles per pixel —
 //! so the largest amplitude over orientations becomes the band's magnitude;
 //! the W-K channel masks all three channels; renders are orthographic over
-//! the bounding sphere with the model's material and vertex colours (no
-//! shadows), `views` of them (Fibonacci directions; the light of view `k`
+//! the bounding sphere with the model's material and its vertex colours or
+//! diffuse textures sampled per pixel (no shadows), `views` of them (Fibonacci directions; the light of view `k`
 //! is the `k`-th direction of a second, turned spiral, flipped to the
 //! viewer's side); a vertex counts in a view only when it faces the viewer
 //! within 60° (the thesis' "maximal masking with maximal difference"
@@ -27,6 +27,7 @@ use rayon::prelude::*;
 use super::color::opponent;
 use super::frame::normalize;
 use super::reflectance::{shade, Material};
+use super::texture::Texture;
 use crate::vec3::{cross, dot, sub};
 use jnd_gpu::visual_distance::MASK_BANDS;
 
@@ -69,10 +70,21 @@ pub fn sphere_directions(count: usize, turn: f64) -> Vec<[f64; 3]> {
         .collect()
 }
 
-/// Render `views` images of `resolution²` and gather the masking field.
-/// `colours`: per-vertex linear RGB multiplying the material's base colour
-/// (`None`: white); `material`: the surface's material.
-pub fn global_masking(positions: &[[f32; 3]], tris: &[[u32; 3]], colours: Option<&[[f32; 3]]>, material: &Material, peak_luminance: f64, views: usize, resolution: usize) -> MaskingField {
+/// What colours the rendered surface, multiplying the material's base colour.
+#[derive(Clone, Copy)]
+pub enum SurfaceColour<'a> {
+    White,
+    /// Linear RGB per vertex, interpolated.
+    PerVertex(&'a [[f32; 3]]),
+    /// Per triangle corner a texture coordinate; triangle `t` samples
+    /// `textures[material[t]]` (or `textures[0]` without materials; `None`:
+    /// untextured), times the per-vertex tint.
+    Textured { uv: &'a [[[f32; 2]; 3]], material: Option<&'a [u32]>, textures: &'a [Option<Texture>], tint: &'a [[f32; 3]] },
+}
+
+/// Render `views` images of `resolution²` and gather the masking field;
+/// `material` is the surface's material.
+pub fn global_masking(positions: &[[f32; 3]], tris: &[[u32; 3]], colour: SurfaceColour, material: &Material, peak_luminance: f64, views: usize, resolution: usize) -> MaskingField {
     let n = positions.len();
     let p = |v: u32| positions[v as usize].map(|x| x as f64);
     // Bounding sphere (box centre, farthest vertex).
@@ -105,7 +117,7 @@ pub fn global_masking(positions: &[[f32; 3]], tris: &[[u32; 3]], colours: Option
         .zip(lights.into_par_iter())
         .map(|(w, l)| {
             let l = if dot(l, w) < 0.0 { l.map(|x| -x) } else { l };
-            render_view(positions, tris, &normals, colours, material, peak_luminance, centre, radius, w, l, resolution)
+            render_view(positions, tris, &normals, colour, material, peak_luminance, centre, radius, w, l, resolution)
         })
         .collect();
     let mut amplitude = vec![[0f32; MASK_BANDS]; n];
@@ -122,7 +134,7 @@ pub fn global_masking(positions: &[[f32; 3]], tris: &[[u32; 3]], colours: Option
 /// One orthographic render from direction `w` (towards the viewer), lit
 /// from `l`; per vertex the band amplitudes around its pixel (0 if hidden).
 #[allow(clippy::too_many_arguments)]
-fn render_view(positions: &[[f32; 3]], tris: &[[u32; 3]], normals: &[[f64; 3]], colours: Option<&[[f32; 3]]>, material: &Material, peak: f64, centre: [f64; 3], radius: f64, w: [f64; 3], l: [f64; 3], res: usize) -> Vec<[f32; MASK_BANDS]> {
+fn render_view(positions: &[[f32; 3]], tris: &[[u32; 3]], normals: &[[f64; 3]], surface: SurfaceColour, material: &Material, peak: f64, centre: [f64; 3], radius: f64, w: [f64; 3], l: [f64; 3], res: usize) -> Vec<[f32; MASK_BANDS]> {
     let u = normalize(cross(if w[2].abs() < 0.9 { [0.0, 0.0, 1.0] } else { [1.0, 0.0, 0.0] }, w));
     let v = cross(w, u);
     let to_view = |q: [f64; 3]| [dot(q, u), dot(q, v), dot(q, w)];
@@ -135,7 +147,7 @@ fn render_view(positions: &[[f32; 3]], tris: &[[u32; 3]], normals: &[[f64; 3]], 
     let mut normal = vec![[0.0f64; 3]; res * res];
     let mut colour = vec![[0.0f32; 3]; res * res];
     let white = [1.0f32; 3];
-    for t in tris {
+    for (f, t) in tris.iter().enumerate() {
         let q = t.map(|i| project(positions[i as usize]));
         let (x0, x1) = (q.iter().map(|a| a[0]).fold(f64::INFINITY, f64::min).floor().max(0.0) as usize, q.iter().map(|a| a[0]).fold(f64::NEG_INFINITY, f64::max).ceil().min(res as f64) as usize);
         let (y0, y1) = (q.iter().map(|a| a[1]).fold(f64::INFINITY, f64::min).floor().max(0.0) as usize, q.iter().map(|a| a[1]).fold(f64::NEG_INFINITY, f64::max).ceil().min(res as f64) as usize);
@@ -157,8 +169,25 @@ fn render_view(positions: &[[f32; 3]], tris: &[[u32; 3]], normals: &[[f64; 3]], 
                     depth[i] = z;
                     let nn = [0, 1, 2].map(|k| b0 * normals[t[0] as usize][k] + b1 * normals[t[1] as usize][k] + b2 * normals[t[2] as usize][k]);
                     normal[i] = nn;
-                    let c = |j: usize| colours.map_or(white, |c| c[t[j] as usize]);
-                    colour[i] = [0, 1, 2].map(|k| b0 as f32 * c(0)[k] + b1 as f32 * c(1)[k] + b2 as f32 * c(2)[k]);
+                    let w = [b0 as f32, b1 as f32, b2 as f32];
+                    let mix = |c: &[[f32; 3]]| [0, 1, 2].map(|k| w[0] * c[t[0] as usize][k] + w[1] * c[t[1] as usize][k] + w[2] * c[t[2] as usize][k]);
+                    colour[i] = match surface {
+                        SurfaceColour::White => white,
+                        SurfaceColour::PerVertex(c) => mix(c),
+                        SurfaceColour::Textured { uv, material, textures, tint } => {
+                            let m = material.map_or(0, |m| m[f] as usize);
+                            let tinted = mix(tint);
+                            match textures.get(m).and_then(Option::as_ref) {
+                                Some(tex) => {
+                                    let c = uv[f];
+                                    let at = [0, 1].map(|k| w[0] * c[0][k] + w[1] * c[1][k] + w[2] * c[2][k]);
+                                    let s = tex.sample(at);
+                                    [0, 1, 2].map(|k| s[k] * tinted[k])
+                                }
+                                None => tinted,
+                            }
+                        }
+                    };
                 }
             }
         }
@@ -259,8 +288,8 @@ mod tests {
         // A checkerboard a few vertices wide.
         let busy: Vec<[f32; 3]> = m.positions.iter().map(|p| if ((p[0] * 40.0) as i32 + (p[1] * 40.0) as i32) % 2 == 0 { [0.2; 3] } else { [0.8; 3] }).collect();
         let mat = Material { roughness: 1.0, ..Default::default() };
-        let a = global_masking(&m.positions, &m.triangles, Some(&smooth), &mat, 1000.0, 6, 128);
-        let b = global_masking(&m.positions, &m.triangles, Some(&busy), &mat, 1000.0, 6, 128);
+        let a = global_masking(&m.positions, &m.triangles, SurfaceColour::PerVertex(&smooth), &mat, 1000.0, 6, 128);
+        let b = global_masking(&m.positions, &m.triangles, SurfaceColour::PerVertex(&busy), &mat, 1000.0, 6, 128);
         // Away from the square's edge (a silhouette against the background).
         let inner: Vec<usize> = (0..m.positions.len()).filter(|&v| m.positions[v][..2].iter().all(|&x| (0.15..=0.85).contains(&x))).collect();
         let mean = |f: &MaskingField, band: usize| inner.iter().map(|&v| f.amplitude[v][band] as f64).sum::<f64>() / inner.len() as f64;
@@ -273,5 +302,26 @@ mod tests {
         }
         assert!(a.band_frequencies.windows(2).all(|w| w[0] < w[1]));
         assert!(b.amplitude.iter().filter(|a| a.iter().any(|&x| x > 0.0)).count() > m.positions.len() / 2, "most vertices seen");
+    }
+
+    #[test]
+    fn a_texture_finer_than_the_vertices_masks_when_sampled_per_pixel() {
+        let mut m = terrain(5_000);
+        m.positions.iter_mut().for_each(|p| p[2] = 0.0);
+        // uv = xy; checkers of 1/128, finer than the 1/50 vertex spacing.
+        let uv: Vec<[[f32; 2]; 3]> = m.triangles.iter().map(|t| t.map(|v| [m.positions[v as usize][0], m.positions[v as usize][1]])).collect();
+        let n = 512;
+        let checker = Texture { width: n, height: n, rgb: (0..n * n).flat_map(|i| if ((i % n) / 4 + (i / n) / 4) % 2 == 0 { [0.15; 3] } else { [0.85; 3] }).collect() };
+        let flat = Texture { width: 1, height: 1, rgb: vec![0.5; 3] };
+        let tint = vec![[1.0f32; 3]; m.positions.len()];
+        let mat = Material { roughness: 1.0, ..Default::default() };
+        let field = |t: Texture| {
+            let textures = [Some(t)];
+            global_masking(&m.positions, &m.triangles, SurfaceColour::Textured { uv: &uv, material: None, textures: &textures, tint: &tint }, &mat, 1000.0, 6, 256)
+        };
+        let (busy, plain) = (field(checker), field(flat));
+        let inner: Vec<usize> = (0..m.positions.len()).filter(|&v| m.positions[v][..2].iter().all(|&x| (0.15..=0.85).contains(&x))).collect();
+        let mean = |f: &MaskingField| inner.iter().map(|&v| f.amplitude[v][MASK_BANDS - 1] as f64).sum::<f64>() / inner.len() as f64;
+        assert!(mean(&busy) > 10.0 * mean(&plain).max(0.1), "finest band: checkers {} plain {}", mean(&busy), mean(&plain));
     }
 }

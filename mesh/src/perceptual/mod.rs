@@ -33,6 +33,7 @@ pub mod global_masking;
 pub mod masking;
 pub mod reflectance;
 pub mod sh_transform;
+pub mod texture;
 pub mod visual_distance;
 
 use std::sync::OnceLock;
