@@ -206,6 +206,19 @@ fn perceptual_metric_end_to_end() {
         last = t;
     }
     assert!(last < input / 10, "from very far the base mesh: {last}");
+    // The kernel in the loop (llvmpipe in CI) gives the same levels.
+    let out = jnd(&["simplify", &d("ball.ply"), "-o", &d("ball_gpu.jpm"), "--metric", "perceptual", "--json"], &[("JND_GPU", "require")]);
+    if out.status.success() {
+        assert_ne!(json_of(&out)["perceptual_device"], "CPU");
+        for dist in ["1", "10", "100"] {
+            let t = |f: &str| json_of(&jnd(&["extract", &d(f), "-o", &d("level.ply"), "--distance", dist, "--json"], &[]))["triangles"].clone();
+            assert_eq!(t("ball.jpm"), t("ball_gpu.jpm"), "GPU and CPU levels at {dist}");
+        }
+    } else if std::env::var_os("CI").is_some() || std::env::var_os("JND_REQUIRE_GPU").is_some() {
+        panic!("GPU required: {}", String::from_utf8_lossy(&out.stderr));
+    } else {
+        eprintln!("SKIPPED perceptual kernel in the loop: {}", String::from_utf8_lossy(&out.stderr));
+    }
     // A bad metric is a configuration error (exit 2) naming the key.
     let out = jnd(&["simplify", &d("ball.ply"), "-o", &d("x.jpm")], &[("JND_SIMPLIFY_METRIC", "visual")]);
     assert_eq!(out.status.code(), Some(2));
