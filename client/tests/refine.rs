@@ -4,6 +4,7 @@
 
 use jnd_client::{Camera, LodMesh};
 use jnd_mesh::generate::noisy_scan;
+use jnd_mesh::stats::triangle_shapes;
 use jnd_mesh::simplify::{simplify, SimplifyOptions};
 
 fn write_jpm(triangles: usize, page_bytes: usize) -> (tempfile::TempDir, std::path::PathBuf, [[f32; 3]; 2]) {
@@ -160,22 +161,6 @@ fn a_corrupt_page_is_an_error_and_the_mesh_stays() {
     assert!(err.contains("scan.jpm"), "{err}");
 }
 
-/// Triangles as their corner positions (smallest first, orientation kept),
-/// sorted: two meshes numbered differently compare equal when alike.
-fn shape(pos: &[[f32; 3]], tris: &[[u32; 3]]) -> Vec<[[u32; 3]; 3]> {
-    let mut out: Vec<[[u32; 3]; 3]> = tris
-        .iter()
-        .map(|t| {
-            let mut c = t.map(|v| pos[v as usize].map(f32::to_bits));
-            let k = (0..3).min_by_key(|&k| c[k]).unwrap();
-            c.rotate_left(k);
-            c
-        })
-        .collect();
-    out.sort_unstable();
-    out
-}
-
 #[test]
 fn a_uniform_distance_gives_the_level_extract_writes() {
     let (_dir, path, bbox) = write_jpm(20_000, 16 << 10);
@@ -198,7 +183,7 @@ fn a_uniform_distance_gives_the_level_extract_writes() {
             .unwrap();
         let level = pm.refined_subset(&chosen);
         let (pos, tris) = lod.mesh();
-        assert_eq!(shape(&pos, &tris), shape(&level.positions, &level.triangles), "at {k} diagonals");
+        assert_eq!(triangle_shapes(&pos, &tris), triangle_shapes(&level.positions, &level.triangles), "at {k} diagonals");
         assert_valid(&lod, &format!("uniform {k}"));
     }
     assert_eq!(lod.mesh().1.len(), 20_480, "at 0 the whole mesh");

@@ -83,7 +83,7 @@ impl VisualDistanceKernel {
         if comparisons.is_empty() {
             return Ok(Vec::new());
         }
-        let limit = ctx.limits.max_storage_buffer_binding_size as u64;
+        let limit = ctx.limits.max_storage_buffer_binding_size;
         for bytes in [spectra.len() as u64 * 4, comparisons.len() as u64 * 64] {
             if bytes > limit {
                 return Err(GpuError::TooLarge { bytes, limit });

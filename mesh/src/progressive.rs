@@ -489,23 +489,6 @@ mod tests {
         }
     }
 
-    /// Triangles as sorted corner positions, for comparing meshes
-    /// numbered differently.
-    fn shape(pos: &[[f32; 3]], tris: &[[u32; 3]]) -> Vec<[[u32; 3]; 3]> {
-        let mut out: Vec<[[u32; 3]; 3]> = tris
-            .iter()
-            .map(|t| {
-                let mut c = t.map(|v| pos[v as usize].map(f32::to_bits));
-                // Rotate so the smallest corner leads (orientation kept).
-                let k = (0..3).min_by_key(|&k| c[k]).unwrap();
-                c.rotate_left(k);
-                c
-            })
-            .collect();
-        out.sort_unstable();
-        out
-    }
-
     #[test]
     fn a_closed_subset_of_splits_gives_the_mesh_a_prefix_does() {
         let scan = noisy_scan(5_120);
@@ -515,7 +498,7 @@ mod tests {
             let chosen: Vec<u32> = (0..k as u32).collect();
             let sub = pm.refined_subset(&chosen);
             let (pos, tris) = pm.refine(k);
-            assert_eq!(shape(&sub.positions, &sub.triangles), shape(&pos, &tris), "prefix of {k}");
+            assert_eq!(crate::stats::triangle_shapes(&sub.positions, &sub.triangles), crate::stats::triangle_shapes(&pos, &tris), "prefix of {k}");
         }
     }
 

@@ -1,6 +1,7 @@
 //! Mesh statistics: counts, bounds, connected components, and the defects a
 //! scan typically has (non-manifold and boundary edges, degenerate and
-//! duplicate triangles, isolated vertices).
+//! duplicate triangles, isolated vertices), and [`triangle_shapes`], a form
+//! of a mesh free of its numbering for comparing two.
 //!
 //! Degenerate means zero area up to rounding: `|(b−a)×(c−a)| ≤ 1e-12 · d²`
 //! with `d` the bounding-box diagonal (the epsilon scales with the data).
@@ -102,6 +103,23 @@ pub fn mesh_stats(positions: &[[f32; 3]], tris: &[[u32; 3]], bbox: [[f32; 3]; 2]
         duplicate_triangles: duplicates,
         isolated_vertices: isolated,
     }
+}
+
+/// A mesh's triangles as their corner positions' bits, each rotated so its
+/// smallest corner leads (orientation kept), sorted: two meshes that differ
+/// only in numbering give the same list.
+pub fn triangle_shapes(pos: &[[f32; 3]], tris: &[[u32; 3]]) -> Vec<[[u32; 3]; 3]> {
+    let mut out: Vec<[[u32; 3]; 3]> = tris
+        .iter()
+        .map(|t| {
+            let mut c = t.map(|v| pos[v as usize].map(f32::to_bits));
+            let k = (0..3).min_by_key(|&k| c[k]).unwrap_or(0);
+            c.rotate_left(k);
+            c
+        })
+        .collect();
+    out.sort_unstable();
+    out
 }
 
 #[cfg(test)]

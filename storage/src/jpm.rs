@@ -503,7 +503,7 @@ impl ProgressiveMesh {
             first_tri.push(t);
             first_wedge.push(w);
             t += sp.new_triangles.len();
-            w += if comps > 0 { sp.new_wedges.len() / comps } else { 0 };
+            w += sp.new_wedges.len().checked_div(comps).unwrap_or(0);
         }
         let base_v = self.base_positions.len();
         let mut positions = self.base_positions.clone();

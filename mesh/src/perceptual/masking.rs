@@ -57,7 +57,7 @@ mod tests {
             let rhs = threshold_elevation(masker * c);
             assert!((lhs - rhs).abs() / rhs < 1e-4, "{delta} {masker}: {lhs} vs {rhs}");
             // More masking needs more sensitivity.
-            assert!(sensitivity_needed(delta, masker * 1.5).map_or(true, |c2| c2 > c));
+            assert!(sensitivity_needed(delta, masker * 1.5).is_none_or(|c2| c2 > c));
         }
         // Fully masked: δ ≤ k1·a_m.
         assert!(sensitivity_needed(1.0, 1.01 / K1).is_none());
