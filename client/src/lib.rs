@@ -11,7 +11,7 @@ pub mod lod;
 pub mod source;
 pub mod view;
 
-pub use lod::{LodMesh, RefineStats};
+pub use lod::{Geomorph, LodMesh, RefineStats};
 pub use source::{open_source, Source};
 pub use view::{Camera, UniformDistance, View};
 

@@ -11,6 +11,8 @@
 //! docs/jpm.md); a page that does not decode is an error naming it, and
 //! the mesh stays as it was.
 //! Positions and triangles only; attributes stay in the file for now.
+//! [`LodMesh::refine_with_geomorphs`] also returns the geomorphs from the
+//! old mesh to the new one.
 
 use std::collections::HashMap;
 use std::time::Instant;
@@ -46,6 +48,45 @@ pub struct LodMesh {
     has_vertex: Vec<bool>,
     triangles: Vec<[u32; 3]>,
     has_triangle: Vec<bool>,
+}
+
+/// A smooth transition between two meshes of the hierarchy: fixed
+/// triangles over vertices that move linearly from `from` to `to`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Geomorph {
+    pub triangles: Vec<[u32; 3]>,
+    pub from: Vec<[f32; 3]>,
+    pub to: Vec<[f32; 3]>,
+}
+
+impl Geomorph {
+    /// Over `triangles` (file ids), compacted, with each vertex's ends.
+    fn over(triangles: &[[u32; 3]], from: impl Fn(u32) -> [f32; 3], to: impl Fn(u32) -> [f32; 3]) -> Geomorph {
+        let mut id: HashMap<u32, u32> = HashMap::new();
+        let mut g = Geomorph { triangles: Vec::with_capacity(triangles.len()), from: Vec::new(), to: Vec::new() };
+        for t in triangles {
+            let c = t.map(|v| {
+                *id.entry(v).or_insert_with(|| {
+                    g.from.push(from(v));
+                    g.to.push(to(v));
+                    (g.from.len() - 1) as u32
+                })
+            });
+            g.triangles.push(c);
+        }
+        g
+    }
+
+    /// Vertex positions at `t` (0: `from`, 1: `to`, exactly).
+    pub fn positions(&self, t: f32) -> Vec<[f32; 3]> {
+        if t >= 1.0 {
+            return self.to.clone();
+        }
+        if t <= 0.0 {
+            return self.from.clone();
+        }
+        self.from.iter().zip(&self.to).map(|(a, b)| [0, 1, 2].map(|k| a[k] + t * (b[k] - a[k]))).collect()
+    }
 }
 
 /// What one `refine` did and what the client holds after it.
@@ -155,8 +196,23 @@ impl LodMesh {
     /// Refine and coarsen for `camera` (or any [`View`]): afterwards
     /// exactly the splits it wants and what they need are applied.
     pub fn refine(&mut self, camera: &impl View) -> Result<RefineStats, ClientError> {
+        self.refine_step(camera, false).map(|(st, _)| st)
+    }
+
+    /// [`LodMesh::refine`], and the geomorphs that take the mesh there
+    /// smoothly (Hoppe 1996 §5): first, when it coarsens, one over the mesh
+    /// as it was, whose undone vertices slide into the vertices they merge
+    /// with; then, when it refines, one over the new mesh, whose new
+    /// vertices slide out of the vertices they split from. Played in order
+    /// from `t = 0` to `t = 1`, each starts where the last ended; the client
+    /// is already in the final state.
+    pub fn refine_with_geomorphs(&mut self, camera: &impl View) -> Result<(RefineStats, Vec<Geomorph>), ClientError> {
+        self.refine_step(camera, true)
+    }
+
+    fn refine_step(&mut self, camera: &impl View, morph: bool) -> Result<(RefineStats, Vec<Geomorph>), ClientError> {
         let t = Instant::now();
-        let before = self.cache.len();
+        let before_pages = self.cache.len();
         let r = JpmReader::new(&self.prefix).expect("checked when opened");
         let candidates: Vec<usize> = (0..r.pages.len()).filter(|&p| camera.wants(r.pages[p].max_split_distance, r.pages[p].center, r.pages[p].radius)).collect();
         Self::fetch(&r, &*self.source, &self.head, &mut self.cache, &candidates)?;
@@ -196,36 +252,76 @@ impl LodMesh {
         for &j in &chosen {
             keep[j as usize] = true;
         }
-        let mut undone = 0;
-        for j in (0..self.applied.len()).rev() {
-            if self.applied[j] && !keep[j] {
-                self.undo(j as u32);
-                undone += 1;
+        let mut morphs = Vec::new();
+        let undo: Vec<u32> = (0..self.applied.len() as u32).rev().filter(|&j| self.applied[j as usize] && !keep[j as usize]).collect();
+        let before = (morph && !undo.is_empty()).then(|| (self.positions.clone(), self.alive_triangles()));
+        // A vertex an undo removes merges into its split's vertex.
+        let mut merged_into: HashMap<u32, u32> = HashMap::new();
+        for &j in &undo {
+            if morph {
+                merged_into.insert(self.base_vertices + j, self.split_record(j).vertex);
             }
+            self.undo(j);
         }
-        let mut applied = 0;
-        for j in chosen {
-            if !self.applied[j as usize] {
-                self.apply(j);
-                applied += 1;
+        if let Some((from, triangles)) = before {
+            let to = |v: u32| {
+                let mut v = v;
+                while let Some(&u) = merged_into.get(&v) {
+                    v = u;
+                }
+                self.positions[v as usize]
+            };
+            morphs.push(Geomorph::over(&triangles, |v| from[v as usize], to));
+        }
+        let apply: Vec<u32> = chosen.into_iter().filter(|&j| !self.applied[j as usize]).collect();
+        // Where each vertex starts: where it is now; a new one where the
+        // vertex it splits from starts.
+        let mut start: Option<Vec<[f32; 3]>> = (morph && !apply.is_empty()).then(|| self.positions.clone());
+        for &j in &apply {
+            if let Some(st) = start.as_mut() {
+                let v = self.split_record(j).vertex as usize;
+                let new = (self.base_vertices + j) as usize;
+                if st.len() <= new {
+                    st.resize(new + 1, [0.0; 3]);
+                }
+                st[new] = st[v];
             }
+            self.apply(j);
         }
+        if let Some(st) = start {
+            morphs.push(Geomorph::over(&self.alive_triangles(), |v| st[v as usize], |v| self.positions[v as usize]));
+        }
+        let (applied, undone) = (apply.len(), undo.len());
         let apply_seconds = t_apply.elapsed().as_secs_f64();
         let (requests, bytes_fetched) = self.source.fetched();
-        Ok(RefineStats {
-            wanted: wanted.len(),
-            applied,
-            undone,
-            splits_applied_total: self.applied.iter().filter(|&&a| a).count(),
-            triangles: self.has_triangle.iter().filter(|&&h| h).count(),
-            pages_fetched: self.cache.len() - before,
-            pages: self.cache.len(),
-            requests,
-            bytes_fetched,
-            file_bytes: self.source.len(),
-            refine_seconds: t.elapsed().as_secs_f64(),
-            apply_seconds,
-        })
+        Ok((
+            RefineStats {
+                wanted: wanted.len(),
+                applied,
+                undone,
+                splits_applied_total: self.applied.iter().filter(|&&a| a).count(),
+                triangles: self.has_triangle.iter().filter(|&&h| h).count(),
+                pages_fetched: self.cache.len() - before_pages,
+                pages: self.cache.len(),
+                requests,
+                bytes_fetched,
+                file_bytes: self.source.len(),
+                refine_seconds: t.elapsed().as_secs_f64(),
+                apply_seconds,
+            },
+            morphs,
+        ))
+    }
+
+    /// Split `j`'s record (its page is held).
+    fn split_record(&self, j: u32) -> &Split {
+        let p = page_of_split(&self.index, j);
+        &self.cache[&p].splits[(j - self.index[p].first_split) as usize]
+    }
+
+    /// The live triangles, in file ids.
+    fn alive_triangles(&self) -> Vec<[u32; 3]> {
+        self.triangles.iter().zip(&self.has_triangle).filter(|(_, &h)| h).map(|(t, _)| *t).collect()
     }
 
     /// Apply split `j`, whose page is held and whose needs are applied.

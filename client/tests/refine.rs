@@ -188,3 +188,55 @@ fn a_uniform_distance_gives_the_level_extract_writes() {
     }
     assert_eq!(lod.mesh().1.len(), 20_480, "at 0 the whole mesh");
 }
+
+/// A morph mesh's triangles that are not collapsed to a line or point.
+fn solid(g: &jnd_client::Geomorph, t: f32) -> Vec<[[u32; 3]; 3]> {
+    let pos = g.positions(t);
+    let tris: Vec<[u32; 3]> = g.triangles.iter().copied().filter(|t| { let p = t.map(|v| pos[v as usize]); p[0] != p[1] && p[1] != p[2] && p[0] != p[2] }).collect();
+    triangle_shapes(&pos, &tris)
+}
+
+#[test]
+fn geomorphs_start_at_the_old_mesh_and_end_at_the_new() {
+    let (_dir, path, bbox) = write_jpm(20_000, 16 << 10);
+    let center = [0, 1, 2].map(|k| (bbox[0][k] + bbox[1][k]) as f64 / 2.0);
+    let radius = jnd_storage::store::bbox_diagonal(bbox) / 2.0;
+    let far = camera([center[0], center[1], center[2] + 10.0 * radius], center);
+    let near = camera([center[0] + 1.3 * radius, center[1], center[2]], center);
+    let mut lod = open(&path);
+    lod.refine(&far).unwrap();
+    let shape_now = |lod: &LodMesh| {
+        let (p, t) = lod.mesh();
+        triangle_shapes(&p, &t)
+    };
+    let coarse = shape_now(&lod);
+    // Refining: one geomorph, from the coarse mesh (new vertices on their
+    // parents, so the new triangles are slivers of no area) to the fine one.
+    let (st, morphs) = lod.refine_with_geomorphs(&near).unwrap();
+    assert!(st.applied > 100 && st.undone == 0, "{st:?}");
+    assert_eq!(morphs.len(), 1);
+    let fine = shape_now(&lod);
+    assert_eq!(triangle_shapes(&morphs[0].positions(1.0), &morphs[0].triangles), fine);
+    assert_eq!(solid(&morphs[0], 0.0), coarse);
+    let half = morphs[0].positions(0.5);
+    assert!(half.iter().flatten().all(|c| c.is_finite()));
+    // Back: coarsening morphs over the fine mesh into the coarse one.
+    let (st, morphs) = lod.refine_with_geomorphs(&far).unwrap();
+    assert!(st.undone > 100 && st.applied == 0, "{st:?}");
+    assert_eq!(morphs.len(), 1);
+    assert_eq!(triangle_shapes(&morphs[0].positions(0.0), &morphs[0].triangles), fine);
+    assert_eq!(solid(&morphs[0], 1.0), coarse);
+    assert_eq!(shape_now(&lod), coarse);
+    // A view that both coarsens one side and refines the other: two morphs,
+    // the second starting where the first ends.
+    lod.refine(&near).unwrap();
+    let other = camera([center[0] - 1.3 * radius, center[1], center[2]], center);
+    let before = shape_now(&lod);
+    let (st, morphs) = lod.refine_with_geomorphs(&other).unwrap();
+    assert!(st.undone > 0 && st.applied > 0, "{st:?}");
+    assert_eq!(morphs.len(), 2);
+    assert_eq!(triangle_shapes(&morphs[0].positions(0.0), &morphs[0].triangles), before);
+    assert_eq!(solid(&morphs[0], 1.0), solid(&morphs[1], 0.0));
+    assert_eq!(triangle_shapes(&morphs[1].positions(1.0), &morphs[1].triangles), shape_now(&lod));
+    assert_valid(&lod, "after morphing");
+}
