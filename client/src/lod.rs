@@ -48,6 +48,8 @@ pub struct LodMesh {
     has_vertex: Vec<bool>,
     triangles: Vec<[u32; 3]>,
     has_triangle: Vec<bool>,
+    /// Pages the last prioritized step found its splits needed, not held.
+    pending: Vec<usize>,
 }
 
 /// A smooth transition between two meshes of the hierarchy: fixed
@@ -106,6 +108,8 @@ pub struct RefineStats {
     pub refine_seconds: f64,
     /// Of which undoing and applying splits (no fetching, no closure).
     pub apply_seconds: f64,
+    /// `refine_prioritized`: pages still to fetch for this view (0 after `refine`).
+    pub pages_missing: usize,
 }
 
 fn jpm(what: &str) -> impl Fn(JpmError) -> ClientError + '_ {
@@ -143,6 +147,7 @@ impl LodMesh {
             has_triangle: vec![true; triangles.len()],
             positions,
             triangles,
+            pending: Vec::new(),
         })
     }
 
@@ -196,7 +201,19 @@ impl LodMesh {
     /// Refine and coarsen for `camera` (or any [`View`]): afterwards
     /// exactly the splits it wants and what they need are applied.
     pub fn refine(&mut self, camera: &impl View) -> Result<RefineStats, ClientError> {
-        self.refine_step(camera, false).map(|(st, _)| st)
+        self.refine_step(camera, false, None).map(|(st, _)| st)
+    }
+
+    /// One step of prioritized, incremental refinement: fetch at most
+    /// `pages` pages not held yet — first those the last step found its
+    /// splits needed, then the view's by importance (`View::importance`) —
+    /// and refine to what has arrived: every wanted split in a held page
+    /// whose needs all lie in held pages. The mesh is valid after every
+    /// step; `pages_missing` in the stats says how many pages are still to
+    /// come (0: the mesh is what `refine` gives). Call again (e.g. once a
+    /// frame) until it is 0.
+    pub fn refine_prioritized(&mut self, camera: &impl View, pages: usize) -> Result<RefineStats, ClientError> {
+        self.refine_step(camera, false, Some(pages)).map(|(st, _)| st)
     }
 
     /// [`LodMesh::refine`], and the geomorphs that take the mesh there
@@ -207,17 +224,33 @@ impl LodMesh {
     /// from `t = 0` to `t = 1`, each starts where the last ended; the client
     /// is already in the final state.
     pub fn refine_with_geomorphs(&mut self, camera: &impl View) -> Result<(RefineStats, Vec<Geomorph>), ClientError> {
-        self.refine_step(camera, true)
+        self.refine_step(camera, true, None)
     }
 
-    fn refine_step(&mut self, camera: &impl View, morph: bool) -> Result<(RefineStats, Vec<Geomorph>), ClientError> {
+    fn refine_step(&mut self, camera: &impl View, morph: bool, budget: Option<usize>) -> Result<(RefineStats, Vec<Geomorph>), ClientError> {
         let t = Instant::now();
         let before_pages = self.cache.len();
         let r = JpmReader::new(&self.prefix).expect("checked when opened");
         let candidates: Vec<usize> = (0..r.pages.len()).filter(|&p| camera.wants(r.pages[p].max_split_distance, r.pages[p].center, r.pages[p].radius)).collect();
-        Self::fetch(&r, &*self.source, &self.head, &mut self.cache, &candidates)?;
+        match budget {
+            None => Self::fetch(&r, &*self.source, &self.head, &mut self.cache, &candidates)?,
+            Some(n) => {
+                let held = |p: &usize| self.cache.contains_key(p);
+                let mut order: Vec<usize> = self.pending.iter().copied().filter(|p| !held(p)).collect();
+                let mut rest: Vec<(f64, usize)> = candidates
+                    .iter()
+                    .copied()
+                    .filter(|p| !held(p) && !self.pending.contains(p))
+                    .map(|p| (camera.importance(r.pages[p].max_split_distance, r.pages[p].center, r.pages[p].radius), p))
+                    .collect();
+                rest.sort_unstable_by(|a, b| b.0.total_cmp(&a.0).then(a.1.cmp(&b.1)));
+                order.extend(rest.into_iter().map(|(_, p)| p));
+                order.truncate(n);
+                Self::fetch(&r, &*self.source, &self.head, &mut self.cache, &order)?;
+            }
+        }
         let mut wanted = Vec::new();
-        for &p in &candidates {
+        for &p in candidates.iter().filter(|p| self.cache.contains_key(p)) {
             let first = r.pages[p].first_split;
             for (k, s) in self.cache[&p].splits.iter().enumerate() {
                 let j = first + k as u32;
@@ -226,7 +259,21 @@ impl LodMesh {
                 }
             }
         }
-        // What the wanted splits need, fetching the pages that hold it.
+        // What the wanted splits need, fetching the pages that hold it — or,
+        // step by step, only from the pages held.
+        if budget.is_some() {
+            let cache = &self.cache;
+            let (chosen, missing) = Closure::new(&r)
+                .of_available(wanted.iter().copied(), &|p| cache.contains_key(&p), &mut |p| Ok(cache[&p].splits.clone()))
+                .map_err(jpm(self.source.name()))?;
+            self.pending = missing;
+            let unfetched = candidates.iter().filter(|p| !self.cache.contains_key(p) && !self.pending.contains(p)).count();
+            let pages_missing = self.pending.len() + unfetched;
+            drop(r);
+            let (mut st, morphs) = self.move_to(chosen, morph, wanted.len(), t, before_pages);
+            st.pages_missing = pages_missing;
+            return Ok((st, morphs));
+        }
         let (source, head, cache) = (&*self.source, &self.head, &mut self.cache);
         let mut failed = None;
         let chosen = Closure::new(&r).of(wanted.iter().copied(), &mut |p| {
@@ -243,6 +290,12 @@ impl LodMesh {
             (Ok(c), None) => c,
         };
         drop(r);
+        Ok(self.move_to(chosen, morph, wanted.len(), t, before_pages))
+    }
+
+    /// Undo and apply splits until exactly `chosen` (closed) is applied,
+    /// with the geomorphs when asked.
+    fn move_to(&mut self, chosen: Vec<u32>, morph: bool, wanted: usize, t: Instant, before_pages: usize) -> (RefineStats, Vec<Geomorph>) {
         // Coarsen: undo what the view no longer needs, latest first (no
         // split still applied needs them, or they would be in `chosen`),
         // then refine: apply what it needs, in file order. Independent
@@ -294,9 +347,9 @@ impl LodMesh {
         let (applied, undone) = (apply.len(), undo.len());
         let apply_seconds = t_apply.elapsed().as_secs_f64();
         let (requests, bytes_fetched) = self.source.fetched();
-        Ok((
+        (
             RefineStats {
-                wanted: wanted.len(),
+                wanted,
                 applied,
                 undone,
                 splits_applied_total: self.applied.iter().filter(|&&a| a).count(),
@@ -308,9 +361,10 @@ impl LodMesh {
                 file_bytes: self.source.len(),
                 refine_seconds: t.elapsed().as_secs_f64(),
                 apply_seconds,
+                pages_missing: 0,
             },
             morphs,
-        ))
+        )
     }
 
     /// Split `j`'s record (its page is held).

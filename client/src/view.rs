@@ -53,11 +53,18 @@ impl Camera {
 /// largest split distance and bounding sphere) is wanted.
 pub trait View {
     fn wants(&self, split_distance: f32, center: [f32; 3], radius: f32) -> bool;
+    /// How urgently a wanted page is needed (larger first): by default its
+    /// largest split distance over the distance to its sphere — how many
+    /// times closer the viewer is than the page's coarsest wanted step.
+    fn importance(&self, split_distance: f32, center: [f32; 3], radius: f32) -> f64;
 }
 
 impl View for Camera {
     fn wants(&self, split_distance: f32, center: [f32; 3], radius: f32) -> bool {
         Camera::wants(self, split_distance, center, radius)
+    }
+    fn importance(&self, split_distance: f32, center: [f32; 3], radius: f32) -> f64 {
+        split_distance as f64 / self.sees(center, radius).0.max(1e-12)
     }
 }
 
@@ -70,5 +77,8 @@ pub struct UniformDistance(pub f64);
 impl View for UniformDistance {
     fn wants(&self, split_distance: f32, _center: [f32; 3], _radius: f32) -> bool {
         split_distance as f64 >= self.0
+    }
+    fn importance(&self, split_distance: f32, _center: [f32; 3], _radius: f32) -> f64 {
+        split_distance as f64 / self.0.max(1e-12)
     }
 }

@@ -240,3 +240,32 @@ fn geomorphs_start_at_the_old_mesh_and_end_at_the_new() {
     assert_eq!(triangle_shapes(&morphs[1].positions(1.0), &morphs[1].triangles), shape_now(&lod));
     assert_valid(&lod, "after morphing");
 }
+
+#[test]
+fn prioritized_steps_keep_the_mesh_valid_and_reach_the_full_refine() {
+    let (_dir, path, bbox) = write_jpm(40_000, 16 << 10);
+    let center = [0, 1, 2].map(|k| (bbox[0][k] + bbox[1][k]) as f64 / 2.0);
+    let radius = jnd_storage::store::bbox_diagonal(bbox) / 2.0;
+    let near = camera([center[0] + 1.3 * radius, center[1], center[2]], center);
+    let mut full = open(&path);
+    let want = full.refine(&near).unwrap();
+    let (fp, ft) = full.mesh();
+    let mut lod = open(&path);
+    let (mut steps, mut last_triangles) = (0, 0);
+    loop {
+        let held = lod.pages_held().len();
+        let st = lod.refine_prioritized(&near, 4).unwrap();
+        steps += 1;
+        assert!(lod.pages_held().len() - held <= 4, "at most 4 new pages a step");
+        assert_valid(&lod, &format!("step {steps}"));
+        assert!(st.triangles >= last_triangles, "a step only adds detail here: {} after {last_triangles}", st.triangles);
+        last_triangles = st.triangles;
+        if st.pages_missing == 0 {
+            break;
+        }
+        assert!(steps < 1_000, "converges");
+    }
+    let (p, t) = lod.mesh();
+    assert_eq!(triangle_shapes(&p, &t), triangle_shapes(&fp, &ft), "after {steps} steps the same mesh as one refine");
+    assert!(steps > 3 && lod.pages_held().len() <= want.pages + 4, "{steps} steps, {} pages (one refine: {})", lod.pages_held().len(), want.pages);
+}

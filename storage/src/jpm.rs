@@ -1016,30 +1016,97 @@ impl<'r, 'a> Closure<'r, 'a> {
         Err(JpmError::Invalid(format!("triangle {t} is not added by page {p}, which the index names")))
     }
 
+    /// The splits split `j` needs directly (all earlier in the file).
+    fn needs(&mut self, j: u32, load: &mut dyn FnMut(usize) -> Result<Vec<Split>, JpmError>) -> Result<Vec<u32>, JpmError> {
+        let b = self.reader.base_vertices;
+        let s = self.split(j, load)?;
+        let mut deps: Vec<u32> = s.previous.into_iter().collect();
+        let new_vertex = b + j;
+        let created = |v: u32| (v >= b && v != new_vertex).then(|| v - b);
+        deps.extend(created(s.vertex));
+        deps.extend(s.new_triangles.iter().flatten().filter(|&&u| u != s.vertex).filter_map(|&u| created(u)));
+        let tris: Vec<u32> = s.moved.iter().chain(&s.ring).copied().collect();
+        for t in tris {
+            deps.extend(self.creator_of_triangle(t, load)?);
+        }
+        deps.retain(|&d| d < j);
+        Ok(deps)
+    }
+
     /// `wanted` and everything it needs, sorted (file order).
     pub fn of(&mut self, wanted: impl IntoIterator<Item = u32>, load: &mut dyn FnMut(usize) -> Result<Vec<Split>, JpmError>) -> Result<Vec<u32>, JpmError> {
-        let (b, n) = (self.reader.base_vertices, self.reader.splits);
+        let n = self.reader.splits;
         let mut seen = vec![false; n as usize];
         let mut stack: Vec<u32> = wanted.into_iter().collect();
-        let mut deps = Vec::new();
         while let Some(j) = stack.pop() {
             if j >= n || std::mem::replace(&mut seen[j as usize], true) {
                 continue;
             }
-            let s = self.split(j, load)?;
-            deps.clear();
-            deps.extend(s.previous);
-            let new_vertex = b + j;
-            let created = |v: u32| (v >= b && v != new_vertex).then(|| v - b);
-            deps.extend(created(s.vertex));
-            deps.extend(s.new_triangles.iter().flatten().filter(|&&u| u != s.vertex).filter_map(|&u| created(u)));
-            let tris: Vec<u32> = s.moved.iter().chain(&s.ring).copied().collect();
-            for t in tris {
-                deps.extend(self.creator_of_triangle(t, load)?);
-            }
-            stack.extend(deps.iter().copied().filter(|&d| d < j));
+            let deps = self.needs(j, load)?;
+            stack.extend(deps);
         }
         Ok((0..n).filter(|&j| seen[j as usize]).collect())
+    }
+
+    /// Like [`Closure::of`], but only from the pages `available` says are
+    /// there: a wanted split whose needs reach a missing page is left out
+    /// (with everything only it needed). Returns the closed set, sorted,
+    /// and the missing pages it met. `load` is only asked for available pages.
+    pub fn of_available(&mut self, wanted: impl IntoIterator<Item = u32>, available: &dyn Fn(usize) -> bool, load: &mut dyn FnMut(usize) -> Result<Vec<Split>, JpmError>) -> Result<(Vec<u32>, Vec<usize>), JpmError> {
+        const UNKNOWN: u8 = 0;
+        const OPEN: u8 = 1;
+        const OK: u8 = 2;
+        const MISSING: u8 = 3;
+        let n = self.reader.splits;
+        let mut state = vec![UNKNOWN; n as usize];
+        let mut deps_of: std::collections::HashMap<u32, Vec<u32>> = Default::default();
+        let mut missing_pages: Vec<usize> = Vec::new();
+        let wanted: Vec<u32> = wanted.into_iter().filter(|&j| j < n).collect();
+        // Depth first, a split settled once all it needs is: (split, expanded).
+        let mut stack: Vec<(u32, bool)> = wanted.iter().map(|&j| (j, false)).collect();
+        while let Some((j, expanded)) = stack.pop() {
+            let st = state[j as usize];
+            if !expanded {
+                if st != UNKNOWN {
+                    continue;
+                }
+                let page = self.reader.page_of_split(j);
+                if !available(page) {
+                    state[j as usize] = MISSING;
+                    missing_pages.push(page);
+                    continue;
+                }
+                // The pages holding the triangles it moves must be there too.
+                let reader = self.reader;
+                let s = self.split(j, load)?;
+                let tri_pages: Vec<usize> = s.moved.iter().chain(&s.ring).filter_map(|&t| reader.page_of_triangle(t)).collect();
+                if let Some(&p) = tri_pages.iter().find(|&&p| !available(p)) {
+                    state[j as usize] = MISSING;
+                    missing_pages.push(p);
+                    continue;
+                }
+                let deps = self.needs(j, load)?;
+                state[j as usize] = OPEN;
+                stack.push((j, true));
+                stack.extend(deps.iter().map(|&d| (d, false)));
+                deps_of.insert(j, deps);
+            } else if st == OPEN {
+                let ok = deps_of[&j].iter().all(|&d| state[d as usize] == OK);
+                state[j as usize] = if ok { OK } else { MISSING };
+            }
+        }
+        // Keep what the satisfiable wanted splits need.
+        let mut keep = vec![false; n as usize];
+        let mut stack: Vec<u32> = wanted.into_iter().filter(|&j| state[j as usize] == OK).collect();
+        while let Some(j) = stack.pop() {
+            if std::mem::replace(&mut keep[j as usize], true) {
+                continue;
+            }
+            stack.extend(deps_of[&j].iter().copied());
+        }
+        missing_pages.sort_unstable();
+        missing_pages.dedup();
+        Ok(((0..n).filter(|&j| keep[j as usize]).collect(), missing_pages))
     }
 }
 
