@@ -16,7 +16,10 @@
 //! goes back). A collapse adds records only for the edges its target gains;
 //! an edge found invalid for now is queued again when its 1-ring changes.
 //! Applying is sequential and every order total, so the same input and
-//! settings give the same collapses.
+//! settings give the same collapses. With the perceptual test
+//! (`SimplifyOptions::visual`, `perceptual`) priorities are split
+//! distances, and a collapse whose tested distance exceeds the block is
+//! postponed with it (thesis ch. 10 §1.1).
 //!
 //! A collapse is valid when it keeps the mesh manifold where it was
 //! (link condition: the endpoints share exactly the one or two vertices
