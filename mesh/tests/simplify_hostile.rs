@@ -141,3 +141,41 @@ fn flaps_do_not_span_openings() {
     }
     assert!(failed.is_empty(), "{failed:?}");
 }
+
+/// The perceptual metric on hostile input: offsets, tiny and huge scales
+/// and the defect mesh give finite distances, exact reconstruction, and
+/// split distances that scale with the mesh (distances are object units).
+#[test]
+fn perceptual_metric_survives_hostile_input() {
+    use jnd_mesh::perceptual::{PerceptualModel, PerceptualSettings};
+    let model = PerceptualModel::new(PerceptualSettings::default(), Vec::new(), None);
+    let run_perceptual = |m: &GeneratedMesh| {
+        let dir = tempfile::tempdir().unwrap();
+        let bbox = jnd_storage::store::bbox_of(m.positions.iter().copied());
+        let r = simplify(&m.positions, &m.triangles, bbox, &SimplifyOptions { target_triangles: 300, visual: Some(&model), ..Default::default() }, None, dir.path()).unwrap();
+        let pm = build(&m.positions, &m.triangles, &r, bbox, dir.path()).unwrap();
+        assert!(pm.splits.iter().all(|s| s.split_distance.is_finite() && s.split_distance >= 0.0 && s.error.is_finite()));
+        let (pos, tris) = pm.refine(pm.splits.len());
+        assert_eq!((pos.len(), tris.len()), (m.positions.len(), m.triangles.len()));
+        pm
+    };
+    let m = noisy_scan(1_280);
+    let reference = run_perceptual(&m);
+    let median = |pm: &ProgressiveMesh| {
+        let mut d: Vec<f32> = pm.splits.iter().map(|s| s.split_distance).collect();
+        d.sort_by(f32::total_cmp);
+        d[d.len() / 2] as f64
+    };
+    for (scale, offset) in [(1e-6f32, 0.0f32), (1e6, 0.0), (1e3, 1e7)] {
+        let pm = run_perceptual(&transformed(&m, scale, offset));
+        let ratio = median(&pm) / (median(&reference) * scale as f64);
+        assert!((0.5..2.0).contains(&ratio), "scale {scale} offset {offset}: median distance ratio {ratio}");
+    }
+    let mut defects = torus(800);
+    let n = defects.positions.len() as u32;
+    let [a, b, _] = defects.triangles[10];
+    defects.positions.push([5.0, 5.0, 5.0]);
+    defects.triangles.push([a, b, n]);
+    defects.triangles.push(defects.triangles[20]);
+    run_perceptual(&defects);
+}
