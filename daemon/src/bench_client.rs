@@ -6,7 +6,8 @@
 //!   centre, a fresh client's pages and bytes fetched (against the file),
 //!   triangles and refine time;
 //! * time from the first byte to the first refined mesh (open + the 10-radii
-//!   refine);
+//!   refine) and to the first frame drawn from it (the renderer's CPU twin,
+//!   1024 × 768);
 //! * splits applied per second (the apply loop alone, one thread), for the
 //!   1.1-radii refine.
 
@@ -32,11 +33,18 @@ fn measure(name: &str, pos: &[[f32; 3]], tris: &[[u32; 3]], work: &Path, rows: &
     let c = [0, 1, 2].map(|k| (bbox[0][k] + bbox[1][k]) as f64 / 2.0);
     let radius = jnd_storage::store::bbox_diagonal(bbox) / 2.0;
     let open = || jnd_client::open_source(jpm.to_str().unwrap_or_default()).and_then(jnd_client::LodMesh::open);
-    // First byte to first mesh.
+    // First byte to first mesh, and to the first frame drawn from it (the
+    // renderer's CPU twin, 1024 × 768, as `jnd view -o` without a GPU).
     let t = Instant::now();
     let mut first = open()?;
-    first.refine(&camera(c, [c[0], c[1], c[2] + 10.0 * radius]))?;
+    let eye = [c[0], c[1], c[2] + 10.0 * radius];
+    first.refine(&camera(c, eye))?;
     let first_mesh = t.elapsed().as_secs_f64();
+    let (fp, ft) = first.mesh();
+    let frame = jnd_gpu::render::Frame::look_at(eye, c, 60.0, 1024, 768, 0.01 * radius, 100.0 * radius);
+    let image = jnd_gpu::render::render_cpu(&fp, &ft, &frame);
+    let first_frame = t.elapsed().as_secs_f64();
+    anyhow::ensure!(image.len() == 1024 * 768 * 3, "a whole frame");
     for d in DISTANCES {
         let mut lod = open()?;
         let pages = lod.reader().pages.len();
@@ -45,7 +53,7 @@ fn measure(name: &str, pos: &[[f32; 3]], tris: &[[u32; 3]], work: &Path, rows: &
             "input": name, "input_triangles": tris.len(), "radii": d, "pages": pages, "pages_fetched": st.pages,
             "bytes_fetched": st.bytes_fetched, "file_bytes": st.file_bytes, "triangles": st.triangles,
             "refine_seconds": st.refine_seconds, "splits_applied": st.applied, "apply_seconds": st.apply_seconds,
-            "first_mesh_seconds": first_mesh,
+            "first_mesh_seconds": first_mesh, "first_frame_seconds": first_frame,
         }));
     }
     Ok(())
@@ -70,16 +78,16 @@ pub fn run(a: &BenchArgs, inputs: &[(std::path::PathBuf, String)], work: &Path, 
     }
     let mut table = format!("jnd bench client — {} — fresh client per row, from the .jpm file; eye on +z looking at the centre\n\n", machine());
     table += &format!(
-        "{:<30} {:>6} {:>11} {:>9} {:>8} {:>10} {:>10} {:>12} {:>12}\n",
-        "input", "radii", "pages", "bytes %", "MB", "triangles", "refine s", "Msplits/s", "first mesh s"
+        "{:<30} {:>6} {:>11} {:>9} {:>8} {:>10} {:>10} {:>12} {:>12} {:>13}\n",
+        "input", "radii", "pages", "bytes %", "MB", "triangles", "refine s", "Msplits/s", "first mesh s", "first frame s"
     );
     for r in &rows {
         let f = |k: &str| r[k].as_f64().unwrap_or(0.0);
         let rate = if f("apply_seconds") > 0.0 { f("splits_applied") / f("apply_seconds") / 1e6 } else { 0.0 };
         table += &format!(
-            "{:<30} {:>6} {:>5}/{:<5} {:>9.2} {:>8.2} {:>10} {:>10.4} {:>12.2} {:>12.4}\n",
+            "{:<30} {:>6} {:>5}/{:<5} {:>9.2} {:>8.2} {:>10} {:>10.4} {:>12.2} {:>12.4} {:>13.4}\n",
             r["input"].as_str().unwrap_or(""), f("radii"), f("pages_fetched"), f("pages"), 100.0 * f("bytes_fetched") / f("file_bytes").max(1.0),
-            f("bytes_fetched") / 1e6, f("triangles"), f("refine_seconds"), rate, f("first_mesh_seconds")
+            f("bytes_fetched") / 1e6, f("triangles"), f("refine_seconds"), rate, f("first_mesh_seconds"), f("first_frame_seconds")
         );
     }
     print_table(a.json, &table);
