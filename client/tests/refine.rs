@@ -59,6 +59,8 @@ fn far_views_fetch_little_and_close_views_fetch_their_side() {
     let plus = held.iter().filter(|&&p| r.pages[p].center[0] as f64 > center[0]).count();
     assert!(st.pages > far.pages_held().len(), "closer fetches more");
     assert!(plus * 10 >= held.len() * 6, "{plus} of {} fetched pages on the +x side", held.len());
+    // Issue 8's goal: a close view of one half fetches at most 60 % of the pages.
+    assert!(held.len() * 10 <= n * 6, "close view of one side fetched {} of {n} pages", held.len());
     assert!(held.len() < n, "not every page");
     assert_valid(&near, "near +x");
     eprintln!("far: {} of {n} pages, near +x: {} pages ({plus} on +x)", far.pages_held().len(), held.len());
