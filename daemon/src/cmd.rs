@@ -376,6 +376,7 @@ fn build_asset(input: &Path, stem: &str, reported: &Path, outbox: &Path, staging
                 "order": order.name(), "vertices": r.meta.vertices, "triangles": r.meta.triangles,
                 "base_triangles": lod.base_triangles, "splits": lod.splits,
                 "hausdorff_bound": lod.hausdorff_bound, "error_estimate": lod.error_estimate,
+                "metric": cfg.simplify.metric, "perceptual_tests": lod.perceptual_tests,
             })
         }
     };
@@ -409,6 +410,8 @@ struct Lod {
     splits: usize,
     hausdorff_bound: Value,
     error_estimate: Value,
+    /// With the perceptual metric, the collapses and comparisons tested.
+    perceptual_tests: Value,
 }
 
 /// The pipeline's simplify stage: the ordered store at `store` to a `.jpm`
@@ -425,6 +428,7 @@ fn simplify_store(store: &Path, output: &Path, cfg: &Config, budget: u64) -> Res
         splits: pm.collapses,
         hausdorff_bound: if bounded { json!(pm.error) } else { Value::Null },
         error_estimate: if bounded { Value::Null } else { json!(pm.error) },
+        perceptual_tests: json!(pm.perceptual_counts),
     })
 }
 
