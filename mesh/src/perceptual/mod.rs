@@ -277,7 +277,7 @@ impl PerceptualModel {
         });
     }
 
-    /// Per collapse, the largest of its three comparisons' distances
+    /// Per collapse, the largest of its comparisons' distances
     /// (object units): the GPU when open (the CPU twin if it fails), else the CPU.
     pub fn collapse_distances(&self, collapses: &[CollapseLooks]) -> Vec<f64> {
         use std::sync::atomic::Ordering::Relaxed;
