@@ -442,6 +442,21 @@ pub fn jpm_stats(path: &Path) -> Result<Value> {
         let e = pm.splits[k..].iter().map(|s| s.error as f64).fold(0.0, f64::max);
         curve.push(json!({"splits_percent": pct, "triangles": tris, "error": e, "error_fraction_of_diagonal": e / diag.max(1e-300)}));
     }
+    // Distance curve: the triangles a viewer at D needs (every split of
+    // distance ≥ D and what it needs), D in bounding-box diagonals.
+    let mut distance_curve = Vec::new();
+    for k in [0.3, 1.0, 3.0, 10.0, 30.0] {
+        let d = k * diag;
+        let wanted: Vec<u32> = pm.splits.iter().enumerate().filter(|(_, s)| s.split_distance as f64 >= d).map(|(j, _)| j as u32).collect();
+        let chosen = Closure::new(&r)
+            .of(wanted, &mut |p| {
+                let e = r.pages[p];
+                Ok(pm.splits[e.first_split as usize..(e.first_split + e.splits) as usize].to_vec())
+            })
+            .with_context(|| format!("{}", path.display()))?;
+        let tris = pm.base_triangles.len() + chosen.iter().map(|&j| pm.splits[j as usize].new_triangles.len()).sum::<usize>();
+        distance_curve.push(json!({"diagonals": k, "distance": d, "triangles": tris}));
+    }
     // Spatial coherence: page bounding radii over half the bbox diagonal
     // (1 = a page spans the object; smaller = a view fetches less).
     let mut radii: Vec<f64> = r.pages.iter().map(|p| 2.0 * p.radius as f64 / diag.max(1e-300)).collect();
@@ -455,11 +470,14 @@ pub fn jpm_stats(path: &Path) -> Result<Value> {
     for c in &curve {
         eprintln!("  {:>3} % of splits: {:>9} triangles, error {:.3e}", c["splits_percent"], c["triangles"], c["error"].as_f64().unwrap_or(0.0));
     }
+    for c in &distance_curve {
+        eprintln!("  viewer at {:>4} diagonals: {:>9} triangles", c["diagonals"].as_f64().unwrap_or(0.0), c["triangles"]);
+    }
     Ok(json!({
         "vertices": v, "triangles": t, "bbox": pm.bbox,
         "base_vertices": pm.base_positions.len(), "base_triangles": pm.base_triangles.len(),
         "splits": pm.splits.len(), "pages": r.pages.len(), "file_bytes": bytes.len(),
-        "header_and_index_bytes": r.header_and_index_bytes(), "error_curve": curve,
+        "header_and_index_bytes": r.header_and_index_bytes(), "error_curve": curve, "distance_curve": distance_curve,
         "page_radius_median_fraction": median_radius, "page_radius_mean_fraction": mean_radius,
     }))
 }

@@ -206,6 +206,13 @@ fn perceptual_metric_end_to_end() {
         last = t;
     }
     assert!(last < input / 10, "from very far the base mesh: {last}");
+    // `jnd stats` gives the same levels by viewing distance.
+    let s = json_of(&jnd(&["stats", &d("ball.jpm"), "--json"], &[]));
+    for c in s["distance_curve"].as_array().expect("a distance curve") {
+        let dist = c["distance"].as_f64().unwrap().to_string();
+        let e = json_of(&jnd(&["extract", &d("ball.jpm"), "-o", &d("level.ply"), "--distance", &dist, "--json"], &[]));
+        assert_eq!(e["triangles"], c["triangles"], "stats and extract at {dist}");
+    }
     // The kernel in the loop (llvmpipe in CI) gives the same levels.
     let out = jnd(&["simplify", &d("ball.ply"), "-o", &d("ball_gpu.jpm"), "--metric", "perceptual", "--json"], &[("JND_GPU", "require")]);
     if out.status.success() {
