@@ -177,12 +177,7 @@ fn a_uniform_distance_gives_the_level_extract_writes() {
         let d = k * diag;
         lod.refine(&jnd_client::UniformDistance(d)).unwrap();
         let wanted: Vec<u32> = pm.splits.iter().enumerate().filter(|(_, s)| s.split_distance as f64 >= d).map(|(j, _)| j as u32).collect();
-        let chosen = jnd_storage::jpm::Closure::new(&reader)
-            .of(wanted, &mut |p| {
-                let e = reader.pages[p];
-                Ok(pm.splits[e.first_split as usize..(e.first_split + e.splits) as usize].to_vec())
-            })
-            .unwrap();
+        let chosen = pm.closure(&reader, wanted).unwrap();
         let level = pm.refined_subset(&chosen);
         let (pos, tris) = lod.mesh();
         assert_eq!(triangle_shapes(&pos, &tris), triangle_shapes(&level.positions, &level.triangles), "at {k} diagonals");

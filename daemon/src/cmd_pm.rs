@@ -15,7 +15,7 @@ use jnd_mesh::perceptual::reflectance::{Material, Sampling};
 use jnd_mesh::perceptual::{PerceptualModel, PerceptualSettings};
 use jnd_mesh::simplify::{simplify as run_simplify, SimplifyOptions};
 use jnd_mesh::wedges::Wedges;
-use jnd_storage::jpm::{AttributeLayout, Closure, JpmReader, ProgressiveMesh, Refined, DEFAULT_PAGE_BYTES};
+use jnd_storage::jpm::{AttributeLayout, JpmReader, ProgressiveMesh, Refined, DEFAULT_PAGE_BYTES};
 use jnd_storage::store::bbox_diagonal;
 use jnd_storage::MeshStore;
 
@@ -366,10 +366,7 @@ pub fn extract(a: &ExtractArgs) -> Result<Value> {
 /// The level with the splits `wanted` and every split they need, and the
 /// splits applied (ascending).
 pub fn closed_level(reader: &JpmReader, pm: &ProgressiveMesh, wanted: Vec<u32>) -> Result<(Refined, Vec<u32>), jnd_storage::jpm::JpmError> {
-    let chosen = Closure::new(reader).of(wanted, &mut |p| {
-        let e = reader.pages[p];
-        Ok(pm.splits[e.first_split as usize..(e.first_split + e.splits) as usize].to_vec())
-    })?;
+    let chosen = pm.closure(reader, wanted)?;
     Ok((pm.refined_subset(&chosen), chosen))
 }
 
@@ -448,12 +445,7 @@ pub fn jpm_stats(path: &Path) -> Result<Value> {
     for k in [0.3, 1.0, 3.0, 10.0, 30.0] {
         let d = k * diag;
         let wanted: Vec<u32> = pm.splits.iter().enumerate().filter(|(_, s)| s.split_distance as f64 >= d).map(|(j, _)| j as u32).collect();
-        let chosen = Closure::new(&r)
-            .of(wanted, &mut |p| {
-                let e = r.pages[p];
-                Ok(pm.splits[e.first_split as usize..(e.first_split + e.splits) as usize].to_vec())
-            })
-            .with_context(|| format!("{}", path.display()))?;
+        let chosen = pm.closure(&r, wanted).with_context(|| format!("{}", path.display()))?;
         let tris = pm.base_triangles.len() + chosen.iter().map(|&j| pm.splits[j as usize].new_triangles.len()).sum::<usize>();
         distance_curve.push(json!({"diagonals": k, "distance": d, "triangles": tris}));
     }

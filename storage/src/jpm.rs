@@ -488,6 +488,15 @@ impl ProgressiveMesh {
         m
     }
 
+    /// `wanted` and every split it needs (`Closure::of`), from these splits
+    /// (read whole) and `reader`'s page index of the same file.
+    pub fn closure(&self, reader: &JpmReader, wanted: impl IntoIterator<Item = u32>) -> Result<Vec<u32>, JpmError> {
+        Closure::new(reader).of(wanted, &mut |p| {
+            let e = reader.pages[p];
+            Ok(self.splits[e.first_split as usize..(e.first_split + e.splits) as usize].to_vec())
+        })
+    }
+
     /// The mesh after the splits `chosen` (ascending ids of a set closed
     /// under what each needs, `Closure::of`), applied in file order on the
     /// file's own numbering and then compacted: live triangles in file
