@@ -66,11 +66,6 @@ impl Default for PerceptualSettings {
     }
 }
 
-impl Sampling {
-    /// jnd's default: 12 × 12 normals, 8 turns, 8 light angles, SH to degree 11.
-    pub const DEFAULT: Sampling = Sampling { tangential: 12, normal: 8, light: 8, degree: 11 };
-}
-
 /// Comparisons per collapse.
 pub const COMPARISONS: usize = 2;
 

@@ -53,6 +53,9 @@ pub struct Sampling {
 }
 
 impl Sampling {
+    /// jnd's default (`[perceptual]` in jnd.toml): 12 × 12 normals, 8 turns,
+    /// 8 light angles, SH to degree 11.
+    pub const DEFAULT: Sampling = Sampling { tangential: 12, normal: 8, light: 8, degree: 11 };
     /// The thesis' resolution, 16 × 16 × 32 × 16 (ch. 10 §4).
     pub const THESIS: Sampling = Sampling { tangential: 16, normal: 32, light: 16, degree: 15 };
     /// Fourier frequencies kept along α_n: 0 … normal/2.
