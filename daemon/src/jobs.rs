@@ -12,6 +12,9 @@
 //! working on) back into `pending`, and they run again. Outputs are renamed
 //! into place whole before a job is marked done, so a job whose output is
 //! visible but not marked runs again and replaces it with identical bytes.
+//! A write that finds the disk full waits for space for up to
+//! `FULL_DISK_WAIT` (a failed job's staging is being removed) before it
+//! fails.
 
 use std::path::Path;
 
@@ -36,6 +39,24 @@ pub enum Submitted {
     New,
     /// The same input, content and settings are already queued, running, done or failed.
     Known(&'static str),
+}
+
+/// How long a write waits out a full disk before it fails: the space a
+/// failed job's staging held comes back as it is removed.
+const FULL_DISK_WAIT: std::time::Duration = std::time::Duration::from_secs(3);
+
+/// Run a write, retrying while SQLite reports the disk full (up to
+/// `FULL_DISK_WAIT`); other errors, and a disk still full, are returned.
+fn while_full<T>(mut write: impl FnMut() -> rusqlite::Result<T>) -> rusqlite::Result<T> {
+    let start = std::time::Instant::now();
+    loop {
+        match write() {
+            Err(rusqlite::Error::SqliteFailure(e, _)) if e.code == rusqlite::ErrorCode::DiskFull && start.elapsed() < FULL_DISK_WAIT => {
+                std::thread::sleep(std::time::Duration::from_millis(50));
+            }
+            other => return other,
+        }
+    }
 }
 
 fn now() -> f64 {
@@ -74,15 +95,17 @@ impl JobQueue {
 
     /// Jobs a killed daemon left `running` go back to `pending`. Returns how many.
     pub fn recover(&self) -> Result<usize> {
-        Ok(self.conn.execute("UPDATE jobs SET state = 'pending', updated = ?1 WHERE state = 'running'", params![now()])?)
+        Ok(while_full(|| self.conn.execute("UPDATE jobs SET state = 'pending', updated = ?1 WHERE state = 'running'", params![now()]))?)
     }
 
     pub fn submit(&self, input: &str, content_hash: &str, settings_hash: &str) -> Result<Submitted> {
         let t = now();
-        let n = self.conn.execute(
-            "INSERT OR IGNORE INTO jobs (input, content_hash, settings_hash, state, created, updated) VALUES (?1, ?2, ?3, 'pending', ?4, ?4)",
-            params![input, content_hash, settings_hash, t],
-        )?;
+        let n = while_full(|| {
+            self.conn.execute(
+                "INSERT OR IGNORE INTO jobs (input, content_hash, settings_hash, state, created, updated) VALUES (?1, ?2, ?3, 'pending', ?4, ?4)",
+                params![input, content_hash, settings_hash, t],
+            )
+        })?;
         if n == 1 {
             return Ok(Submitted::New);
         }
@@ -101,7 +124,11 @@ impl JobQueue {
 
     /// The oldest pending job whose backoff has passed, now `running`.
     pub fn claim(&mut self) -> Result<Option<Job>> {
-        let tx = self.conn.transaction()?;
+        Ok(while_full(|| Self::claim_once(&mut self.conn))?)
+    }
+
+    fn claim_once(conn: &mut Connection) -> rusqlite::Result<Option<Job>> {
+        let tx = conn.transaction()?;
         let job = tx
             .query_row(
                 "SELECT id, input, content_hash, attempts FROM jobs WHERE state = 'pending' AND not_before <= ?1 ORDER BY id LIMIT 1",
@@ -117,7 +144,7 @@ impl JobQueue {
     }
 
     pub fn done(&self, id: i64, output: &str) -> Result<()> {
-        self.conn.execute("UPDATE jobs SET state = 'done', output = ?2, error = NULL, updated = ?3 WHERE id = ?1", params![id, output, now()])?;
+        while_full(|| self.conn.execute("UPDATE jobs SET state = 'done', output = ?2, error = NULL, updated = ?3 WHERE id = ?1", params![id, output, now()]))?;
         Ok(())
     }
 
@@ -129,10 +156,12 @@ impl JobQueue {
         let final_failure = attempts >= max_attempts;
         let state = if final_failure { "failed" } else { "pending" };
         let not_before = now() + backoff_s * 2f64.powi((attempts - 1).clamp(0, 16) as i32);
-        self.conn.execute(
-            "UPDATE jobs SET state = ?2, attempts = ?3, error = ?4, not_before = ?5, updated = ?6 WHERE id = ?1",
-            params![id, state, attempts, error, not_before, now()],
-        )?;
+        while_full(|| {
+            self.conn.execute(
+                "UPDATE jobs SET state = ?2, attempts = ?3, error = ?4, not_before = ?5, updated = ?6 WHERE id = ?1",
+                params![id, state, attempts, error, not_before, now()],
+            )
+        })?;
         Ok(final_failure)
     }
 

@@ -10,8 +10,10 @@
 //! that releases its arrays when [`resident_bytes`] passes its budget keeps
 //! its resident set within that budget whatever the array sizes.
 //!
-//! Invariants: the file is at least `capacity × size_of::<T>()` bytes and the
-//! first `len` values are initialized (files start zeroed; `T: Pod`).
+//! Invariants: the file is at least `capacity × size_of::<T>()` bytes, with
+//! its blocks allocated (a full disk fails `reserve`, never a later write to
+//! the mapping), and the first `len` values are initialized (files start
+//! zeroed; `T: Pod`).
 
 use std::fs::{File, OpenOptions};
 use std::marker::PhantomData;
@@ -21,6 +23,24 @@ use std::path::{Path, PathBuf};
 use memmap2::MmapMut;
 
 use crate::error::StoreError;
+
+/// Give `len` bytes from `offset` of `file` their disk blocks now, so a full
+/// disk is an error here (ENOSPC) and not a SIGBUS when a mapped page is
+/// first written (`set_len` alone makes a sparse file).
+fn allocate(file: &File, offset: u64, len: u64) -> std::io::Result<()> {
+    use std::os::fd::AsRawFd;
+    if len == 0 {
+        return Ok(());
+    }
+    // SAFETY: a plain system call on an open file descriptor.
+    let err = unsafe { libc::posix_fallocate(file.as_raw_fd(), offset as libc::off_t, len as libc::off_t) };
+    match err {
+        0 => Ok(()),
+        // File systems without allocation (some network ones) keep the old behaviour.
+        libc::EOPNOTSUPP | libc::EINVAL => Ok(()),
+        e => Err(std::io::Error::from_raw_os_error(e)),
+    }
+}
 
 pub struct ScratchVec<T: bytemuck::Pod> {
     path: PathBuf,
@@ -77,7 +97,9 @@ impl<T: bytemuck::Pod> ScratchVec<T> {
         let bytes = cap.checked_mul(std::mem::size_of::<T>()).ok_or_else(|| StoreError::invalid(&self.path, "scratch array size overflows"))?;
         self.map = None;
         self.ptr = std::ptr::NonNull::dangling().as_ptr();
+        let old = (self.capacity * std::mem::size_of::<T>()) as u64;
         self.file.set_len(bytes as u64).map_err(|e| StoreError::io(&self.path, e))?;
+        allocate(&self.file, old, bytes as u64 - old).map_err(|e| StoreError::io(&self.path, e))?;
         // SAFETY: the file is private to this array (created and truncated
         // here, removed on drop); nothing else resizes it while mapped.
         let mut map = unsafe { MmapMut::map_mut(&self.file) }.map_err(|e| StoreError::io(&self.path, e))?;
