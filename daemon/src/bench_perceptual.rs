@@ -39,14 +39,7 @@ const GLOSSY: Material = Material { base_colour: [0.9; 3], metallic: 1.0, roughn
 
 /// The config's perceptual settings with `material`.
 fn settings(cfg: &Config, material: Material) -> PerceptualSettings {
-    let p = &cfg.perceptual;
-    let [tangential, normal, light] = p.sampling;
-    PerceptualSettings {
-        sampling: jnd_mesh::perceptual::reflectance::Sampling { tangential, normal, light, degree: p.sh_degree },
-        peak_luminance: p.peak_luminance,
-        colour_levels: p.colour_levels,
-        materials: vec![material],
-    }
+    cfg.perceptual_settings(vec![material])
 }
 
 /// SplitMix64 in [0, 1).

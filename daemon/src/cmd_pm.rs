@@ -11,8 +11,8 @@ use serde_json::{json, Value};
 use jnd_mesh::hausdorff;
 use jnd_mesh::perceptual::global_masking::{global_masking, SurfaceColour};
 use jnd_mesh::perceptual::texture::Texture;
-use jnd_mesh::perceptual::reflectance::{Material, Sampling};
-use jnd_mesh::perceptual::{PerceptualModel, PerceptualSettings};
+use jnd_mesh::perceptual::reflectance::Material;
+use jnd_mesh::perceptual::PerceptualModel;
 use jnd_mesh::simplify::{simplify as run_simplify, SimplifyOptions};
 use jnd_mesh::wedges::Wedges;
 use jnd_storage::jpm::{AttributeLayout, JpmReader, ProgressiveMesh, Refined, DEFAULT_PAGE_BYTES};
@@ -184,9 +184,7 @@ pub fn perceptual_model(store: &MeshStore, wedges: Option<&Wedges>, cfg: &Config
         jnd_gpu::GpuMode::Auto => jnd_gpu::GpuContext::new().ok().filter(|c| !c.is_software()),
         m => jnd_gpu::GpuContext::for_mode(m)?,
     };
-    let [tangential, normal, light] = p.sampling;
-    let settings = PerceptualSettings { sampling: Sampling { tangential, normal, light, degree: p.sh_degree }, peak_luminance: p.peak_luminance, colour_levels: p.colour_levels, materials };
-    let mut model = PerceptualModel::new(settings, vertex_material.clone(), gpu);
+    let mut model = PerceptualModel::new(cfg.perceptual_settings(materials), vertex_material.clone(), gpu);
     if p.masking_views > 0 {
         let t = Instant::now();
         // Per-vertex colour (of its first corner's wedge) times its material's base colour.

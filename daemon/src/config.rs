@@ -225,6 +225,18 @@ impl Config {
         parse_bytes(&self.memory_budget)
     }
 
+    /// The perceptual model's settings from `[perceptual]`, with `materials`.
+    pub fn perceptual_settings(&self, materials: Vec<jnd_mesh::perceptual::reflectance::Material>) -> jnd_mesh::perceptual::PerceptualSettings {
+        let p = &self.perceptual;
+        let [tangential, normal, light] = p.sampling;
+        jnd_mesh::perceptual::PerceptualSettings {
+            sampling: jnd_mesh::perceptual::reflectance::Sampling { tangential, normal, light, degree: p.sh_degree },
+            peak_luminance: p.peak_luminance,
+            colour_levels: p.colour_levels,
+            materials,
+        }
+    }
+
     pub fn spectral_options(&self) -> jnd_mesh::spectral::SpectralOptions {
         jnd_mesh::spectral::SpectralOptions {
             coarse_size: self.spectral.coarse_size,

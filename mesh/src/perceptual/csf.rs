@@ -160,11 +160,6 @@ impl Csf {
         (v, d)
     }
 
-    /// `dC/df`.
-    pub fn derivative(&self, f: f32) -> f32 {
-        (0..3).map(|i| self.weights[i] * (-2.0 * f / (self.sigmas[i] * self.sigmas[i])) * (-(f * f) / (self.sigmas[i] * self.sigmas[i])).exp()).sum()
-    }
-
     /// The largest frequency where `C(f) = c` (`0 < c < peak`), on the
     /// falling side; `None` when `c ≥ peak` (never reached). Safeguarded
     /// Newton on `g(f) = ln C(f) − ln c` inside the bracket
