@@ -13,7 +13,7 @@ pub mod view;
 
 pub use lod::{Geomorph, LodMesh, RefineStats};
 pub use source::{open_source, Source};
-pub use view::{Camera, UniformDistance, View};
+pub use view::{Camera, Region, UniformDistance, View};
 
 #[derive(Debug, thiserror::Error)]
 pub enum ClientError {

@@ -20,7 +20,7 @@ use std::time::Instant;
 use jnd_storage::jpm::{page_of_split, Closure, JpmError, JpmReader, PageEntry, Split};
 
 use crate::source::Source;
-use crate::view::View;
+use crate::view::{Region, View};
 use crate::ClientError;
 
 /// Bytes asked for first, hoping header, index and base mesh fit.
@@ -231,7 +231,7 @@ impl LodMesh {
         let t = Instant::now();
         let before_pages = self.cache.len();
         let r = JpmReader::new(&self.prefix).expect("checked when opened");
-        let candidates: Vec<usize> = (0..r.pages.len()).filter(|&p| camera.wants(r.pages[p].max_split_distance, r.pages[p].center, r.pages[p].radius)).collect();
+        let candidates: Vec<usize> = (0..r.pages.len()).filter(|&p| camera.wants(&Region::of_page(&r.pages[p]))).collect();
         match budget {
             None => Self::fetch(&r, &*self.source, &self.head, &mut self.cache, &candidates)?,
             Some(n) => {
@@ -241,7 +241,7 @@ impl LodMesh {
                     .iter()
                     .copied()
                     .filter(|p| !held(p) && !self.pending.contains(p))
-                    .map(|p| (camera.importance(r.pages[p].max_split_distance, r.pages[p].center, r.pages[p].radius), p))
+                    .map(|p| (camera.importance(&Region::of_page(&r.pages[p])), p))
                     .collect();
                 rest.sort_unstable_by(|a, b| b.0.total_cmp(&a.0).then(a.1.cmp(&b.1)));
                 order.extend(rest.into_iter().map(|(_, p)| p));
@@ -254,7 +254,7 @@ impl LodMesh {
             let first = r.pages[p].first_split;
             for (k, s) in self.cache[&p].splits.iter().enumerate() {
                 let j = first + k as u32;
-                if camera.wants(s.split_distance, s.vertex_at, s.radius) {
+                if camera.wants(&Region::of_split(s)) {
                     wanted.push(j);
                 }
             }

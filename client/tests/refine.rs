@@ -23,7 +23,7 @@ fn open(path: &std::path::Path) -> LodMesh {
 }
 
 fn camera(eye: [f64; 3], target: [f64; 3]) -> Camera {
-    Camera { eye, target, fov_deg: 60.0, viewport: (1024, 768) }
+    Camera::new(eye, target, 60.0, (1024, 768))
 }
 
 /// Closed, manifold, Euler characteristic 2: the scan's topology.
@@ -83,7 +83,7 @@ fn any_sequence_of_views_keeps_a_valid_mesh() {
     // From the centre, with a field of view of almost a half-sphere:
     // everything there within its split distance of the eye, valid too.
     let (_, full_tris) = lod.reader().full_counts();
-    let wide = Camera { eye: center, target: [center[0] + 1.0, center[1], center[2]], fov_deg: 170.0, viewport: (1024, 1024) };
+    let wide = Camera { cull_back_faces: false, ..Camera::new(center, [center[0] + 1.0, center[1], center[2]], 170.0, (1024, 1024)) };
     let st = lod.refine(&wide).unwrap();
     assert_valid(&lod, "from inside");
     assert!(st.triangles as u32 * 4 >= full_tris && (st.triangles as u32) < full_tris, "{} of {full_tris} triangles from inside", st.triangles);
@@ -145,16 +145,18 @@ fn a_corrupt_page_is_an_error_and_the_mesh_stays() {
     let radius = jnd_storage::store::bbox_diagonal(bbox) / 2.0;
     let mut bytes = std::fs::read(&path).unwrap();
     let reader = jnd_storage::jpm::JpmReader::new(&bytes).unwrap();
-    let last = *reader.pages.last().unwrap();
+    // From the centre, inside the closed scan: nothing culled.
+    let inside = Camera { cull_back_faces: false, ..camera(center, [center[0] + radius, center[1], center[2]]) };
+    let last = *reader.pages.iter().rev().find(|e| inside.wants(&jnd_client::Region::of_page(e))).unwrap();
     let base = reader.base_counts();
     drop(reader);
-    // The last page's first record names a vertex that does not exist yet.
+    // The last wanted page's first record names a vertex that does not exist yet.
     bytes[last.offset as usize..last.offset as usize + 4].copy_from_slice(&u32::MAX.to_le_bytes());
     std::fs::write(&path, &bytes).unwrap();
     let mut lod = open(&path);
     let before = lod.mesh();
     assert_eq!(before.1.len() as u64, base.triangles);
-    let err = lod.refine(&camera(center, [center[0] + radius, center[1], center[2]])).unwrap_err().to_string();
+    let err = lod.refine(&inside).unwrap_err().to_string();
     assert!(err.contains("page") && err.contains("scan.jpm"), "{err}");
     assert_eq!(lod.mesh(), before, "nothing applied");
     // A truncated file: the open fails, naming it.
@@ -198,8 +200,9 @@ fn geomorphs_start_at_the_old_mesh_and_end_at_the_new() {
     let (_dir, path, bbox) = write_jpm(20_000, 16 << 10);
     let center = [0, 1, 2].map(|k| (bbox[0][k] + bbox[1][k]) as f64 / 2.0);
     let radius = jnd_storage::store::bbox_diagonal(bbox) / 2.0;
-    let far = camera([center[0], center[1], center[2] + 10.0 * radius], center);
-    let near = camera([center[0] + 1.3 * radius, center[1], center[2]], center);
+    // Uniform distances cull nothing, so the nearer one only adds splits.
+    let far = jnd_client::UniformDistance(10.0 * radius);
+    let near = jnd_client::UniformDistance(0.3 * radius);
     let mut lod = open(&path);
     lod.refine(&far).unwrap();
     let shape_now = |lod: &LodMesh| {
@@ -226,7 +229,7 @@ fn geomorphs_start_at_the_old_mesh_and_end_at_the_new() {
     assert_eq!(shape_now(&lod), coarse);
     // A view that both coarsens one side and refines the other: two morphs,
     // the second starting where the first ends.
-    lod.refine(&near).unwrap();
+    lod.refine(&camera([center[0] + 1.3 * radius, center[1], center[2]], center)).unwrap();
     let other = camera([center[0] - 1.3 * radius, center[1], center[2]], center);
     let before = shape_now(&lod);
     let (st, morphs) = lod.refine_with_geomorphs(&other).unwrap();
@@ -265,4 +268,74 @@ fn prioritized_steps_keep_the_mesh_valid_and_reach_the_full_refine() {
     let (p, t) = lod.mesh();
     assert_eq!(triangle_shapes(&p, &t), triangle_shapes(&fp, &ft), "after {steps} steps the same mesh as one refine");
     assert!(steps > 3 && lod.pages_held().len() <= want.pages + 4, "{steps} steps, {} pages (one refine: {})", lod.pages_held().len(), want.pages);
+}
+
+/// Back-face culling leaves out what faces away and nothing a viewer sees:
+/// the triangles the culled splits change (replayed in full, in file order)
+/// face away from the eye but for a few at the rim of a culled region
+/// (cones bound the normals of the mesh each split was made in; a full
+/// replay can place a neighbour elsewhere), the culled camera fetches fewer
+/// pages and splits than without culling, and the two meshes render to
+/// nearly the same image.
+#[test]
+fn culling_leaves_out_back_faces_and_keeps_the_image() {
+    let (_dir, path, bbox) = write_jpm(40_000, 16 << 10);
+    let center = [0, 1, 2].map(|k| (bbox[0][k] + bbox[1][k]) as f64 / 2.0);
+    let radius = jnd_storage::store::bbox_diagonal(bbox) / 2.0;
+    let bytes = std::fs::read(&path).unwrap();
+    let reader = jnd_storage::jpm::JpmReader::new(&bytes).unwrap();
+    let pm = reader.read_all().unwrap();
+    let with_cones = pm.splits.iter().filter(|s| !s.normals.is_all()).count();
+    assert!(with_cones * 10 > pm.splits.len() * 9, "a closed scan has cones: {with_cones} of {}", pm.splits.len());
+    let eyes = [[center[0] + 2.0 * radius, center[1], center[2]], [center[0], center[1] - 1.5 * radius, center[2] + 1.5 * radius]];
+    for eye in eyes {
+        let cam = camera(eye, center);
+        // Whether a triangle faces the eye from any of its corners.
+        let faces_eye = |tri: [u32; 3], pos: &[[f32; 3]]| {
+            let p = tri.map(|v| pos[v as usize].map(|c| c as f64));
+            let (a, b) = ([0, 1, 2].map(|k| p[1][k] - p[0][k]), [0, 1, 2].map(|k| p[2][k] - p[0][k]));
+            let n = [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]];
+            p.iter().any(|q| (0..3).map(|k| (q[k] - eye[k]) * n[k]).sum::<f64>() < 0.0)
+        };
+        let mut level = pm.base();
+        let (mut culled, mut changed, mut facing) = (0usize, 0usize, 0usize);
+        for (j, s) in pm.splits.iter().enumerate() {
+            let new = (reader.base_vertices as usize + j) as u32;
+            let coarse: Vec<[u32; 3]> = level.triangles.iter().copied().filter(|t| t.contains(&s.vertex)).collect();
+            let coarse_pos = level.positions.clone();
+            level.apply(s);
+            if !cam.faces_away(&jnd_client::Region::of_split(s)) {
+                continue;
+            }
+            culled += 1;
+            let fine = level.triangles.iter().copied().filter(|t| t.contains(&s.vertex) || t.contains(&new));
+            for (t, pos) in coarse.into_iter().map(|t| (t, &coarse_pos)).chain(fine.map(|t| (t, &level.positions))) {
+                changed += 1;
+                facing += faces_eye(t, pos) as usize;
+            }
+        }
+        assert!(culled * 5 > pm.splits.len(), "{culled} of {} splits face away from {eye:?}", pm.splits.len());
+        assert!(facing * 1000 <= changed, "{facing} of the {changed} triangles culled splits change face the eye");
+        // The same camera without culling wants more.
+        let (mut with, mut without) = (open(&path), open(&path));
+        let a = with.refine(&cam).unwrap();
+        let b = without.refine(&Camera { cull_back_faces: false, ..cam }).unwrap();
+        assert!(a.pages < b.pages && a.splits_applied_total < b.splits_applied_total, "culled {a:?}\nnot culled {b:?}");
+        assert_valid(&with, "culled");
+        // And renders (flat shading, depth-tested) to nearly the same image.
+        let (w, h) = (512u32, 384u32);
+        let frame = jnd_gpu::render::Frame::look_at(eye, center, cam.fov_deg, w, h, 0.2 * radius, 4.0 * radius);
+        let render = |lod: &LodMesh| {
+            let (p, t) = lod.mesh();
+            jnd_gpu::render::render_cpu(&p, &t, &frame)
+        };
+        let (ia, ib) = (render(&with), render(&without));
+        let differ = ia.chunks_exact(3).zip(ib.chunks_exact(3)).filter(|(x, y)| x.iter().zip(y.iter()).any(|(a, b)| a.abs_diff(*b) > 24)).count();
+        let object = ib.chunks_exact(3).filter(|x| *x != &ib[..3]).count(); // the corner pixel is background
+        assert!(differ * 100 <= object, "{differ} of {object} object pixels differ");
+        eprintln!(
+            "eye {eye:?}: {culled} of {} splits face away ({facing} of {changed} of their triangles face the eye); pages {} against {} unculled, bytes {} against {}, splits {} against {}; {differ} of {object} pixels differ",
+            pm.splits.len(), a.pages, b.pages, a.bytes_fetched, b.bytes_fetched, a.splits_applied_total, b.splits_applied_total
+        );
+    }
 }

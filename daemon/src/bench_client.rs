@@ -22,7 +22,7 @@ use crate::bench::{machine, print_table, BenchArgs};
 const DISTANCES: [f64; 5] = [30.0, 10.0, 3.0, 1.5, 1.1];
 
 fn camera(c: [f64; 3], eye: [f64; 3]) -> jnd_client::Camera {
-    jnd_client::Camera { eye, target: c, fov_deg: 60.0, viewport: (1024, 768) }
+    jnd_client::Camera::new(eye, c, 60.0, (1024, 768))
 }
 
 fn measure(name: &str, pos: &[[f32; 3]], tris: &[[u32; 3]], work: &Path, rows: &mut Vec<Value>) -> Result<()> {

@@ -54,7 +54,7 @@ pub fn view(a: &ViewArgs, cfg: &crate::config::Config) -> Result<Value> {
         anyhow::bail!("--fov must be between 0 and 180 degrees");
     }
     let mut lod = jnd_client::LodMesh::open(jnd_client::open_source(&a.source)?)?;
-    let total_pages = lod.reader().pages.len();
+    let (total_pages, bbox) = (lod.reader().pages.len(), lod.reader().bbox);
     let (w, h) = (a.size.0 as u32, a.size.1 as u32);
     let png = a.output.as_ref().is_some_and(|o| o.extension().is_some_and(|e| e.eq_ignore_ascii_case("png")));
     // The device is opened once, for every frame.
@@ -69,7 +69,10 @@ pub fn view(a: &ViewArgs, cfg: &crate::config::Config) -> Result<Value> {
         let angle = std::f64::consts::TAU * i as f64 / n as f64;
         let rel = [0, 1, 2].map(|k| a.eye[k] - a.target[k]);
         let eye = [a.target[0] + rel[0] * angle.cos() + rel[2] * angle.sin(), a.eye[1], a.target[2] - rel[0] * angle.sin() + rel[2] * angle.cos()];
-        let camera = jnd_client::Camera { eye, target: a.target, fov_deg: a.fov, viewport: (w, h) };
+        // Back faces are culled from an eye outside the bounding box; from
+        // inside it may be inside a closed surface, seeing only back faces.
+        let outside = (0..3).any(|k| eye[k] < bbox[0][k] as f64 || eye[k] > bbox[1][k] as f64);
+        let camera = jnd_client::Camera { cull_back_faces: outside, ..jnd_client::Camera::new(eye, a.target, a.fov, (w, h)) };
         let st = lod.refine(&camera)?;
         eprintln!(
             "{}{}: {} triangles after {} splits (+{} −{}); fetched {} of {} pages, {} of {} bytes in {} requests; refined in {:.3} s",

@@ -382,6 +382,7 @@ impl SplitSource for Numbered<'_> {
         out.error = c.error as f32;
         out.split_distance = c.distance as f32;
         out.radius = c.radius as f32;
+        out.normals = if self.result.closed { c.normals() } else { jnd_storage::jpm::NormalCone::ALL };
         out.ring.clear();
         out.new_wedges.clear();
         out.moved_wedges.clear();

@@ -59,6 +59,7 @@ use crate::wedges::Wedges;
 use crate::vec3::{cross, dot, norm, sub};
 use crate::quadric::{vertex_quadrics, Normalizer, Quadric};
 use jnd_storage::collapse_queue::CollapseRecord;
+use jnd_storage::normal_cone::NormalCone;
 
 use crate::collapse_windows::{window_count, WindowedQueue};
 use jnd_storage::scratch::{over_budget, ScratchVec};
@@ -139,9 +140,18 @@ pub struct Collapse {
     pub source_at: [f32; 3],
     pub target_from: [f32; 3],
     pub target_to: [f32; 3],
+    /// Cone of the unit normals of the changed triangles, before and after
+    /// (axis, half-angle in radians; π: any direction).
+    normal_axis: [f32; 3],
+    normal_half_angle: f32,
 }
 
 impl Collapse {
+    /// Bounds the normals of the triangles this collapse changes, before
+    /// and after it (a split's cone, Hoppe 1997).
+    pub fn normals(&self) -> NormalCone {
+        NormalCone { axis: self.normal_axis, half_angle: self.normal_half_angle }
+    }
     /// The triangles that contained both endpoints (one on a boundary, else two).
     pub fn removed(&self) -> &[u32] {
         &self.removed[..self.removed_len as usize]
@@ -198,6 +208,9 @@ pub struct SimplifyResult {
     /// Triangles alive at the end (input indices).
     pub remaining_triangles: usize,
     pub wedges: Option<WedgeLog>,
+    /// No boundary edge in the input: its back sides cannot be seen from
+    /// outside, so back-facing regions need no detail.
+    pub closed: bool,
 }
 
 impl PartialEq for SimplifyResult {
@@ -373,6 +386,13 @@ fn alike(layout: jnd_storage::jpm::AttributeLayout, a: &[f32], b: &[f32]) -> boo
         ok &= (0..4).all(|j| (a[o + j] - b[o + j]).abs() <= 0.5 / 255.0);
     }
     ok
+}
+
+/// A triangle's unit normal; none when it has no area.
+fn unit_normal(p: [[f64; 3]; 3]) -> Option<[f64; 3]> {
+    let n = cross(sub(p[1], p[0]), sub(p[2], p[0]));
+    let l = norm(n);
+    (l > 1e-300).then(|| n.map(|c| c / l))
 }
 
 fn quality(p: [[f64; 3]; 3]) -> f64 {
@@ -887,6 +907,17 @@ impl Mesh {
     /// are appended to `moved_pool`.
     fn apply(&mut self, c: &Candidate, error: f64, distance: f64, moved_pool: &mut ScratchVec<u32>) -> Result<Collapse, StoreError> {
         let (s, t) = (c.source, c.target);
+        // The changed triangles before the collapse: the stars of both ends.
+        let from_unit = self.unit[t as usize];
+        let mut normals: SmallVec<[[f64; 3]; 32]> = SmallVec::new();
+        let mut radius: f64 = 0.0;
+        for f in self.tris_around(s).chain(self.tris_around(t)) {
+            let tri = self.tris[f as usize].map(|v| self.unit[v as usize]);
+            normals.extend(unit_normal(tri));
+            for p in tri {
+                radius = radius.max(dot(sub(p, from_unit), sub(p, from_unit)));
+            }
+        }
         let mut removed = [NONE; 2];
         let mut removed_tris = [[NONE; 3]; 2];
         let mut removed_wedges = [[NONE; 3]; 2];
@@ -975,14 +1006,15 @@ impl Mesh {
         self.quadric[t as usize].add(&qs);
         self.generation[s as usize] = self.generation[s as usize].wrapping_add(1);
         self.generation[t as usize] = self.generation[t as usize].wrapping_add(1);
-        let mut radius: f64 = 0.0;
-        let around = self.tris_around(t).map(|f| self.tris[f as usize]);
-        for tri in around.chain(removed_tris[..removed_len as usize].iter().copied()) {
-            for v in tri {
-                let d = sub(self.unit[v as usize], c.place);
-                radius = radius.max(dot(d, d));
+        // And after: the target's star at its new place.
+        for f in self.tris_around(t) {
+            let tri = self.tris[f as usize].map(|v| self.unit[v as usize]);
+            normals.extend(unit_normal(tri));
+            for p in tri {
+                radius = radius.max(dot(sub(p, from_unit), sub(p, from_unit)));
             }
         }
+        let cone = NormalCone::bounding(&normals);
         Ok(Collapse {
             source: s,
             target: t,
@@ -999,6 +1031,8 @@ impl Mesh {
             error,
             radius: radius.sqrt() / self.norm.scale,
             distance,
+            normal_axis: cone.axis,
+            normal_half_angle: cone.half_angle,
         })
     }
 
@@ -1083,6 +1117,7 @@ pub fn simplify(
             m.release();
         }
     }
+    let closed = !m.flags.iter().any(|&f| f & BOUNDARY != 0);
     m.rim = rim_grid(&m, tris);
     if let Some(w) = wedges {
         let a = Attrs {
@@ -1407,7 +1442,7 @@ pub fn simplify(
         shed_if_over_budget!();
     }
     let wedges = m.attrs.take().map(|a| WedgeLog { layout: a.quadrics.layout(), pool: a.pool, values: a.values, corners: a.wedge });
-    Ok(SimplifyResult { collapses, moved: moved_pool, remaining_triangles: live_tris, wedges })
+    Ok(SimplifyResult { collapses, moved: moved_pool, remaining_triangles: live_tris, wedges, closed })
 }
 
 #[cfg(test)]

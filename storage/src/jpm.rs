@@ -31,16 +31,17 @@ use std::io::{BufWriter, Write};
 use std::path::Path;
 
 use crate::error::StoreError;
+pub use crate::normal_cone::NormalCone;
 
 pub const MAGIC: [u8; 8] = *b"JNDPM\0\r\n";
-pub const VERSION: u32 = 3;
+pub const VERSION: u32 = 4;
 pub const HEADER_BYTES: usize = 136;
 pub const PAGE_ENTRY_BYTES: usize = 64;
 /// Default page size: 64 KiB of split records.
 pub const DEFAULT_PAGE_BYTES: usize = 64 << 10;
 /// Fixed part of a split record: vertex, four counts, two positions,
-/// error, distance, radius, previous split.
-pub const SPLIT_FIXED_BYTES: usize = 4 + 2 + 2 + 2 + 2 + 12 + 12 + 4 + 4 + 4 + 4;
+/// error, distance, radius, previous split, normal cone.
+pub const SPLIT_FIXED_BYTES: usize = 4 + 2 + 2 + 2 + 2 + 12 + 12 + 4 + 4 + 4 + 4 + 8;
 
 /// `previous` of a split record for a vertex not split before.
 const NO_SPLIT: u32 = u32::MAX;
@@ -117,8 +118,13 @@ pub struct Split {
     /// Closer than this (object units) the split must be applied to stay
     /// under 1 JND; `+inf` = always.
     pub split_distance: f32,
-    /// Radius of the region the split changes, around `vertex_at`.
+    /// Radius of the region the split changes, around `vertex_at`: every
+    /// vertex of the triangles it changes, before and after it, lies within.
     pub radius: f32,
+    /// Bounds the normals of those triangles, before and after the split
+    /// ([`NormalCone::ALL`] in a file of an open surface, whose back sides
+    /// can be seen).
+    pub normals: NormalCone,
     /// The previous split of `vertex` (file index), if any. The writer
     /// fills it from the order it writes; with the split that created
     /// `vertex`, the triangles it moves and keeps and the vertices of its
@@ -155,6 +161,8 @@ pub struct PageEntry {
     pub radius: f32,
     pub max_split_distance: f32,
     pub max_error: f32,
+    /// Bounds its splits' normal cones.
+    pub normals: NormalCone,
     /// File id of the first triangle and first wedge its splits add, so a
     /// page can be applied without the pages before it.
     pub first_triangle: u32,
@@ -246,22 +254,22 @@ struct Index {
 /// one page.
 fn page_index(splits: &dyn SplitSource, page_bytes: usize, base_triangles: u64, base_wedges: u64, k: usize) -> Index {
     let mut entries: Vec<PageEntry> = Vec::new();
-    let mut page: Vec<([f32; 3], f32)> = Vec::new();
+    let mut page: Vec<([f32; 3], f32, NormalCone)> = Vec::new();
     let (mut start, mut size, mut offset) = (0usize, 0usize, 0u64);
     let mut max_d: f32 = 0.0;
     let mut max_e: f32 = 0.0;
     let mut wedge_values = 0u64;
     let (mut tris, mut wedges) = (base_triangles, base_wedges);
     let mut first = (tris, wedges);
-    let mut close = |start: usize, page: &mut Vec<([f32; 3], f32)>, size: usize, max_d: f32, max_e: f32, offset: &mut u64, first: (u64, u64)| {
+    let mut close = |start: usize, page: &mut Vec<([f32; 3], f32, NormalCone)>, size: usize, max_d: f32, max_e: f32, offset: &mut u64, first: (u64, u64)| {
         let n = page.len() as f64;
         let mut c = [0f64; 3];
-        for (p, _) in page.iter() {
+        for (p, _, _) in page.iter() {
             for k in 0..3 {
                 c[k] += p[k] as f64 / n;
             }
         }
-        let r = page.iter().map(|(p, r)| (0..3).map(|k| (p[k] as f64 - c[k]).powi(2)).sum::<f64>().sqrt() as f32 + r).fold(0.0f32, f32::max);
+        let r = page.iter().map(|(p, r, _)| (0..3).map(|k| (p[k] as f64 - c[k]).powi(2)).sum::<f64>().sqrt() as f32 + r).fold(0.0f32, f32::max);
         entries.push(PageEntry {
             offset: *offset,
             bytes: size as u32,
@@ -271,6 +279,7 @@ fn page_index(splits: &dyn SplitSource, page_bytes: usize, base_triangles: u64, 
             radius: r,
             max_split_distance: max_d,
             max_error: max_e,
+            normals: NormalCone::union(page.iter().map(|x| x.2)),
             first_triangle: first.0 as u32,
             first_wedge: first.1 as u32,
         });
@@ -297,7 +306,7 @@ fn page_index(splits: &dyn SplitSource, page_bytes: usize, base_triangles: u64, 
         max_d = max_d.max(s.split_distance);
         max_e = max_e.max(s.error);
         wedge_values += s.new_wedges.len() as u64;
-        page.push((s.vertex_at, s.radius));
+        page.push((s.vertex_at, s.radius, s.normals));
     }
     if !page.is_empty() {
         close(start, &mut page, size, max_d, max_e, &mut offset, first);
@@ -373,7 +382,7 @@ pub fn write_jpm(w: &mut impl Write, parts: &JpmParts, splits: &dyn SplitSource,
         put_u32(&mut h, 0);
         put_u32(&mut h, e.first_triangle);
         put_u32(&mut h, e.first_wedge);
-        put_u64(&mut h, 0);
+        h.extend_from_slice(&e.normals.to_bytes());
     }
     w.write_all(&h)?;
     w.write_all(bytemuck::cast_slice(parts.base_positions))?;
@@ -401,6 +410,7 @@ pub fn write_jpm(w: &mut impl Write, parts: &JpmParts, splits: &dyn SplitSource,
         put_f32(&mut body, s.split_distance);
         put_f32(&mut body, s.radius);
         put_u32(&mut body, previous);
+        body.extend_from_slice(&s.normals.to_bytes());
         let with_wedges = k > 0;
         let consistent = if with_wedges {
             s.new_wedges.len() % k == 0 && s.moved_wedges.len() == s.moved.len() && s.ring_wedges.len() == s.ring.len() && s.new_triangle_wedges.len() == s.new_triangles.len()
@@ -742,6 +752,7 @@ impl<'a> JpmReader<'a> {
                 radius: f32_at(data, o + 32),
                 max_split_distance: f32_at(data, o + 36),
                 max_error: f32_at(data, o + 40),
+                normals: NormalCone::from_bytes(&data[o + 56..o + 64]).ok_or_else(|| JpmError::Invalid(format!("page {i}: its normal cone has a negative or NaN angle")))?,
                 first_triangle: u32_at(data, o + 48),
                 first_wedge: u32_at(data, o + 52),
             };
@@ -883,6 +894,7 @@ impl<'a> JpmReader<'a> {
             let (vertex_at, new_at) = ([f(0), f(1), f(2)], [f(3), f(4), f(5)]);
             let (error, split_distance, radius) = (f(6), f(7), f(8));
             let previous = Some(u32_at(d, o + 48)).filter(|&p| p != NO_SPLIT);
+            let normals = NormalCone::from_bytes(&d[o + 52..o + 60]).ok_or_else(|| bad("its normal cone has a negative or NaN angle".into()))?;
             if previous.is_some_and(|p| p as u64 >= split) {
                 return Err(bad(format!("its previous split {} is not an earlier one", previous.unwrap_or(0))));
             }
@@ -928,7 +940,7 @@ impl<'a> JpmReader<'a> {
             at.vertices += 1;
             at.triangles += nt as u64;
             at.wedges = wedges_now;
-            out.push(Split { vertex, vertex_at, new_at, moved, new_triangles, error, split_distance, radius, previous, ring, new_wedges, moved_wedges, ring_wedges, new_triangle_wedges });
+            out.push(Split { vertex, vertex_at, new_at, moved, new_triangles, error, split_distance, radius, normals, previous, ring, new_wedges, moved_wedges, ring_wedges, new_triangle_wedges });
             o = end;
         }
         if o != d.len() {

@@ -23,6 +23,7 @@ pub mod jpm;
 pub mod ktx2_file;
 pub mod lightfield_input;
 pub mod lightfield_pack;
+pub mod normal_cone;
 pub mod obj;
 pub mod off;
 pub mod ply;
