@@ -7,6 +7,7 @@
 //! [`view::Camera`] fetches the pages whose splits the view wants and the
 //! pages those splits need, and applies them.
 
+mod fetcher;
 pub mod lod;
 pub mod source;
 pub mod view;

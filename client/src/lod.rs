@@ -15,29 +15,42 @@
 //! old mesh to the new one.
 
 use std::collections::HashMap;
+use std::sync::Arc;
 use std::time::Instant;
 
 use jnd_storage::jpm::{page_of_split, Closure, JpmError, JpmReader, PageEntry, Split};
 
+use crate::fetcher::{Arrival, Fetcher};
 use crate::source::Source;
 use crate::view::{Region, View};
 use crate::ClientError;
+
+/// How a refine step gets its pages.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Fetching {
+    /// Every page the view and the closure need, before applying.
+    All,
+    /// At most this many, then what has arrived.
+    Budget(usize),
+    /// None now: the fetch thread brings them for later steps.
+    Background,
+}
 
 /// Bytes asked for first, hoping header, index and base mesh fit.
 pub const FIRST_READ: u64 = 64 << 10;
 
 /// A decoded page and the file id of the first triangle of each split.
-struct Page {
+pub(crate) struct Page {
     splits: Vec<Split>,
     first_triangle: Vec<u32>,
 }
 
 pub struct LodMesh {
-    source: Box<dyn Source>,
-    prefix: Vec<u8>,
+    source: Arc<dyn Source>,
+    prefix: Arc<Vec<u8>>,
     /// What the first read brought beyond the prefix (the first pages, in
     /// a small file): used instead of asking again.
-    head: Vec<u8>,
+    head: Arc<Vec<u8>>,
     cache: HashMap<usize, Page>,
     /// The page index and base vertex count, parsed once.
     index: Vec<PageEntry>,
@@ -50,6 +63,10 @@ pub struct LodMesh {
     has_triangle: Vec<bool>,
     /// Pages the last prioritized step found its splits needed, not held.
     pending: Vec<usize>,
+    /// `refine_streaming`: the fetch thread (started by its first call)
+    /// and the pages that failed, with why (never asked for again).
+    fetcher: Option<Fetcher>,
+    failed: HashMap<usize, String>,
 }
 
 /// A smooth transition between two meshes of the hierarchy: fixed
@@ -108,8 +125,12 @@ pub struct RefineStats {
     pub refine_seconds: f64,
     /// Of which undoing and applying splits (no fetching, no closure).
     pub apply_seconds: f64,
-    /// `refine_prioritized`: pages still to fetch for this view (0 after `refine`).
+    /// `refine_prioritized` and `refine_streaming`: pages still to fetch
+    /// for this view (0 after `refine`).
     pub pages_missing: usize,
+    /// `refine_streaming`: pages that failed to arrive since the last step,
+    /// each with its error; they are skipped, with every split needing them.
+    pub pages_failed: Vec<String>,
 }
 
 fn jpm(what: &str) -> impl Fn(JpmError) -> ClientError + '_ {
@@ -118,6 +139,7 @@ fn jpm(what: &str) -> impl Fn(JpmError) -> ClientError + '_ {
 
 impl LodMesh {
     pub fn open(source: Box<dyn Source>) -> Result<LodMesh, ClientError> {
+        let source: Arc<dyn Source> = Arc::from(source);
         let name = source.name().to_string();
         let mut prefix = source.read(0, FIRST_READ.min(source.len()))?;
         let need = JpmReader::prefix_len(&prefix).map_err(jpm(&name))?;
@@ -136,8 +158,8 @@ impl LodMesh {
         drop(r);
         Ok(LodMesh {
             source,
-            prefix,
-            head,
+            prefix: Arc::new(prefix),
+            head: Arc::new(head),
             cache: HashMap::new(),
             index,
             base_vertices,
@@ -148,6 +170,8 @@ impl LodMesh {
             positions,
             triangles,
             pending: Vec::new(),
+            fetcher: None,
+            failed: HashMap::new(),
         })
     }
 
@@ -155,53 +179,10 @@ impl LodMesh {
         JpmReader::new(&self.prefix).expect("checked when opened")
     }
 
-    /// Fetch and decode the pages `want` that `cache` lacks, adjacent ones in one request.
-    fn fetch(r: &JpmReader, source: &dyn Source, head: &[u8], cache: &mut HashMap<usize, Page>, want: &[usize]) -> Result<(), ClientError> {
-        let mut missing: Vec<usize> = want.iter().copied().filter(|p| !cache.contains_key(p)).collect();
-        missing.sort_unstable();
-        missing.dedup();
-        let mut i = 0;
-        while i < missing.len() {
-            let mut j = i + 1;
-            while j < missing.len() && missing[j] == missing[j - 1] + 1 {
-                j += 1;
-            }
-            let (first, last) = (r.pages[missing[i]], r.pages[missing[j - 1]]);
-            let (start, end) = (first.offset, last.offset + last.bytes as u64);
-            let held = r.prefix_bytes()..r.prefix_bytes() + head.len() as u64;
-            // What the first read brought is not asked for again.
-            let bytes = if held.contains(&start) {
-                let mut b = head[(start - held.start) as usize..(end.min(held.end) - held.start) as usize].to_vec();
-                if end > held.end {
-                    b.extend(source.read(held.end, end - held.end)?);
-                }
-                b
-            } else {
-                source.read(start, end - start)?
-            };
-            for &p in &missing[i..j] {
-                let e = r.pages[p];
-                let at = (e.offset - first.offset) as usize;
-                let what = format!("{} page {p}", source.name());
-                let slice = bytes.get(at..at + e.bytes as usize).ok_or_else(|| ClientError::Jpm { what: what.clone(), error: JpmError::Invalid("short read".into()) })?;
-                let splits = r.decode_page(p, slice, &mut r.page_start(p)).map_err(jpm(&what))?;
-                let mut first_triangle = Vec::with_capacity(splits.len());
-                let mut t = e.first_triangle;
-                for s in &splits {
-                    first_triangle.push(t);
-                    t += s.new_triangles.len() as u32;
-                }
-                cache.insert(p, Page { splits, first_triangle });
-            }
-            i = j;
-        }
-        Ok(())
-    }
-
     /// Refine and coarsen for `camera` (or any [`View`]): afterwards
     /// exactly the splits it wants and what they need are applied.
     pub fn refine(&mut self, camera: &impl View) -> Result<RefineStats, ClientError> {
-        self.refine_step(camera, false, None).map(|(st, _)| st)
+        self.refine_step(camera, false, Fetching::All).map(|(st, _)| st)
     }
 
     /// One step of prioritized, incremental refinement: fetch at most
@@ -213,7 +194,21 @@ impl LodMesh {
     /// come (0: the mesh is what `refine` gives). Call again (e.g. once a
     /// frame) until it is 0.
     pub fn refine_prioritized(&mut self, camera: &impl View, pages: usize) -> Result<RefineStats, ClientError> {
-        self.refine_step(camera, false, Some(pages)).map(|(st, _)| st)
+        self.refine_step(camera, false, Fetching::Budget(pages)).map(|(st, _)| st)
+    }
+
+    /// One step of asynchronous refinement, for a render loop: it never
+    /// waits for the network. It takes the pages a background thread has
+    /// brought since the last step, refines to them as
+    /// [`LodMesh::refine_prioritized`] does, and hands the thread the new
+    /// wish list — the pages the held splits need first, then the view's
+    /// by importance — replacing the last one, so a moving camera's stale
+    /// wishes are dropped. A page that fails to arrive or decode is
+    /// reported once in `pages_failed` and skipped with every split that
+    /// needs it. `pages_missing` 0: the mesh is what `refine` gives (less
+    /// what needs failed pages).
+    pub fn refine_streaming(&mut self, camera: &impl View) -> Result<RefineStats, ClientError> {
+        self.refine_step(camera, false, Fetching::Background).map(|(st, _)| st)
     }
 
     /// [`LodMesh::refine`], and the geomorphs that take the mesh there
@@ -224,30 +219,49 @@ impl LodMesh {
     /// from `t = 0` to `t = 1`, each starts where the last ended; the client
     /// is already in the final state.
     pub fn refine_with_geomorphs(&mut self, camera: &impl View) -> Result<(RefineStats, Vec<Geomorph>), ClientError> {
-        self.refine_step(camera, true, None)
+        self.refine_step(camera, true, Fetching::All)
     }
 
-    fn refine_step(&mut self, camera: &impl View, morph: bool, budget: Option<usize>) -> Result<(RefineStats, Vec<Geomorph>), ClientError> {
+    /// The pages to ask for next: `first` (not held), then the view's
+    /// candidates not held by importance, none that failed.
+    fn wish_list(&self, r: &JpmReader, camera: &impl View, first: &[usize], candidates: &[usize]) -> Vec<usize> {
+        let skip = |p: &usize| self.cache.contains_key(p) || self.failed.contains_key(p);
+        let mut order: Vec<usize> = first.iter().copied().filter(|p| !skip(p)).collect();
+        let mut rest: Vec<(f64, usize)> =
+            candidates.iter().copied().filter(|p| !skip(p) && !first.contains(p)).map(|p| (camera.importance(&Region::of_page(&r.pages[p])), p)).collect();
+        rest.sort_unstable_by(|a, b| b.0.total_cmp(&a.0).then(a.1.cmp(&b.1)));
+        order.extend(rest.into_iter().map(|(_, p)| p));
+        order
+    }
+
+    fn refine_step(&mut self, camera: &impl View, morph: bool, fetching: Fetching) -> Result<(RefineStats, Vec<Geomorph>), ClientError> {
         let t = Instant::now();
         let before_pages = self.cache.len();
-        let r = JpmReader::new(&self.prefix).expect("checked when opened");
-        let candidates: Vec<usize> = (0..r.pages.len()).filter(|&p| camera.wants(&Region::of_page(&r.pages[p]))).collect();
-        match budget {
-            None => Self::fetch(&r, &*self.source, &self.head, &mut self.cache, &candidates)?,
-            Some(n) => {
-                let held = |p: &usize| self.cache.contains_key(p);
-                let mut order: Vec<usize> = self.pending.iter().copied().filter(|p| !held(p)).collect();
-                let mut rest: Vec<(f64, usize)> = candidates
-                    .iter()
-                    .copied()
-                    .filter(|p| !held(p) && !self.pending.contains(p))
-                    .map(|p| (camera.importance(&Region::of_page(&r.pages[p])), p))
-                    .collect();
-                rest.sort_unstable_by(|a, b| b.0.total_cmp(&a.0).then(a.1.cmp(&b.1)));
-                order.extend(rest.into_iter().map(|(_, p)| p));
-                order.truncate(n);
-                Self::fetch(&r, &*self.source, &self.head, &mut self.cache, &order)?;
+        let mut pages_failed = Vec::new();
+        if let (Fetching::Background, Some(f)) = (fetching, &self.fetcher) {
+            for a in f.arrived() {
+                match a {
+                    Arrival::Page(p, page) => {
+                        self.cache.insert(p, page);
+                    }
+                    Arrival::Failed(p, msg) => {
+                        pages_failed.push(msg.clone());
+                        self.failed.insert(p, msg);
+                    }
+                }
             }
+        }
+        let prefix = self.prefix.clone();
+        let r = JpmReader::new(&prefix).expect("checked when opened");
+        let candidates: Vec<usize> = (0..r.pages.len()).filter(|&p| camera.wants(&Region::of_page(&r.pages[p]))).collect();
+        match fetching {
+            Fetching::All => fetch_pages(&r, &*self.source, &self.head, &mut self.cache, &candidates)?,
+            Fetching::Budget(n) => {
+                let mut order = self.wish_list(&r, camera, &self.pending, &candidates);
+                order.truncate(n);
+                fetch_pages(&r, &*self.source, &self.head, &mut self.cache, &order)?;
+            }
+            Fetching::Background => {}
         }
         let mut wanted = Vec::new();
         for &p in candidates.iter().filter(|p| self.cache.contains_key(p)) {
@@ -261,23 +275,29 @@ impl LodMesh {
         }
         // What the wanted splits need, fetching the pages that hold it — or,
         // step by step, only from the pages held.
-        if budget.is_some() {
+        if fetching != Fetching::All {
             let cache = &self.cache;
             let (chosen, missing) = Closure::new(&r)
                 .of_available(wanted.iter().copied(), &|p| cache.contains_key(&p), &mut |p| Ok(cache[&p].splits.clone()))
                 .map_err(jpm(self.source.name()))?;
+            let missing: Vec<usize> = missing.into_iter().filter(|p| !self.failed.contains_key(p)).collect();
+            let wishes = self.wish_list(&r, camera, &missing, &candidates);
+            let pages_missing = wishes.len();
+            if fetching == Fetching::Background {
+                let f = self.fetcher.get_or_insert_with(|| Fetcher::start(self.source.clone(), self.prefix.clone(), self.head.clone()));
+                f.wish(wishes);
+            }
             self.pending = missing;
-            let unfetched = candidates.iter().filter(|p| !self.cache.contains_key(p) && !self.pending.contains(p)).count();
-            let pages_missing = self.pending.len() + unfetched;
             drop(r);
             let (mut st, morphs) = self.move_to(chosen, morph, wanted.len(), t, before_pages);
             st.pages_missing = pages_missing;
+            st.pages_failed = pages_failed;
             return Ok((st, morphs));
         }
         let (source, head, cache) = (&*self.source, &self.head, &mut self.cache);
         let mut failed = None;
         let chosen = Closure::new(&r).of(wanted.iter().copied(), &mut |p| {
-            if let Err(e) = Self::fetch(&r, source, head, cache, &[p]) {
+            if let Err(e) = fetch_pages(&r, source, head, cache, &[p]) {
                 let msg = e.to_string();
                 failed = Some(e);
                 return Err(JpmError::Invalid(msg));
@@ -362,6 +382,7 @@ impl LodMesh {
                 refine_seconds: t.elapsed().as_secs_f64(),
                 apply_seconds,
                 pages_missing: 0,
+                pages_failed: Vec::new(),
             },
             morphs,
         )
@@ -462,4 +483,48 @@ impl LodMesh {
         let tris = self.triangles.iter().zip(&self.has_triangle).filter(|(_, &h)| h).map(|(t, _)| t.map(|v| id[v as usize])).collect();
         (pos, tris)
     }
+}
+
+/// Fetch and decode the pages `want` that `cache` lacks, adjacent ones in
+/// one request.
+pub(crate) fn fetch_pages(r: &JpmReader, source: &dyn Source, head: &[u8], cache: &mut HashMap<usize, Page>, want: &[usize]) -> Result<(), ClientError> {
+    let mut missing: Vec<usize> = want.iter().copied().filter(|p| !cache.contains_key(p)).collect();
+    missing.sort_unstable();
+    missing.dedup();
+    let mut i = 0;
+    while i < missing.len() {
+        let mut j = i + 1;
+        while j < missing.len() && missing[j] == missing[j - 1] + 1 {
+            j += 1;
+        }
+        let (first, last) = (r.pages[missing[i]], r.pages[missing[j - 1]]);
+        let (start, end) = (first.offset, last.offset + last.bytes as u64);
+        let held = r.prefix_bytes()..r.prefix_bytes() + head.len() as u64;
+        // What the first read brought is not asked for again.
+        let bytes = if held.contains(&start) {
+            let mut b = head[(start - held.start) as usize..(end.min(held.end) - held.start) as usize].to_vec();
+            if end > held.end {
+                b.extend(source.read(held.end, end - held.end)?);
+            }
+            b
+        } else {
+            source.read(start, end - start)?
+        };
+        for &p in &missing[i..j] {
+            let e = r.pages[p];
+            let at = (e.offset - first.offset) as usize;
+            let what = format!("{} page {p}", source.name());
+            let slice = bytes.get(at..at + e.bytes as usize).ok_or_else(|| ClientError::Jpm { what: what.clone(), error: JpmError::Invalid("short read".into()) })?;
+            let splits = r.decode_page(p, slice, &mut r.page_start(p)).map_err(jpm(&what))?;
+            let mut first_triangle = Vec::with_capacity(splits.len());
+            let mut t = e.first_triangle;
+            for s in &splits {
+                first_triangle.push(t);
+                t += s.new_triangles.len() as u32;
+            }
+            cache.insert(p, Page { splits, first_triangle });
+        }
+        i = j;
+    }
+    Ok(())
 }

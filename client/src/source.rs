@@ -1,13 +1,15 @@
 //! Byte ranges of a `.jpm`, from a local file or an HTTP server that
 //! honours `Range` (206 with `Content-Range`; `jnd serve` does). Every
-//! source counts its requests and the bytes it fetched.
+//! source counts its requests and the bytes it fetched. Sources are shared
+//! with the background fetch thread (`lod::LodMesh::refine_streaming`),
+//! so they are `Send + Sync` and count atomically.
 
-use std::cell::Cell;
 use std::path::PathBuf;
+use std::sync::atomic::{AtomicU64, Ordering};
 
 use crate::ClientError;
 
-pub trait Source {
+pub trait Source: Send + Sync {
     /// What the source is called in messages (path or URL).
     fn name(&self) -> &str;
     /// The file's length in bytes.
@@ -16,6 +18,27 @@ pub trait Source {
     fn read(&self, start: u64, len: u64) -> Result<Vec<u8>, ClientError>;
     /// (requests, bytes) fetched so far.
     fn fetched(&self) -> (u64, u64);
+}
+
+/// Requests and bytes fetched, counted from any thread.
+#[derive(Debug, Default)]
+pub struct Counts {
+    requests: AtomicU64,
+    bytes: AtomicU64,
+}
+
+impl Counts {
+    fn with_requests(requests: u64) -> Counts {
+        Counts { requests: AtomicU64::new(requests), bytes: AtomicU64::new(0) }
+    }
+    /// Count one request of `bytes`.
+    pub fn add(&self, bytes: u64) {
+        self.requests.fetch_add(1, Ordering::Relaxed);
+        self.bytes.fetch_add(bytes, Ordering::Relaxed);
+    }
+    pub fn get(&self) -> (u64, u64) {
+        (self.requests.load(Ordering::Relaxed), self.bytes.load(Ordering::Relaxed))
+    }
 }
 
 /// A path, or an `http://` URL.
@@ -31,7 +54,7 @@ pub struct FileSource {
     name: String,
     file: std::fs::File,
     len: u64,
-    counts: Cell<(u64, u64)>,
+    counts: Counts,
 }
 
 impl FileSource {
@@ -40,7 +63,7 @@ impl FileSource {
         let io = |e: std::io::Error| ClientError::Io { what: name.clone(), msg: e.to_string() };
         let file = std::fs::File::open(&path).map_err(io)?;
         let len = file.metadata().map_err(io)?.len();
-        Ok(FileSource { name, file, len, counts: Cell::new((0, 0)) })
+        Ok(FileSource { name, file, len, counts: Counts::default() })
     }
 }
 
@@ -58,8 +81,7 @@ impl Source for FileSource {
         }
         let mut buf = vec![0u8; len as usize];
         self.file.read_exact_at(&mut buf, start).map_err(|e| ClientError::Io { what: self.name.clone(), msg: e.to_string() })?;
-        let (r, b) = self.counts.get();
-        self.counts.set((r + 1, b + len));
+        self.counts.add(len);
         Ok(buf)
     }
     fn fetched(&self) -> (u64, u64) {
@@ -71,7 +93,7 @@ pub struct HttpSource {
     url: String,
     agent: ureq::Agent,
     len: u64,
-    counts: Cell<(u64, u64)>,
+    counts: Counts,
 }
 
 impl HttpSource {
@@ -84,7 +106,7 @@ impl HttpSource {
             return Err(err(format!("HEAD answered {}", r.status())));
         }
         let len = r.headers().get("content-length").and_then(|v| v.to_str().ok()?.parse().ok()).ok_or_else(|| err("no Content-Length".into()))?;
-        Ok(HttpSource { url: url.to_string(), agent, len, counts: Cell::new((1, 0)) })
+        Ok(HttpSource { url: url.to_string(), agent, len, counts: Counts::with_requests(1) })
     }
 }
 
@@ -114,8 +136,7 @@ impl Source for HttpSource {
         if body.len() as u64 != len {
             return Err(err(format!("{range}: {} bytes arrived", body.len())));
         }
-        let (q, b) = self.counts.get();
-        self.counts.set((q + 1, b + len));
+        self.counts.add(len);
         Ok(body)
     }
     fn fetched(&self) -> (u64, u64) {

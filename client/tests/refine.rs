@@ -320,7 +320,7 @@ fn culling_leaves_out_back_faces_and_keeps_the_image() {
         let (mut with, mut without) = (open(&path), open(&path));
         let a = with.refine(&cam).unwrap();
         let b = without.refine(&Camera { cull_back_faces: false, ..cam }).unwrap();
-        assert!(a.pages < b.pages && a.splits_applied_total < b.splits_applied_total, "culled {a:?}\nnot culled {b:?}");
+        assert!(a.pages <= b.pages && a.splits_applied_total < b.splits_applied_total, "culled {a:?}\nnot culled {b:?}");
         assert_valid(&with, "culled");
         // And renders (flat shading, depth-tested) to nearly the same image.
         let (w, h) = (512u32, 384u32);

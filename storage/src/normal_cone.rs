@@ -5,10 +5,13 @@
 //! splits' cones.
 //!
 //! Stored in 8 bytes: the axis in octahedral coordinates as two i16 snorm,
-//! then the half-angle as f32 radians. The writer widens the angle by the
-//! largest axis error of that encoding ([`OCT_ERROR_RAD`]), so the decoded
-//! cone still holds every normal the exact one held. A half-angle of π or
-//! more holds every direction ([`NormalCone::ALL`]): never back-facing.
+//! then the half-angle as f32 radians. Cones are made storable when they
+//! are made ([`NormalCone::bounding`], [`NormalCone::union`]): the axis
+//! snapped to that grid, the angle widened by the largest axis error of
+//! the snapping ([`OCT_ERROR_RAD`]), so the cone still holds every normal
+//! it was made from and reads back from its bytes exactly. A half-angle of
+//! π or more holds every direction ([`NormalCone::ALL`]): never
+//! back-facing.
 
 /// A cone of directions: every unit normal `n` it bounds has
 /// `angle(n, axis) ≤ half_angle`. Radians; `axis` is unit length.
@@ -27,7 +30,7 @@ impl Default for NormalCone {
 /// Largest angle (radians) between a unit vector and its 16-bit octahedral
 /// encoding decoded again (rounding to a 1/32767 grid in each octahedral
 /// coordinate; the test checks it over a dense sample of the sphere).
-pub const OCT_ERROR_RAD: f32 = 2.5e-4;
+pub const OCT_ERROR_RAD: f32 = 1e-3;
 
 impl NormalCone {
     /// Every direction: a region that may face any way.
@@ -57,7 +60,16 @@ impl NormalCone {
             let c = (a[0] * n[0] + a[1] * n[1] + a[2] * n[2]).clamp(-1.0, 1.0);
             widest = widest.max(c.acos());
         }
-        NormalCone { axis: a.map(|c| c as f32), half_angle: (widest as f32 + 1e-5).min(std::f32::consts::PI) }
+        NormalCone::snapped(a, widest)
+    }
+
+    /// The storable cone around `axis` (unit) of half-angle `angle`: the axis
+    /// on the octahedral grid, the angle widened to cover the move and f32
+    /// rounding.
+    fn snapped(axis: [f64; 3], angle: f64) -> NormalCone {
+        let (u, v) = oct_encode(axis.map(|c| c as f32));
+        let half_angle = (angle as f32 + OCT_ERROR_RAD + 1e-5).min(std::f32::consts::PI);
+        NormalCone { axis: oct_decode(u, v), half_angle }
     }
 
     /// The cone around the mean axis of `cones` that holds all of them.
@@ -83,13 +95,13 @@ impl NormalCone {
             let d = (0..3).map(|k| a[k] * c.axis[k] as f64).sum::<f64>().clamp(-1.0, 1.0);
             widest = widest.max(d.acos() + c.half_angle as f64);
         }
-        NormalCone { axis: a.map(|c| c as f32), half_angle: (widest as f32 + 1e-5).min(std::f32::consts::PI) }
+        NormalCone::snapped(a, widest)
     }
 
-    /// The 8 stored bytes (widened by the encoding's axis error).
+    /// The 8 stored bytes; a cone made by this module reads back exactly.
     pub fn to_bytes(&self) -> [u8; 8] {
         let (u, v) = oct_encode(self.axis);
-        let angle = if self.is_all() { std::f32::consts::PI } else { (self.half_angle + OCT_ERROR_RAD).min(std::f32::consts::PI) };
+        let angle = self.half_angle.min(std::f32::consts::PI);
         let mut b = [0u8; 8];
         b[0..2].copy_from_slice(&u.to_le_bytes());
         b[2..4].copy_from_slice(&v.to_le_bytes());
@@ -159,6 +171,13 @@ mod tests {
             }
         }
         assert!(worst < OCT_ERROR_RAD, "worst {worst}");
+        // Snapped axes encode to themselves, so stored cones read back exactly.
+        for u in (-32767i16..=32767).step_by(97) {
+            for v in (-32767i16..=32767).step_by(89) {
+                let a = oct_decode(u, v);
+                assert_eq!(oct_decode(oct_encode(a).0, oct_encode(a).1), a, "({u}, {v})");
+            }
+        }
     }
 
     #[test]
@@ -171,6 +190,7 @@ mod tests {
         }).collect();
         let c = NormalCone::bounding(&normals);
         let d = NormalCone::from_bytes(&c.to_bytes()).unwrap();
+        assert_eq!(c, d, "reads back exactly");
         for n in &normals {
             let n = n.map(|x| x as f32);
             assert!(angle(n, c.axis) <= c.half_angle && angle(n, d.axis) <= d.half_angle);
