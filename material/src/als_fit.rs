@@ -1,0 +1,348 @@
+//! Per-texel fitting of the d-BRDF by alternating least squares (thesis
+//! ch. 6 §4.2): with the meso-structure fixed, a texel's samples (light and
+//! view in its local frame, reflected radiance) determine c_d, the NDF and
+//! r0, each in closed form when the others are held.
+//!
+//! The model of one sample is m = (k1·n)·L_i·(c_d/π + q(h)·F(k1·h)/D) with
+//! D = k1·n + k2·n − (k1·n)(k2·n), q = c_s·p and F = r0 + (1 − r0)(1 −
+//! k1·h)^5. The thesis alternates closed-form least-squares steps for c_d
+//! (λ_d = (k1·n)/π), p (per half-vector bin, λ_p = c_s·F·(k1·n)/D), c_s and
+//! r0. Measured on Bonn-sampled synthetic texels, that alternation needs
+//! over 60 rounds to settle r0 and c_s (r0 and the NDF trade against each
+//! other at every step). Here the same least-squares problem is solved in
+//! an order that converges in a fixed number of steps: for a fixed r0 the
+//! model is linear in c_d and q together, so both come from one set of
+//! normal equations (q over the bilinear basis the model evaluates it
+//! with, by conjugate gradients); r0 is found by golden-section search
+//! over [0, 1] of the error left. Then c_d is clamped to [0, 1], q to ≥ 0,
+//! texels without data are filled by push-pull, and q is split into c_s
+//! (the largest channel's ∫q dω, at most 1 − max(c_d)) and p under the
+//! NDF's energy constraints (thesis ch. 6 §4.2's three).
+//!
+//! Weights w = 1/L² (the squared derivative of ln L) make it minimize the
+//! error of log radiance, as the thesis asks. Interpretation: the thesis
+//! prints δ_p and δ_s without the (k1·n) factor on c_d/π; since L_r/L_i =
+//! ρ·(k1·n), the factor belongs there and is kept.
+
+use crate::dbrdf::{denominator, half_vector, schlick, DBrdf};
+use crate::parabolic_ndf::ParabolicNdf;
+
+/// One observation of a texel, in its local frame (z = normal).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Sample {
+    /// Toward the light.
+    pub k1: [f64; 3],
+    /// Toward the viewer.
+    pub k2: [f64; 3],
+    /// Reflected radiance, linear RGB.
+    pub radiance: [f64; 3],
+}
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct FitSettings {
+    /// L_i, the irradiance of the capture (thesis: 3).
+    pub irradiance: f64,
+    /// Parabolic-map texels per side of the NDF.
+    pub ndf_size: usize,
+    /// Steps of the golden-section search for r0 (each solves c_d and
+    /// the NDF for the r0 it tries; 24 steps: r0 to 1e-5).
+    pub rounds: usize,
+}
+
+impl Default for FitSettings {
+    fn default() -> Self {
+        FitSettings { irradiance: 3.0, ndf_size: 16, rounds: 24 }
+    }
+}
+
+#[derive(Debug, Clone, PartialEq)]
+pub struct TexelFit {
+    pub brdf: DBrdf,
+    pub ndf: ParabolicNdf,
+    /// RMS of ln(model) − ln(sample) over the samples used.
+    pub rms_log: f64,
+}
+
+/// What a sample contributes, precomputed: (k1·n, h, k1·h, 1/D, weight).
+struct Prepared {
+    cos1: f64,
+    h: [f64; 3],
+    k1h: f64,
+    inv_d: f64,
+    w: f64,
+    l: [f64; 3],
+}
+
+fn prepare(samples: &[Sample], irradiance: f64) -> Vec<Prepared> {
+    let mean = samples.iter().map(|s| s.radiance.iter().sum::<f64>() / 3.0).sum::<f64>() / samples.len().max(1) as f64;
+    let floor = (1e-3 * mean).max(1e-12);
+    samples
+        .iter()
+        .filter(|s| s.k1[2] > 1e-6 && s.k2[2] > 1e-6)
+        .filter_map(|s| {
+            let h = half_vector(s.k1, s.k2)?;
+            let lum = s.radiance.iter().sum::<f64>() / 3.0;
+            Some(Prepared {
+                cos1: s.k1[2],
+                k1h: (s.k1[0] * h[0] + s.k1[1] * h[1] + s.k1[2] * h[2]).clamp(0.0, 1.0),
+                inv_d: 1.0 / denominator(s.k1, s.k2),
+                h,
+                w: 1.0 / (lum.max(0.0) + floor).powi(2),
+                l: s.radiance.map(|v| v / irradiance),
+            })
+        })
+        .collect()
+}
+
+/// The model's L/L_i for a prepared sample.
+fn model(p: &Prepared, b: &DBrdf, ndf: &ParabolicNdf) -> [f64; 3] {
+    let ph = ndf.lookup(p.h);
+    let spec = b.c_s * schlick(b.r0, p.k1h) * p.inv_d;
+    [0, 1, 2].map(|c| p.cos1 * (b.c_d[c] / std::f64::consts::PI + spec * ph[c]))
+}
+
+/// Fit one texel's c_d, NDF, c_s and r0 from its samples.
+pub fn fit_texel(samples: &[Sample], settings: &FitSettings) -> TexelFit {
+    let prepared = prepare(samples, settings.irradiance);
+    // Golden-section search over r0 of the error left when c_d and q are
+    // solved for it.
+    let phi = (5f64.sqrt() - 1.0) / 2.0;
+    let (mut lo, mut hi) = (0.0f64, 1.0f64);
+    let mut x1 = hi - phi * (hi - lo);
+    let mut x2 = lo + phi * (hi - lo);
+    let eval = |r0: f64| {
+        let (b, q) = solve_linear(&prepared, r0, settings.ndf_size);
+        (sse(&prepared, &b, &q), b, q)
+    };
+    let (mut f1, mut f2) = (eval(x1).0, eval(x2).0);
+    for _ in 0..settings.rounds.max(1) {
+        if f1 <= f2 {
+            hi = x2;
+            x2 = x1;
+            f2 = f1;
+            x1 = hi - phi * (hi - lo);
+            f1 = eval(x1).0;
+        } else {
+            lo = x1;
+            x1 = x2;
+            f1 = f2;
+            x2 = lo + phi * (hi - lo);
+            f2 = eval(x2).0;
+        }
+    }
+    let r0 = if f1 <= f2 { x1 } else { x2 };
+    let (_, mut brdf, q) = eval(r0);
+    let ndf = split_specular(&mut brdf, q);
+    let rms_log = rms_log(&prepared, &brdf, &ndf);
+    TexelFit { brdf, ndf, rms_log }
+}
+
+/// For a fixed r0 the model is linear in c_d and q = c_s·p: solve the
+/// weighted normal equations for both (per channel, the same matrix),
+/// then clamp c_d to [0, 1] and q to ≥ 0, and fill texels without data
+/// by push-pull. Returns c_s = 1 with q as the NDF.
+fn solve_linear(ps: &[Prepared], r0: f64, size: usize) -> (DBrdf, ParabolicNdf) {
+    let grid = ParabolicNdf::zeros(size);
+    let n = size * size;
+    // Unknown 0 is c_d; 1 + k is q at texel k. A texel couples with its 8
+    // neighbours: band[k][(dj + 1) * 3 + (di + 1)].
+    let mut a_dd = 0.0;
+    let mut a_dq = vec![0.0; n];
+    let mut band = vec![[0.0f64; 9]; n];
+    let (mut r_d, mut r_q) = ([0.0; 3], vec![[0.0; 3]; n]);
+    let mut seen = vec![false; n];
+    let inv_pi = 1.0 / std::f64::consts::PI;
+    for p in ps {
+        let (k, wt) = grid.bilinear(p.h);
+        let ld = p.cos1 * inv_pi;
+        let lq = p.cos1 * schlick(r0, p.k1h) * p.inv_d;
+        a_dd += p.w * ld * ld;
+        for c in 0..3 {
+            r_d[c] += p.w * ld * p.l[c];
+        }
+        for x in 0..4 {
+            if wt[x] == 0.0 {
+                continue;
+            }
+            let kx = k[x];
+            seen[kx] = true;
+            a_dq[kx] += p.w * ld * lq * wt[x];
+            for c in 0..3 {
+                r_q[kx][c] += p.w * lq * wt[x] * p.l[c];
+            }
+            for y in 0..4 {
+                if wt[y] != 0.0 {
+                    let (di, dj) = ((k[y] % size) as i64 - (kx % size) as i64, (k[y] / size) as i64 - (kx / size) as i64);
+                    band[kx][((dj + 1) * 3 + (di + 1)) as usize] += p.w * lq * lq * wt[x] * wt[y];
+                }
+            }
+        }
+    }
+    let used = seen.iter().filter(|&&s| s).count().max(1) as f64;
+    let diag_mean = (0..n).filter(|&k| seen[k]).map(|k| band[k][4]).sum::<f64>() / used;
+    // A tiny ridge keeps the system definite where texels have no data.
+    let ridge = 1e-9 * diag_mean.max(a_dd).max(1e-300);
+    let mul = |x: &[f64], out: &mut [f64]| {
+        out[0] = (a_dd + ridge) * x[0] + (0..n).map(|k| a_dq[k] * x[1 + k]).sum::<f64>();
+        for k in 0..n {
+            let (i, j) = ((k % size) as i64, (k / size) as i64);
+            let mut v = ridge * x[1 + k] + a_dq[k] * x[0];
+            for dj in -1..=1i64 {
+                for di in -1..=1i64 {
+                    let (ii, jj) = (i + di, j + dj);
+                    if ii >= 0 && jj >= 0 && ii < size as i64 && jj < size as i64 {
+                        v += band[k][((dj + 1) * 3 + (di + 1)) as usize] * x[1 + (jj as usize) * size + ii as usize];
+                    }
+                }
+            }
+            out[1 + k] = v;
+        }
+    };
+    let mut b = DBrdf { c_d: [0.0; 3], c_s: 1.0, r0 };
+    let mut q = grid;
+    for c in 0..3 {
+        let rhs: Vec<f64> = std::iter::once(r_d[c]).chain(r_q.iter().map(|r| r[c])).collect();
+        let x = conjugate_gradients(&mul, &rhs, 4 * (n + 1));
+        b.c_d[c] = x[0].clamp(0.0, 1.0);
+        for k in 0..n {
+            q.values[k][c] = if seen[k] { x[1 + k].max(0.0) } else { 0.0 };
+        }
+    }
+    let weight: Vec<f64> = (0..n).map(|k| if seen[k] { band[k][4] } else { 0.0 }).collect();
+    q.push_pull(&weight);
+    (b, q)
+}
+
+/// Solve the symmetric positive definite system `mul(x) = rhs` from 0.
+fn conjugate_gradients(mul: &dyn Fn(&[f64], &mut [f64]), rhs: &[f64], iterations: usize) -> Vec<f64> {
+    let m = rhs.len();
+    let mut x = vec![0.0; m];
+    let mut r = rhs.to_vec();
+    let mut d = r.clone();
+    let mut rr: f64 = r.iter().map(|v| v * v).sum();
+    let stop = 1e-26 * rr;
+    let mut ad = vec![0.0; m];
+    for _ in 0..iterations {
+        if rr <= stop || rr == 0.0 {
+            break;
+        }
+        mul(&d, &mut ad);
+        let dad: f64 = d.iter().zip(&ad).map(|(a, b)| a * b).sum();
+        if dad <= 0.0 {
+            break;
+        }
+        let alpha = rr / dad;
+        for i in 0..m {
+            x[i] += alpha * d[i];
+            r[i] -= alpha * ad[i];
+        }
+        let next: f64 = r.iter().map(|v| v * v).sum();
+        let beta = next / rr;
+        rr = next;
+        for i in 0..m {
+            d[i] = r[i] + beta * d[i];
+        }
+    }
+    x
+}
+
+/// Split q into c_s and p under the energy constraints: c_s is the
+/// largest channel's ∫q dω, at most 1 − max(c_d); p = q/c_s with p ≤ 1/dω
+/// and ∫p dω ≤ 1.
+fn split_specular(b: &mut DBrdf, mut q: ParabolicNdf) -> ParabolicNdf {
+    let cs = q.integral().into_iter().fold(0.0, f64::max);
+    let max_cd = b.c_d.into_iter().fold(0.0, f64::max);
+    b.c_s = cs.min(1.0 - max_cd).max(0.0);
+    if b.c_s <= 0.0 {
+        b.c_s = 0.0;
+        return ParabolicNdf::zeros(q.size);
+    }
+    for v in q.values.iter_mut() {
+        *v = v.map(|x| x / b.c_s);
+    }
+    q.conserve_energy();
+    q
+}
+
+/// Weighted squared error of the model with c_s = 1 and `q` as its NDF.
+fn sse(ps: &[Prepared], b: &DBrdf, q: &ParabolicNdf) -> f64 {
+    ps.iter()
+        .map(|p| {
+            let m = model(p, b, q);
+            (0..3).map(|c| p.w * (m[c] - p.l[c]).powi(2)).sum::<f64>()
+        })
+        .sum()
+}
+
+fn rms_log(ps: &[Prepared], b: &DBrdf, ndf: &ParabolicNdf) -> f64 {
+    let mut sum = 0.0;
+    let mut n = 0usize;
+    for p in ps {
+        let m = model(p, b, ndf);
+        for c in 0..3 {
+            if p.l[c] > 0.0 && m[c] > 0.0 {
+                sum += (m[c].ln() - p.l[c].ln()).powi(2);
+                n += 1;
+            }
+        }
+    }
+    if n == 0 { 0.0 } else { (sum / n as f64).sqrt() }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::directions::{bonn_angles, direction};
+
+    /// An anisotropic lobe: elliptical Gaussian in the parabolic plane,
+    /// wider along x than y, tinted.
+    fn lobe(h: [f64; 3]) -> [f64; 3] {
+        let (s, t) = crate::parabolic_ndf::to_parabolic(h);
+        let g = (-(s * s) / (2.0 * 0.18f64.powi(2)) - (t * t) / (2.0 * 0.09f64.powi(2))).exp();
+        [g, 0.9 * g, 0.7 * g].map(|v| v * 12.0)
+    }
+
+    fn bonn_samples(truth: &DBrdf, ndf: &ParabolicNdf, irradiance: f64) -> Vec<Sample> {
+        let dirs: Vec<[f64; 3]> = bonn_angles().into_iter().map(|(t, p)| direction(t, p)).collect();
+        let mut out = Vec::new();
+        for &k1 in &dirs {
+            for &k2 in &dirs {
+                let ph = half_vector(k1, k2).map_or([0.0; 3], |h| ndf.lookup(h));
+                out.push(Sample { k1, k2, radiance: truth.radiance(k1, k2, ph, irradiance) });
+            }
+        }
+        out
+    }
+
+    #[test]
+    fn als_recovers_known_dbrdf_parameters_from_bonn_sampling() {
+        let settings = FitSettings::default();
+        let mut ndf = ParabolicNdf::from_fn(settings.ndf_size, lobe);
+        ndf.conserve_energy();
+        for truth in [DBrdf { c_d: [0.55, 0.30, 0.12], c_s: 0.35, r0: 0.08 }, DBrdf { c_d: [0.1, 0.12, 0.3], c_s: 0.6, r0: 0.3 }] {
+            let samples = bonn_samples(&truth, &ndf, settings.irradiance);
+            let fit = fit_texel(&samples, &settings);
+            let b = fit.brdf;
+            for c in 0..3 {
+                assert!((b.c_d[c] - truth.c_d[c]).abs() < 1e-3, "c_d {:?} against {:?}", b.c_d, truth.c_d);
+            }
+            assert!((b.c_s - truth.c_s).abs() < 5e-3 * truth.c_s, "c_s {} against {}", b.c_s, truth.c_s);
+            assert!((b.r0 - truth.r0).abs() < 1e-3, "r0 {} against {}", b.r0, truth.r0);
+            // The lobe itself where it matters (c_s·p within 10 % of its peak).
+            let peak = truth.c_s * lobe([0.0, 0.0, 1.0])[0];
+            let (mut worst, mut n) = (0.0f64, 0);
+            for j in 0..ndf.size {
+                for i in 0..ndf.size {
+                    let k = j * ndf.size + i;
+                    if ndf.texel_direction(i, j).is_some() && truth.c_s * ndf.values[k][0] > 0.1 * peak {
+                        worst = worst.max((b.c_s * fit.ndf.values[k][0] - truth.c_s * ndf.values[k][0]).abs() / peak);
+                        n += 1;
+                    }
+                }
+            }
+            assert!(n > 4 && worst < 0.01, "{n} texels, worst {worst}");
+            assert!(fit.rms_log < 1e-4, "log RMS {}", fit.rms_log);
+            eprintln!("truth {truth:?}: fitted {b:?}, worst NDF texel {worst:.4} of the peak, log RMS {:.2e}", fit.rms_log);
+        }
+    }
+}

@@ -1,0 +1,17 @@
+//! `jnd-material`: the pieces of the g-BRDF (thesis ch. 6; DESIGN §4's
+//! bundle) that do not touch files: the d-BRDF model
+//! ([`dbrdf`], Ashikhmin 2006 with Schlick's Fresnel), the normal
+//! distribution on a parabolic map ([`parabolic_ndf`]), the per-texel
+//! alternating least-squares fit of its parameters ([`als_fit`]), the BTF
+//! direction sampling ([`directions`]) and the Boykov–Kolmogorov max-flow
+//! ([`max_flow`]) that the graph-cut depth reconstruction runs on.
+//!
+//! Conventions: directions are unit vectors in the local frame of a
+//! texel, z along its normal; `k1` points to the light, `k2` to the
+//! viewer; radiances are linear, in the units of the input.
+
+pub mod als_fit;
+pub mod dbrdf;
+pub mod directions;
+pub mod max_flow;
+pub mod parabolic_ndf;
