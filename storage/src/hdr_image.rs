@@ -146,6 +146,13 @@ pub fn srgb_to_linear(v: f32) -> f32 {
     }
 }
 
+/// The sRGB transfer function: linear in [0, 1] → 8-bit display value.
+pub fn linear_to_srgb8(v: f32) -> u8 {
+    let v = v.clamp(0.0, 1.0);
+    let e = if v <= 0.003_130_8 { 12.92 * v } else { 1.055 * v.powf(1.0 / 2.4) - 0.055 };
+    (e * 255.0).round() as u8
+}
+
 /// Decode `path` (whose header [`probe_image`] returned `info`) into `out`,
 /// which holds exactly `info.samples()` values.
 pub fn read_rgb_into(path: &Path, info: &ImageInfo, out: &mut [f32]) -> Result<ReadReport, ImportError> {

@@ -15,6 +15,7 @@ pub mod builder;
 pub mod collapse_queue;
 pub mod byte_stream;
 pub mod error;
+pub mod gbrdf_bundle;
 pub mod glb_export;
 pub mod gltf_import;
 pub mod hdr_image;
