@@ -15,3 +15,5 @@ pub mod dbrdf;
 pub mod directions;
 pub mod max_flow;
 pub mod parabolic_ndf;
+pub mod render;
+pub mod synthetic;
