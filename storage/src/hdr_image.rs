@@ -25,15 +25,18 @@ pub enum ImageFormat {
     Exr,
     Hdr,
     Png,
+    Jpeg,
 }
 
 impl ImageFormat {
-    /// The format an extension names (`.exr`, `.hdr`/`.pic`, `.png`).
+    /// The format an extension names (`.exr`, `.hdr`/`.pic`, `.png`,
+    /// `.jpg`/`.jpeg`).
     pub fn from_path(path: &Path) -> Option<ImageFormat> {
         match path.extension()?.to_str()?.to_ascii_lowercase().as_str() {
             "exr" => Some(ImageFormat::Exr),
             "hdr" | "pic" => Some(ImageFormat::Hdr),
             "png" => Some(ImageFormat::Png),
+            "jpg" | "jpeg" => Some(ImageFormat::Jpeg),
             _ => None,
         }
     }
@@ -45,7 +48,7 @@ pub struct ImageInfo {
     pub width: u32,
     pub height: u32,
     pub format: ImageFormat,
-    /// False for 8-bit PNG (display-referred, linearized on reading).
+    /// False for 8-bit PNG and JPEG (display-referred, linearized on reading).
     pub hdr: bool,
 }
 
@@ -100,7 +103,7 @@ fn image_reader(path: &Path) -> Result<image::ImageReader<std::io::BufReader<std
 /// Read only the header of an image.
 pub fn probe_image(path: &Path) -> Result<ImageInfo, ImportError> {
     let format = ImageFormat::from_path(path).ok_or_else(|| {
-        err(path, Location::File, ImportErrorKind::Unsupported("image format (expected .exr, .hdr or .png)".into()))
+        err(path, Location::File, ImportErrorKind::Unsupported("image format (expected .exr, .hdr, .png or .jpg)".into()))
     })?;
     match format {
         ImageFormat::Exr => {
@@ -123,7 +126,7 @@ pub fn probe_image(path: &Path) -> Result<ImageInfo, ImportError> {
             let (width, height) = check_size(path, header.layer_size.0 as u64, header.layer_size.1 as u64)?;
             Ok(ImageInfo { width, height, format, hdr: true })
         }
-        ImageFormat::Hdr | ImageFormat::Png => {
+        ImageFormat::Hdr | ImageFormat::Png | ImageFormat::Jpeg => {
             let decoder = image_reader(path)?
                 .into_decoder()
                 .map_err(|e| err(path, Location::File, ImportErrorKind::Syntax(format!("not a readable image: {e}"))))?;
@@ -206,7 +209,7 @@ pub fn read_rgb_mapped(path: &Path, info: &ImageInfo, out: &mut [f32], map: impl
             EXR_BUFFER.with(|b| *b.borrow_mut() = pixels);
             result
         }
-        ImageFormat::Hdr | ImageFormat::Png => {
+        ImageFormat::Hdr | ImageFormat::Png | ImageFormat::Jpeg => {
             let img = image_reader(path)?
                 .decode()
                 .map_err(|e| err(path, Location::File, ImportErrorKind::Syntax(format!("image decoding failed: {e}"))))?;

@@ -11,6 +11,7 @@
 //! Architecture invariant: no reader allocates from a count it has not first
 //! checked against the bytes that can back it.
 
+pub mod btf_input;
 pub mod builder;
 pub mod collapse_queue;
 pub mod byte_stream;
