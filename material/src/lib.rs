@@ -11,9 +11,14 @@
 //! viewer; radiances are linear, in the units of the input.
 
 pub mod als_fit;
+pub mod btf_data;
 pub mod dbrdf;
+pub mod depth_graph_cut;
+pub mod depth_normal_fusion;
 pub mod directions;
 pub mod max_flow;
+pub mod meso_structure;
 pub mod parabolic_ndf;
+pub mod reciprocity_normals;
 pub mod render;
 pub mod synthetic;

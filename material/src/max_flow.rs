@@ -380,6 +380,34 @@ mod tests {
     }
 
     #[test]
+    fn matches_the_simple_max_flow_on_larger_sparse_graphs() {
+        let mut rng = Rng(0x1234_5678_9ABC_DEF1);
+        for case in 0..20 {
+            let n = 60 + (rng.next() % 60) as usize;
+            let mut cap = vec![vec![0.0; n + 2]; n + 2];
+            let mut g = Graph::new(n);
+            for i in 0..n {
+                let (s, t) = ((rng.next() % 7) as f64 * (rng.next() % 3 == 0) as u8 as f64, (rng.next() % 7) as f64 * (rng.next() % 3 == 0) as u8 as f64);
+                g.add_terminal(i, s, t);
+                cap[n][i] += s;
+                cap[i][n + 1] += t;
+                for _ in 0..3 {
+                    let j = (rng.next() % n as u64) as usize;
+                    if j != i {
+                        let (a, b) = ((rng.next() % 9) as f64 * 0.5, if rng.next() % 2 == 0 { 1e9 } else { (rng.next() % 9) as f64 * 0.5 });
+                        g.add_edge(i, j, a, b);
+                        cap[i][j] += a;
+                        cap[j][i] += b;
+                    }
+                }
+            }
+            let want = reference_max_flow(n, &cap);
+            let got = g.max_flow();
+            assert!((got - want).abs() < 1e-6, "case {case}: {got} against {want}");
+        }
+    }
+
+    #[test]
     fn a_grid_segments_along_its_weak_edges() {
         // 8 × 8 grid: the left half pulled to the source, the right half to
         // the sink, strong edges inside each half, weak across the middle.

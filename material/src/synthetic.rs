@@ -2,8 +2,8 @@
 //! BTFs: rounded tiles of a glossy, anisotropic "lacquer" (tangent at
 //! ±0.5 rad, alternating per tile) in a grid of grooves of a broad "felt",
 //! 4 × 4 tiles over the sample; tile tops 2 texels above the grooves, so
-//! the BTF has real parallax and self-shadowing. Diffuse colours vary
-//! smoothly (a seeded phase), the rest is per material.
+//! the BTF has real parallax and self-shadowing. Diffuse colours carry a
+//! wave and a per-texel grain (seeded), the rest is per material.
 
 use jnd_storage::gbrdf_bundle::GBrdf;
 
@@ -36,14 +36,14 @@ fn layout(c: usize, r: usize, w: usize, h: usize) -> (usize, usize, f32) {
     let (pw, ph) = (w as f64 / 4.0, h as f64 / 4.0);
     let (x, y) = ((c as f64 + 0.5) / pw, (r as f64 + 0.5) / ph);
     let (fx, fy) = (x.fract(), y.fract());
-    // Distance to the tile's border, in tile units; grooves are 0.15 wide.
+    // Distance to the tile's border, in tile units; grooves are 0.25 wide.
     let edge = fx.min(1.0 - fx).min(fy.min(1.0 - fy));
     let parity = (x.floor() as usize + y.floor() as usize) % 2;
-    if edge < 0.075 {
+    if edge < 0.125 {
         (1, parity, 0.0)
     } else {
         // A rounded shoulder up to the flat top.
-        let t = ((edge - 0.075) / 0.1).min(1.0);
+        let t = ((edge - 0.125) / 0.25).min(1.0);
         (0, parity, (t * t * (3.0 - 2.0 * t)) as f32)
     }
 }
@@ -74,7 +74,12 @@ pub fn synthetic_gbrdf(width: u32, height: u32, seed: u64) -> GBrdf {
         for c in 0..w {
             let k = r * w + c;
             let (m, parity, d) = layout(c, r, w, h);
-            let s = ((c as f64 / w as f64) * std::f64::consts::TAU + phase).sin() as f32;
+            // Texture: a smooth wave and per-texel grain (hashed, seeded).
+            let wave = ((c as f64 / w as f64) * std::f64::consts::TAU + phase).sin() as f32;
+            let mut x = (k as u64 ^ seed.wrapping_mul(0x9E37_79B9_7F4A_7C15)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+            x ^= x >> 31;
+            let grain = ((x >> 40) as f32 / (1u64 << 24) as f32) - 0.5;
+            let s = 0.5 * wave + grain;
             g.depth[k] = d;
             g.weights[2 * k + m] = 1.0;
             if m == 0 {

@@ -1,0 +1,47 @@
+//! A BTF in memory: one linear RGB image per (light, view) pair, all of one
+//! size, with the directions as unit vectors (z = the sample's normal,
+//! φ from +x toward +y, the texel rows). Sampling is bilinear and wraps
+//! (BTF samples tile). Images are held as f32; the caller checks the size
+//! against its memory budget before loading ([`BtfData::bytes_for`]).
+
+#[derive(Debug, Clone)]
+pub struct BtfData {
+    pub width: usize,
+    pub height: usize,
+    /// (toward the light, toward the viewer) per image.
+    pub dirs: Vec<([f64; 3], [f64; 3])>,
+    /// Per image, width × height × RGB, rows from the top.
+    pub images: Vec<Vec<f32>>,
+    /// For each image, its reciprocal (light and view swapped), if any.
+    pub reciprocal: Vec<Option<usize>>,
+}
+
+impl BtfData {
+    /// Memory the images of a `width`×`height` BTF of `n` images take.
+    pub fn bytes_for(width: usize, height: usize, n: usize) -> u64 {
+        (width * height * 3 * 4) as u64 * n as u64
+    }
+
+    /// Channel `c` of image `i` at (x, y) in texel units (pixel centres at
+    /// +½), bilinear, wrapping.
+    pub fn sample(&self, i: usize, x: f64, y: f64) -> [f32; 3] {
+        let (w, h) = (self.width as i64, self.height as i64);
+        let (fx, fy) = (x - 0.5, y - 0.5);
+        let (x0, y0) = (fx.floor(), fy.floor());
+        let (ax, ay) = ((fx - x0) as f32, (fy - y0) as f32);
+        let img = &self.images[i];
+        let at = |c: i64, r: i64| {
+            let k = ((r.rem_euclid(h) * w + c.rem_euclid(w)) * 3) as usize;
+            [img[k], img[k + 1], img[k + 2]]
+        };
+        let (c, r) = (x0 as i64, y0 as i64);
+        let (p, q, s, t) = (at(c, r), at(c + 1, r), at(c, r + 1), at(c + 1, r + 1));
+        [0, 1, 2].map(|k| (1.0 - ay) * ((1.0 - ax) * p[k] + ax * q[k]) + ay * ((1.0 - ax) * s[k] + ax * t[k]))
+    }
+
+    /// Pair up reciprocal images (directions within 0.01°).
+    pub fn find_reciprocals(dirs: &[([f64; 3], [f64; 3])]) -> Vec<Option<usize>> {
+        let close = |a: [f64; 3], b: [f64; 3]| a[0] * b[0] + a[1] * b[1] + a[2] * b[2] > (0.01f64).to_radians().cos();
+        (0..dirs.len()).map(|i| (0..dirs.len()).find(|&j| j != i && close(dirs[i].0, dirs[j].1) && close(dirs[i].1, dirs[j].0))).collect()
+    }
+}
