@@ -136,8 +136,9 @@ pub fn stats(a: &StatsArgs, cfg: &Config) -> Result<Value> {
 
 #[derive(Args)]
 pub struct GenArgs {
-    /// sphere, torus, terrain, noisy-scan (meshes) or reflectance-field (a
-    /// folder of HDR images under N lights, with a sidecar).
+    /// sphere, torus, terrain, noisy-scan (meshes), reflectance-field (a
+    /// folder of HDR images under N lights, with a sidecar) or btf (a BTF
+    /// folder in the Bonn layout rendered from a generated g-BRDF).
     #[arg(value_parser = gen_kinds())]
     pub kind: String,
     /// Triangles wanted (the generator's grid rounds it).
@@ -149,7 +150,10 @@ pub struct GenArgs {
     /// reflectance-field: number of light directions (upper hemisphere).
     #[arg(long, default_value_t = 64)]
     pub lights: usize,
-    /// reflectance-field: image size WxH.
+    /// btf: largest θ of the Bonn directions used, degrees.
+    #[arg(long, default_value_t = 75.0)]
+    pub max_theta: f64,
+    /// reflectance-field and btf: image size WxH.
     #[arg(long, default_value = "256x256", value_parser = crate::cmd_lightfield::parse_size)]
     pub size: (usize, usize),
     /// reflectance-field: scene seed.
@@ -162,10 +166,14 @@ pub struct GenArgs {
 fn gen_kinds() -> clap::builder::PossibleValuesParser {
     let mut kinds: Vec<&'static str> = jnd_mesh::generate::KINDS.to_vec();
     kinds.push("reflectance-field");
+    kinds.push("btf");
     clap::builder::PossibleValuesParser::new(kinds)
 }
 
 pub fn gen(a: &GenArgs) -> Result<Value> {
+    if a.kind == "btf" {
+        return crate::cmd_btf::gen_btf(&a.output, a.size, a.seed, a.max_theta);
+    }
     if a.kind == "reflectance-field" {
         return crate::cmd_lightfield::gen_reflectance_field(&a.output, a.lights, a.size, a.seed);
     }

@@ -12,6 +12,7 @@ mod bench_perceptual;
 mod bench_lightfield;
 mod bench_simplify;
 mod cmd;
+mod cmd_btf;
 mod cmd_lightfield;
 mod cmd_pm;
 mod cmd_view;
@@ -73,6 +74,13 @@ enum Command {
     Lightfield(cmd_lightfield::LightfieldArgs),
     /// Reconstruct a light-field pack under a light direction.
     Relight(cmd_lightfield::RelightArgs),
+    /// Decompose a BTF folder into a g-BRDF bundle.
+    Btf(cmd_btf::BtfArgs),
+    /// Render a g-BRDF bundle under a light and a view.
+    Render(cmd_btf::RenderArgs),
+    /// Validate a (possibly edited) g-BRDF bundle and re-render its preview.
+    #[command(name = "gbrdf-check")]
+    GbrdfCheck(cmd_btf::CheckArgs),
     /// Refine a .jpm (file or URL) for one camera, fetching only what it needs.
     View(cmd_view::ViewArgs),
     /// Run-time-versus-quality tables for a stage.
@@ -121,6 +129,9 @@ fn main() -> ExitCode {
         Command::Lightfield(a) => (a.json, cmd_lightfield::lightfield(a, &cfg)),
         Command::Relight(a) => (a.json, cmd_lightfield::relight(a, &cfg)),
         Command::View(a) => (a.json, cmd_view::view(a, &cfg)),
+        Command::Btf(a) => (a.json, cmd_btf::btf(a, &cfg)),
+        Command::Render(a) => (a.json, cmd_btf::render(a)),
+        Command::GbrdfCheck(a) => (a.json, cmd_btf::check(a)),
         Command::Bench(a) => (a.json, bench::run(a, &cfg)),
     };
     match result {

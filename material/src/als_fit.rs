@@ -47,11 +47,16 @@ pub struct FitSettings {
     /// Steps of the golden-section search for r0 (each solves c_d and
     /// the NDF for the r0 it tries; 24 steps: r0 to 1e-5).
     pub rounds: usize,
+    /// Apply the energy constraints to c_s and p. A texel's fit is only a
+    /// step of decomposition: its NDF, extrapolated by push-pull into half
+    /// vectors its samples miss, can integrate above the truth, so there
+    /// they are applied once per basis material instead.
+    pub enforce_energy: bool,
 }
 
 impl Default for FitSettings {
     fn default() -> Self {
-        FitSettings { irradiance: 3.0, ndf_size: 16, rounds: 24 }
+        FitSettings { irradiance: 3.0, ndf_size: 16, rounds: 24, enforce_energy: true }
     }
 }
 
@@ -132,25 +137,196 @@ pub fn fit_texel(samples: &[Sample], settings: &FitSettings) -> TexelFit {
     }
     let r0 = if f1 <= f2 { x1 } else { x2 };
     let (_, mut brdf, q) = eval(r0);
-    let ndf = split_specular(&mut brdf, q);
+    let ndf = split_specular(&mut brdf, q, settings.enforce_energy);
     let rms_log = rms_log(&prepared, &brdf, &ndf);
     TexelFit { brdf, ndf, rms_log }
 }
 
+/// c_d and r0 of one texel whose specular lobe is given: `q(h)` = c_s·p(h)
+/// per channel in the texel's local frame (a basis material's, turned by
+/// the texel's orientation). c_d by weighted least squares for each r0 of
+/// a golden-section search over [0, 1] (`settings.rounds` steps), clamped
+/// to [0, 1].
+pub fn fit_with_lobe(samples: &[Sample], settings: &FitSettings, q: &(dyn Fn([f64; 3]) -> [f64; 3] + Sync)) -> ([f64; 3], f64) {
+    let ps = prepare(samples, settings.irradiance);
+    let lobes: Vec<[f64; 3]> = ps.iter().map(|p| q(p.h)).collect();
+    let solve = |r0: f64| -> ([f64; 3], f64) {
+        let inv_pi = 1.0 / std::f64::consts::PI;
+        let (mut num, mut den) = ([0.0; 3], 0.0);
+        for (p, l) in ps.iter().zip(&lobes) {
+            let spec = p.cos1 * schlick(r0, p.k1h) * p.inv_d;
+            let ld = p.cos1 * inv_pi;
+            for c in 0..3 {
+                num[c] += p.w * ld * (p.l[c] - spec * l[c]);
+            }
+            den += p.w * ld * ld;
+        }
+        let cd = if den > 0.0 { num.map(|n| (n / den).clamp(0.0, 1.0)) } else { [0.0; 3] };
+        let mut err = 0.0;
+        for (p, l) in ps.iter().zip(&lobes) {
+            let spec = p.cos1 * schlick(r0, p.k1h) * p.inv_d;
+            for c in 0..3 {
+                err += p.w * (p.cos1 * cd[c] * inv_pi + spec * l[c] - p.l[c]).powi(2);
+            }
+        }
+        (cd, err)
+    };
+    let phi = (5f64.sqrt() - 1.0) / 2.0;
+    let (mut lo, mut hi) = (0.0f64, 1.0f64);
+    let (mut x1, mut x2) = (hi - phi * (hi - lo), lo + phi * (hi - lo));
+    let (mut f1, mut f2) = (solve(x1).1, solve(x2).1);
+    for _ in 0..settings.rounds.max(1) {
+        if f1 <= f2 {
+            (hi, x2, f2) = (x2, x1, f1);
+            x1 = hi - phi * (hi - lo);
+            f1 = solve(x1).1;
+        } else {
+            (lo, x1, f1) = (x1, x2, f2);
+            x2 = lo + phi * (hi - lo);
+            f2 = solve(x2).1;
+        }
+    }
+    let r0 = if f1 <= f2 { x1 } else { x2 };
+    (solve(r0).0, r0)
+}
+
+/// The normal equations of q over the bilinear basis of a parabolic map:
+/// a texel couples with its 8 neighbours, `band[k][(dj + 1)·3 + di + 1]`.
+struct Band {
+    size: usize,
+    band: Vec<[f64; 9]>,
+    seen: Vec<bool>,
+}
+
+impl Band {
+    fn new(size: usize) -> Band {
+        Band { size, band: vec![[0.0; 9]; size * size], seen: vec![false; size * size] }
+    }
+
+    /// Add coef·φφᵀ for a sample with bilinear texels `k` and weights `wt`.
+    fn add(&mut self, k: &[usize; 4], wt: &[f64; 4], coef: f64) {
+        let size = self.size;
+        for x in 0..4 {
+            if wt[x] == 0.0 {
+                continue;
+            }
+            self.seen[k[x]] = true;
+            for y in 0..4 {
+                if wt[y] != 0.0 {
+                    let (di, dj) = ((k[y] % size) as i64 - (k[x] % size) as i64, (k[y] / size) as i64 - (k[x] / size) as i64);
+                    self.band[k[x]][((dj + 1) * 3 + (di + 1)) as usize] += coef * wt[x] * wt[y];
+                }
+            }
+        }
+    }
+
+    /// out += A·x.
+    fn mul_add(&self, x: &[f64], out: &mut [f64]) {
+        let size = self.size as i64;
+        for k in 0..self.band.len() {
+            let (i, j) = (k as i64 % size, k as i64 / size);
+            let mut v = 0.0;
+            for dj in -1..=1i64 {
+                for di in -1..=1i64 {
+                    let (ii, jj) = (i + di, j + dj);
+                    if ii >= 0 && jj >= 0 && ii < size && jj < size {
+                        v += self.band[k][((dj + 1) * 3 + (di + 1)) as usize] * x[(jj * size + ii) as usize];
+                    }
+                }
+            }
+            out[k] += v;
+        }
+    }
+
+    /// A tiny ridge relative to the mean diagonal, so texels without data
+    /// keep the system definite.
+    fn ridge(&self) -> f64 {
+        let used = self.seen.iter().filter(|&&s| s).count().max(1) as f64;
+        1e-9 * (0..self.band.len()).filter(|&k| self.seen[k]).map(|k| self.band[k][4]).sum::<f64>() / used
+    }
+
+    /// Clamp q ≥ 0 where data was seen (0 elsewhere), fill holes by push-pull
+    /// and zero beyond the half-vector angle `reach` (radians).
+    fn finish(&self, q: &mut ParabolicNdf, reach: f64) {
+        let size = self.size;
+        for k in 0..size * size {
+            q.values[k] = if self.seen[k] { q.values[k].map(|v| v.max(0.0)) } else { [0.0; 3] };
+        }
+        let weight: Vec<f64> = (0..size * size).map(|k| if self.seen[k] { self.band[k][4] } else { 0.0 }).collect();
+        q.push_pull(&weight);
+        for j in 0..size {
+            for i in 0..size {
+                if q.texel_direction(i, j).is_some_and(|h| h[2].acos() > reach) {
+                    q.values[j * size + i] = [0.0; 3];
+                }
+            }
+        }
+    }
+}
+
+/// The half-vector angle beyond which samples say nothing: the largest
+/// seen, plus two texels of the map.
+fn reach_of<'a>(hs: impl Iterator<Item = &'a Prepared>, size: usize) -> f64 {
+    hs.map(|p| p.h[2]).fold(1.0, f64::min).acos() + 4.0 / size as f64
+}
+
+/// One basis material's lobe q = c_s·p (per channel, in the material's
+/// frame) from all its texels' samples, each texel's c_d and r0 held:
+/// the weighted least squares over the bilinear basis, by conjugate
+/// gradients; clamped, filled and cut as a texel's.
+pub fn fit_material_lobe(texels: &[(usize, [f64; 3], f64)], samples_of: &dyn Fn(usize) -> Vec<Sample>, settings: &FitSettings) -> ParabolicNdf {
+    let size = settings.ndf_size;
+    let n = size * size;
+    let mut band = Band::new(size);
+    let mut rhs = vec![[0.0; 3]; n];
+    let grid = ParabolicNdf::zeros(size);
+    let mut lowest = 1.0f64;
+    for &(texel, ref cd, r0) in texels {
+        let ps = prepare(&samples_of(texel), settings.irradiance);
+        for p in &ps {
+            let (k, wt) = grid.bilinear(p.h);
+            let lq = p.cos1 * schlick(r0, p.k1h) * p.inv_d;
+            band.add(&k, &wt, p.w * lq * lq);
+            for x in 0..4 {
+                for c in 0..3 {
+                    rhs[k[x]][c] += p.w * lq * wt[x] * (p.l[c] - p.cos1 * cd[c] / std::f64::consts::PI);
+                }
+            }
+        }
+        lowest = ps.iter().map(|p| p.h[2]).fold(lowest, f64::min);
+    }
+    let ridge = band.ridge();
+    let mul = |x: &[f64], out: &mut [f64]| {
+        for k in 0..n {
+            out[k] = ridge * x[k];
+        }
+        band.mul_add(x, out);
+    };
+    let mut q = grid;
+    for c in 0..3 {
+        let r: Vec<f64> = rhs.iter().map(|v| v[c]).collect();
+        let x = conjugate_gradients(&mul, &r, 400);
+        for k in 0..n {
+            q.values[k][c] = x[k];
+        }
+    }
+    band.finish(&mut q, lowest.acos() + 4.0 / size as f64);
+    q
+}
+
 /// For a fixed r0 the model is linear in c_d and q = c_s·p: solve the
 /// weighted normal equations for both (per channel, the same matrix),
-/// then clamp c_d to [0, 1] and q to ≥ 0, and fill texels without data
-/// by push-pull. Returns c_s = 1 with q as the NDF.
+/// then clamp c_d to [0, 1] and q to ≥ 0, fill texels without data by
+/// push-pull and cut it beyond the half vectors seen. Returns c_s = 1 with
+/// q as the NDF.
 fn solve_linear(ps: &[Prepared], r0: f64, size: usize) -> (DBrdf, ParabolicNdf) {
     let grid = ParabolicNdf::zeros(size);
     let n = size * size;
-    // Unknown 0 is c_d; 1 + k is q at texel k. A texel couples with its 8
-    // neighbours: band[k][(dj + 1) * 3 + (di + 1)].
+    // Unknown 0 is c_d; 1 + k is q at texel k.
     let mut a_dd = 0.0;
     let mut a_dq = vec![0.0; n];
-    let mut band = vec![[0.0f64; 9]; n];
+    let mut band = Band::new(size);
     let (mut r_d, mut r_q) = ([0.0; 3], vec![[0.0; 3]; n]);
-    let mut seen = vec![false; n];
     let inv_pi = 1.0 / std::f64::consts::PI;
     for p in ps {
         let (k, wt) = grid.bilinear(p.h);
@@ -160,56 +336,33 @@ fn solve_linear(ps: &[Prepared], r0: f64, size: usize) -> (DBrdf, ParabolicNdf) 
         for c in 0..3 {
             r_d[c] += p.w * ld * p.l[c];
         }
+        band.add(&k, &wt, p.w * lq * lq);
         for x in 0..4 {
-            if wt[x] == 0.0 {
-                continue;
-            }
-            let kx = k[x];
-            seen[kx] = true;
-            a_dq[kx] += p.w * ld * lq * wt[x];
+            a_dq[k[x]] += p.w * ld * lq * wt[x];
             for c in 0..3 {
-                r_q[kx][c] += p.w * lq * wt[x] * p.l[c];
-            }
-            for y in 0..4 {
-                if wt[y] != 0.0 {
-                    let (di, dj) = ((k[y] % size) as i64 - (kx % size) as i64, (k[y] / size) as i64 - (kx / size) as i64);
-                    band[kx][((dj + 1) * 3 + (di + 1)) as usize] += p.w * lq * lq * wt[x] * wt[y];
-                }
+                r_q[k[x]][c] += p.w * lq * wt[x] * p.l[c];
             }
         }
     }
-    let used = seen.iter().filter(|&&s| s).count().max(1) as f64;
-    let diag_mean = (0..n).filter(|&k| seen[k]).map(|k| band[k][4]).sum::<f64>() / used;
-    // A tiny ridge keeps the system definite where texels have no data.
-    let ridge = 1e-9 * diag_mean.max(a_dd).max(1e-300);
+    let ridge = band.ridge().max(1e-9 * a_dd).max(1e-300);
     let mul = |x: &[f64], out: &mut [f64]| {
         out[0] = (a_dd + ridge) * x[0] + (0..n).map(|k| a_dq[k] * x[1 + k]).sum::<f64>();
         for k in 0..n {
-            let (i, j) = ((k % size) as i64, (k / size) as i64);
-            let mut v = ridge * x[1 + k] + a_dq[k] * x[0];
-            for dj in -1..=1i64 {
-                for di in -1..=1i64 {
-                    let (ii, jj) = (i + di, j + dj);
-                    if ii >= 0 && jj >= 0 && ii < size as i64 && jj < size as i64 {
-                        v += band[k][((dj + 1) * 3 + (di + 1)) as usize] * x[1 + (jj as usize) * size + ii as usize];
-                    }
-                }
-            }
-            out[1 + k] = v;
+            out[1 + k] = ridge * x[1 + k] + a_dq[k] * x[0];
         }
+        band.mul_add(&x[1..], &mut out[1..]);
     };
     let mut b = DBrdf { c_d: [0.0; 3], c_s: 1.0, r0 };
     let mut q = grid;
     for c in 0..3 {
         let rhs: Vec<f64> = std::iter::once(r_d[c]).chain(r_q.iter().map(|r| r[c])).collect();
-        let x = conjugate_gradients(&mul, &rhs, 4 * (n + 1));
+        let x = conjugate_gradients(&mul, &rhs, 300);
         b.c_d[c] = x[0].clamp(0.0, 1.0);
         for k in 0..n {
-            q.values[k][c] = if seen[k] { x[1 + k].max(0.0) } else { 0.0 };
+            q.values[k][c] = x[1 + k];
         }
     }
-    let weight: Vec<f64> = (0..n).map(|k| if seen[k] { band[k][4] } else { 0.0 }).collect();
-    q.push_pull(&weight);
+    band.finish(&mut q, reach_of(ps.iter(), size));
     (b, q)
 }
 
@@ -220,7 +373,7 @@ fn conjugate_gradients(mul: &dyn Fn(&[f64], &mut [f64]), rhs: &[f64], iterations
     let mut r = rhs.to_vec();
     let mut d = r.clone();
     let mut rr: f64 = r.iter().map(|v| v * v).sum();
-    let stop = 1e-26 * rr;
+    let stop = 1e-14 * rr;
     let mut ad = vec![0.0; m];
     for _ in 0..iterations {
         if rr <= stop || rr == 0.0 {
@@ -246,13 +399,13 @@ fn conjugate_gradients(mul: &dyn Fn(&[f64], &mut [f64]), rhs: &[f64], iterations
     x
 }
 
-/// Split q into c_s and p under the energy constraints: c_s is the
-/// largest channel's ∫q dω, at most 1 − max(c_d); p = q/c_s with p ≤ 1/dω
-/// and ∫p dω ≤ 1.
-fn split_specular(b: &mut DBrdf, mut q: ParabolicNdf) -> ParabolicNdf {
+/// Split q into c_s and p: c_s is the largest channel's ∫q dω and p =
+/// q/c_s. Under the energy constraints c_s is at most 1 − max(c_d) and p
+/// is clamped to ≤ 1/dω and ∫p dω ≤ 1; without them q is kept as fitted.
+fn split_specular(b: &mut DBrdf, mut q: ParabolicNdf, energy: bool) -> ParabolicNdf {
     let cs = q.integral().into_iter().fold(0.0, f64::max);
     let max_cd = b.c_d.into_iter().fold(0.0, f64::max);
-    b.c_s = cs.min(1.0 - max_cd).max(0.0);
+    b.c_s = if energy { cs.min(1.0 - max_cd).max(0.0) } else { cs.max(0.0) };
     if b.c_s <= 0.0 {
         b.c_s = 0.0;
         return ParabolicNdf::zeros(q.size);
@@ -260,7 +413,9 @@ fn split_specular(b: &mut DBrdf, mut q: ParabolicNdf) -> ParabolicNdf {
     for v in q.values.iter_mut() {
         *v = v.map(|x| x / b.c_s);
     }
-    q.conserve_energy();
+    if energy {
+        q.conserve_energy();
+    }
     q
 }
 

@@ -12,12 +12,15 @@
 
 pub mod als_fit;
 pub mod btf_data;
+pub mod ciede2000;
 pub mod dbrdf;
+pub mod decompose;
 pub mod depth_graph_cut;
 pub mod depth_normal_fusion;
 pub mod directions;
 pub mod max_flow;
 pub mod meso_structure;
+pub mod ndf_clustering;
 pub mod parabolic_ndf;
 pub mod reciprocity_normals;
 pub mod render;

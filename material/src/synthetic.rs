@@ -52,7 +52,7 @@ pub fn synthetic_gbrdf(width: u32, height: u32, seed: u64) -> GBrdf {
     let (w, h) = (width as usize, height as usize);
     let n = w * h;
     let phase = (seed % 1000) as f64 * 0.001 * std::f64::consts::TAU;
-    let lacquer = lobe(0.16, 0.07, [1.0, 0.85, 0.7]);
+    let lacquer = lobe(0.2, 0.1, [1.0, 0.85, 0.7]);
     let felt = lobe(0.45, 0.38, [0.9, 0.95, 1.0]);
     let mut g = GBrdf {
         width,

@@ -148,10 +148,23 @@ pub fn write_bundle(dir: &Path, g: &GBrdf, extra: &[(String, Vec<u8>)]) -> Resul
     write_exr(&staged.path("depth.exr"), w, h, &depth, ExrPrecision::Float)?;
     let orient: Vec<u8> = g.orientation.iter().flat_map(|&a| [unit8((a.sin() + 1.0) / 2.0), unit8((a.cos() + 1.0) / 2.0), 0, 255]).collect();
     png_rgba(&staged.path("orientation.png"), w, h, orient)?;
-    let df: Vec<u8> = (0..n).flat_map(|k| {
-        let c = g.diffuse[k];
-        [linear_to_srgb8(c[0]), linear_to_srgb8(c[1]), linear_to_srgb8(c[2]), unit8(g.fresnel[k])]
-    }).collect();
+    // 8-bit c_d rounds to the nearest code, but never above what energy
+    // conservation leaves beside the texel's c_s (so the bundle reads back valid).
+    let df: Vec<u8> = (0..n)
+        .flat_map(|k| {
+            let cs: f32 = (0..m).map(|j| g.weights[k * m + j] * g.specular[j]).sum();
+            let cap = 1.0 - cs;
+            let code = |v: f32| {
+                let mut c = linear_to_srgb8(v);
+                while c > 0 && srgb_to_linear(c as f32 / 255.0) > cap {
+                    c -= 1;
+                }
+                c
+            };
+            let c = g.diffuse[k];
+            [code(c[0]), code(c[1]), code(c[2]), unit8(g.fresnel[k])]
+        })
+        .collect();
     png_rgba(&staged.path("diffuse_fresnel.png"), w, h, df)?;
     let mut clusters = Vec::new();
     for group in 0..m.div_ceil(4) {

@@ -1,0 +1,234 @@
+//! g-BRDF bundles on the command line (docs/gbrdf.md): `jnd btf` (BTF
+//! folder → bundle), `jnd render` (a bundle under a light and a view),
+//! `jnd gbrdf-check` (validate an edited bundle and re-render it) and
+//! `jnd gen btf` (a BTF rendered from a generated bundle with known truth).
+
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use anyhow::{bail, Context, Result};
+use clap::Args;
+use serde_json::{json, Value};
+
+use jnd_material::btf_data::BtfData;
+use jnd_material::decompose::{decompose, DecomposeSettings};
+use jnd_material::directions::{bonn_angles, direction};
+use jnd_material::render::Scene;
+use jnd_storage::btf_input::{bonn_name, scan_btf};
+use jnd_storage::gbrdf_bundle::{read_bundle, write_bundle, GBrdf};
+use jnd_storage::hdr_image::{read_rgb_mapped, write_exr, write_png_rgb8, ExrPrecision};
+use jnd_texture::tonemap;
+
+use crate::config::{parse_bytes, Config};
+use crate::rss::peak_rss_bytes;
+
+#[derive(Args)]
+pub struct BtfArgs {
+    /// Folder of BTF images: Bonn names `tl<θ> pl<φ> tv<θ> pv<φ>.{jpg,png,exr}`
+    /// or any names listed in a *.jnd.json sidecar.
+    pub input: PathBuf,
+    /// Bundle folder to create (NAME.gbrdf; replaced atomically).
+    #[arg(short, long)]
+    pub output: PathBuf,
+    /// Deepest meso-structure hypothesis, texels below the top.
+    #[arg(long, default_value_t = 3.0)]
+    pub max_depth: f64,
+    /// Most basis materials to consider.
+    #[arg(long, default_value_t = 4)]
+    pub max_materials: usize,
+    /// L_i of the capture: the radiance a white diffuse texel lit head-on
+    /// reflects is L_i/π.
+    #[arg(long, default_value_t = 3.0)]
+    pub irradiance: f64,
+    #[arg(long)]
+    pub memory_budget: Option<String>,
+    #[arg(long)]
+    pub json: bool,
+}
+
+fn angles_arg(s: &str) -> Result<(f64, f64), String> {
+    let (t, p) = s.split_once(',').ok_or_else(|| format!("{s}: expected θ,φ in degrees"))?;
+    let t: f64 = t.trim().parse().map_err(|e| format!("{s}: {e}"))?;
+    let p: f64 = p.trim().parse().map_err(|e| format!("{s}: {e}"))?;
+    if !(0.0..90.0).contains(&t) || !p.is_finite() {
+        return Err(format!("{s}: θ must lie in [0, 90)"));
+    }
+    Ok((t, p))
+}
+
+#[derive(Args)]
+pub struct RenderArgs {
+    /// A g-BRDF bundle folder.
+    pub bundle: PathBuf,
+    /// Light direction θ,φ in degrees (θ from the normal).
+    #[arg(long, value_parser = angles_arg, default_value = "45,0")]
+    pub light: (f64, f64),
+    /// View direction θ,φ in degrees.
+    #[arg(long, value_parser = angles_arg, default_value = "0,0")]
+    pub view: (f64, f64),
+    /// .png (tone-mapped) or .exr (radiance).
+    #[arg(short, long)]
+    pub output: PathBuf,
+    #[arg(long)]
+    pub json: bool,
+}
+
+#[derive(Args)]
+pub struct CheckArgs {
+    /// A g-BRDF bundle folder (an edited one, say).
+    pub bundle: PathBuf,
+    /// Also re-render the preview to this .png.
+    #[arg(short, long)]
+    pub output: Option<PathBuf>,
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// Linear HDR image of the bundle for (light, view), tone-mapped to sRGB 8 bits.
+fn preview(g: &GBrdf, light: (f64, f64), view: (f64, f64)) -> (Vec<f32>, Vec<u8>) {
+    let img = Scene::new(g).render(direction(light.0, light.1), direction(view.0, view.1));
+    let png = tonemap::to_srgb8(&img, tonemap::exposure(&img));
+    (img, png)
+}
+
+fn png_bytes(w: u32, h: u32, rgb: Vec<u8>) -> Result<Vec<u8>> {
+    let img = image::RgbImage::from_raw(w, h, rgb).context("preview size")?;
+    let mut out = std::io::Cursor::new(Vec::new());
+    img.write_to(&mut out, image::ImageFormat::Png).context("encoding the preview")?;
+    Ok(out.into_inner())
+}
+
+/// Load a scanned BTF folder, linearized, within `budget` bytes.
+pub fn load_btf(dir: &Path, budget: u64) -> Result<(BtfData, Value)> {
+    let input = scan_btf(dir)?;
+    let (w, h) = (input.width as usize, input.height as usize);
+    let need = BtfData::bytes_for(w, h, input.images.len());
+    if need > budget {
+        bail!(
+            "{}: {} images of {w}×{h} take {} MiB decoded, over the memory budget of {} MiB (raise --memory-budget; streaming decomposition is not built yet)",
+            dir.display(), input.images.len(), need >> 20, budget >> 20
+        );
+    }
+    if input.reciprocal_pairs() == 0 {
+        bail!("{}: no reciprocal pairs (an image whose light and view are another's view and light); the meso-structure needs them", dir.display());
+    }
+    let dirs: Vec<([f64; 3], [f64; 3])> = input.images.iter().map(|im| (direction(im.light.0, im.light.1), direction(im.view.0, im.view.1))).collect();
+    let linear = input.linear;
+    let images: Vec<Vec<f32>> = {
+        use rayon::prelude::*;
+        input
+            .images
+            .par_iter()
+            .map(|im| {
+                let info = jnd_storage::hdr_image::probe_image(&im.path)?;
+                let mut out = vec![0f32; info.samples()];
+                // 8-bit images are linearized by the reader; "linear": true
+                // in the sidecar undoes that (the values are linear already).
+                if !info.hdr && linear {
+                    read_rgb_mapped(&im.path, &info, &mut out, linear_again)?;
+                } else {
+                    read_rgb_mapped(&im.path, &info, &mut out, |v| v)?;
+                }
+                Ok(out)
+            })
+            .collect::<Result<_, jnd_storage::error::ImportError>>()?
+    };
+    let reciprocal = BtfData::find_reciprocals(&dirs);
+    let summary = json!({"images": input.images.len(), "width": w, "height": h, "ldr": input.ldr, "linear": linear, "reciprocal_images": input.reciprocal_pairs()});
+    Ok((BtfData { width: w, height: h, dirs, images, reciprocal }, summary))
+}
+
+/// The sRGB encoding again (for 8-bit images declared linear).
+fn linear_again(v: f32) -> f32 {
+    if v <= 0.003_130_8 { 12.92 * v } else { 1.055 * v.powf(1.0 / 2.4) - 0.055 }
+}
+
+pub fn btf(a: &BtfArgs, cfg: &Config) -> Result<Value> {
+    let t = Instant::now();
+    let budget = match &a.memory_budget {
+        Some(s) => parse_bytes(s)?,
+        None => cfg.memory_budget_bytes()?,
+    };
+    if !(a.max_depth > 0.0 && a.max_depth.is_finite()) || a.max_materials == 0 || !(a.irradiance > 0.0) {
+        bail!("--max-depth and --irradiance must be positive, --max-materials at least 1");
+    }
+    let (data, summary) = load_btf(&a.input, budget)?;
+    let read_s = t.elapsed().as_secs_f64();
+    let mut s = DecomposeSettings::default();
+    s.meso.depth.max_depth = a.max_depth;
+    s.clusters.max_clusters = a.max_materials;
+    let task = crate::progress::Task::new(&a.input.display().to_string());
+    let stage = task.counter();
+    let (g, report) = decompose(&data, &s, a.irradiance, &|what| stage(what, 0, 1));
+    drop(task);
+    let (_, png) = preview(&g, (45.0, 0.0), (0.0, 0.0));
+    write_bundle(&a.output, &g, &[("preview.png".into(), png_bytes(g.width, g.height, png)?)])?;
+    eprintln!(
+        "{}: {} images {}×{} → {} ({} materials, RMS ΔE00 {:.2} JND) in {:.1} s",
+        a.input.display(), data.images.len(), g.width, g.height, a.output.display(), report.materials, report.rms_jnd, t.elapsed().as_secs_f64()
+    );
+    Ok(json!({"input": summary, "output": a.output, "read_seconds": read_s, "report": report, "seconds": t.elapsed().as_secs_f64(), "peak_rss_bytes": peak_rss_bytes()}))
+}
+
+pub fn render(a: &RenderArgs) -> Result<Value> {
+    let ext = a.output.extension().and_then(|e| e.to_str()).unwrap_or("").to_ascii_lowercase();
+    if ext != "exr" && ext != "png" {
+        bail!("{}: use .png (tone-mapped) or .exr (radiance)", a.output.display());
+    }
+    let t = Instant::now();
+    let g = read_bundle(&a.bundle)?;
+    let (img, png) = preview(&g, a.light, a.view);
+    if let Some(dir) = a.output.parent().filter(|p| !p.as_os_str().is_empty()) {
+        std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+    }
+    if ext == "exr" {
+        write_exr(&a.output, g.width, g.height, &img, ExrPrecision::Float)?;
+    } else {
+        write_png_rgb8(&a.output, g.width, g.height, png)?;
+    }
+    eprintln!("rendered {} for light {:?}, view {:?} in {:.3} s → {}", a.bundle.display(), a.light, a.view, t.elapsed().as_secs_f64(), a.output.display());
+    Ok(json!({"bundle": a.bundle, "light": a.light, "view": a.view, "output": a.output, "seconds": t.elapsed().as_secs_f64()}))
+}
+
+pub fn check(a: &CheckArgs) -> Result<Value> {
+    let g = read_bundle(&a.bundle)?;
+    let mut out = json!({"bundle": a.bundle, "valid": true, "width": g.width, "height": g.height, "materials": g.names, "depth_range": g.depth_range});
+    if let Some(path) = &a.output {
+        let (_, png) = preview(&g, (45.0, 0.0), (0.0, 0.0));
+        write_png_rgb8(path, g.width, g.height, png)?;
+        out["preview"] = json!(path);
+    }
+    eprintln!("{}: valid ({}×{}, {} materials)", a.bundle.display(), g.width, g.height, g.materials());
+    Ok(out)
+}
+
+/// `jnd gen btf`: the Bonn-named half-float EXRs of a generated bundle for
+/// every pair of the Bonn directions up to `max_theta`, and the bundle
+/// itself as `truth.gbrdf/` beside them.
+pub fn gen_btf(output: &Path, size: (usize, usize), seed: u64, max_theta: f64) -> Result<Value> {
+    let (w, h) = size;
+    if w < 8 || h < 8 || w * h > 1 << 22 {
+        bail!("--size must be at least 8×8 and at most 4 Mpixel");
+    }
+    let g = jnd_material::synthetic::synthetic_gbrdf(w as u32, h as u32, seed);
+    let angles: Vec<(f64, f64)> = bonn_angles().into_iter().filter(|a| a.0 <= max_theta).collect();
+    let staged = jnd_storage::store::StagedDir::new(output)?;
+    let scene = Scene::new(&g);
+    let task = crate::progress::Task::new(&output.display().to_string());
+    let count = task.counter();
+    let total = angles.len() * angles.len();
+    let mut done = 0;
+    for &l in &angles {
+        for &v in &angles {
+            let img = scene.render(direction(l.0, l.1), direction(v.0, v.1));
+            write_exr(&staged.path(&bonn_name(l, v, "exr")), w as u32, h as u32, &img, ExrPrecision::Half)?;
+            done += 1;
+            count("render", done, total);
+        }
+    }
+    drop(task);
+    write_bundle(&staged.path("truth.gbrdf"), &g, &[])?;
+    staged.commit()?;
+    eprintln!("wrote {} ({total} images of {w}×{h}, {} directions up to θ = {max_theta}°; truth in truth.gbrdf/)", output.display(), angles.len());
+    Ok(json!({"kind": "btf", "images": total, "directions": angles.len(), "width": w, "height": h, "output": output}))
+}

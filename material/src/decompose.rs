@@ -1,0 +1,240 @@
+//! BTF → g-BRDF (thesis ch. 6 §4): the meso-structure (depth, normals),
+//! then per texel the d-BRDF fitted to its visible and lit samples in its
+//! local frame, the NDFs clustered into basis materials with an
+//! orientation per texel, each material's NDF and c_s from its aligned
+//! members, and every texel's c_d and r0 fitted again under its
+//! material's lobe. The error report renders the result for every input
+//! pair and compares it in CIEDE2000 (RMS, in JND).
+//!
+//! Samples of texel x (depth δ below the top): image (k1, k2) at x +
+//! δ·(k2_x, k2_y)/k2_z, kept when the point sees both k1 and k2 over the
+//! reconstructed surface (lit and visible).
+
+use std::time::Instant;
+
+use jnd_storage::gbrdf_bundle::GBrdf;
+use rayon::prelude::*;
+
+use crate::als_fit::{fit_material_lobe, fit_texel, fit_with_lobe, FitSettings, Sample};
+use crate::btf_data::BtfData;
+use crate::ciede2000::{delta_e00, lab};
+use crate::depth_graph_cut::sees;
+use crate::meso_structure::{meso_structure, Meso, MesoSettings};
+use crate::ndf_clustering::{cluster, ClusterSettings};
+use crate::parabolic_ndf::ParabolicNdf;
+use crate::render::{tangent_frame, Scene};
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct DecomposeSettings {
+    pub meso: MesoSettings,
+    pub fit: FitSettings,
+    pub clusters: ClusterSettings,
+    /// Rounds of (each material's lobe from its texels, then each texel's
+    /// c_d and r0 under it).
+    pub material_rounds: usize,
+}
+
+impl Default for DecomposeSettings {
+    fn default() -> Self {
+        DecomposeSettings { meso: MesoSettings::default(), fit: FitSettings::default(), clusters: ClusterSettings::default(), material_rounds: 2 }
+    }
+}
+
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct DecomposeReport {
+    pub seconds: Vec<(String, f64)>,
+    pub reciprocal_pairs: usize,
+    pub materials: usize,
+    pub separation_index: Vec<(usize, f64)>,
+    /// RMS ΔE00 of the rendered bundle against the input, over all
+    /// samples of all images (white: a white diffuse texel lit head-on).
+    pub rms_jnd: f64,
+    /// Median over texels of the first fit's log-radiance RMS.
+    pub median_fit_log_rms: f64,
+}
+
+fn dot(a: [f64; 3], b: [f64; 3]) -> f64 {
+    a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+}
+
+/// Texel `k`'s samples in its local frame (tangent turned by `psi`).
+fn samples_of(btf: &BtfData, meso: &Meso, k: usize, psi: f64) -> Vec<Sample> {
+    let (w, h) = (btf.width, btf.height);
+    let (x, y) = ((k % w) as f64 + 0.5, (k / w) as f64 + 0.5);
+    let d = meso.depth[k];
+    let f = tangent_frame(meso.normals[k], psi);
+    let local = |v: [f64; 3]| [dot(v, f[0]), dot(v, f[1]), dot(v, f[2])];
+    let mut out = Vec::with_capacity(btf.dirs.len());
+    for (i, &(k1, k2)) in btf.dirs.iter().enumerate() {
+        if !sees(&meso.depth, w, h, x, y, d, k1) || !sees(&meso.depth, w, h, x, y, d, k2) {
+            continue;
+        }
+        let c = btf.sample(i, x + d * k2[0] / k2[2], y + d * k2[1] / k2[2]);
+        let (l1, l2) = (local(k1), local(k2));
+        if l1[2] > 0.0 && l2[2] > 0.0 {
+            out.push(Sample { k1: l1, k2: l2, radiance: c.map(|v| v as f64) });
+        }
+    }
+    out
+}
+
+/// `n` turned by `psi` about the normal: out(h) = n(R(−ψ)·h).
+fn turned(n: &ParabolicNdf, psi: f64) -> ParabolicNdf {
+    let (s, c) = psi.sin_cos();
+    ParabolicNdf::from_fn(n.size, |h| n.lookup([c * h[0] + s * h[1], -s * h[0] + c * h[1], h[2]]))
+}
+
+pub fn decompose(btf: &BtfData, s: &DecomposeSettings, irradiance: f64, progress: &(dyn Fn(&str) + Sync)) -> (GBrdf, DecomposeReport) {
+    let (w, h) = (btf.width, btf.height);
+    let n = w * h;
+    let mut seconds = Vec::new();
+    let t = Instant::now();
+    progress("meso-structure: depth layers, graph cut, reciprocity normals");
+    let meso = meso_structure(btf, &s.meso);
+    seconds.push(("meso-structure".to_string(), t.elapsed().as_secs_f64()));
+
+    let t = Instant::now();
+    progress("per-texel d-BRDF fit");
+    let fit = FitSettings { irradiance, ..s.fit };
+    let first = FitSettings { enforce_energy: false, rounds: fit.rounds.min(12), ..fit };
+    let fits: Vec<_> = (0..n).into_par_iter().map(|k| fit_texel(&samples_of(btf, &meso, k, 0.0), &first)).collect();
+    seconds.push(("texel fit".to_string(), t.elapsed().as_secs_f64()));
+
+    let t = Instant::now();
+    progress("clustering NDFs into materials");
+    let ndfs: Vec<ParabolicNdf> = fits.iter().map(|f| f.ndf.clone()).collect();
+    let cl = cluster(&ndfs, w, h, &s.clusters);
+    let m = cl.centers.len();
+    // Each material: its members' lobes q = c_s·p turned back into its
+    // frame and averaged, then split into c_s and p under the energy
+    // constraints (c_s at most 1 − the members' median largest c_d).
+    let size = fit.ndf_size;
+    let mut materials = Vec::new();
+    for j in 0..m {
+        let members: Vec<usize> = (0..n).filter(|&k| cl.labels[k] == j).collect();
+        let mut acc = ParabolicNdf::zeros(size);
+        for &k in &members {
+            let back = turned(&fits[k].ndf, -cl.orientation[k]);
+            let cs = fits[k].brdf.c_s;
+            for (a, v) in acc.values.iter_mut().zip(&back.values) {
+                for c in 0..3 {
+                    a[c] += cs * v[c] / members.len().max(1) as f64;
+                }
+            }
+        }
+        let mut cds: Vec<f64> = members.iter().map(|&k| fits[k].brdf.c_d.into_iter().fold(0.0, f64::max)).collect();
+        cds.sort_by(f64::total_cmp);
+        let cd = cds.get(cds.len() / 2).copied().unwrap_or(0.0);
+        let total = acc.integral().into_iter().fold(0.0, f64::max);
+        let cs = total.min(1.0 - cd).max(0.0);
+        if total > 0.0 {
+            for v in acc.values.iter_mut() {
+                *v = v.map(|x| x / total);
+            }
+        }
+        acc.conserve_energy();
+        materials.push((acc, cs));
+    }
+    let mut materials = materials;
+    seconds.push(("clustering".to_string(), t.elapsed().as_secs_f64()));
+
+    let t = Instant::now();
+    progress("per-texel c_d and r0 under the materials, and each material's lobe from all its texels");
+    let refit = |materials: &[(ParabolicNdf, f64)]| -> Vec<([f64; 3], f64)> {
+        (0..n)
+            .into_par_iter()
+            .map(|k| {
+                let (p, cs) = &materials[cl.labels[k]];
+                let samples = samples_of(btf, &meso, k, cl.orientation[k]);
+                fit_with_lobe(&samples, &fit, &|hv| p.lookup(hv).map(|v| v * cs))
+            })
+            .collect()
+    };
+    let mut refits = refit(&materials);
+    for _ in 0..s.material_rounds {
+        materials = (0..m)
+            .into_par_iter()
+            .map(|j| {
+                let members: Vec<(usize, [f64; 3], f64)> = (0..n).filter(|&k| cl.labels[k] == j).map(|k| (k, refits[k].0, refits[k].1)).collect();
+                let mut q = fit_material_lobe(&members, &|k| samples_of(btf, &meso, k, cl.orientation[k]), &fit);
+                let mut cds: Vec<f64> = members.iter().map(|m| m.1.into_iter().fold(0.0, f64::max)).collect();
+                cds.sort_by(f64::total_cmp);
+                let cd = cds.get(cds.len() / 2).copied().unwrap_or(0.0);
+                let total = q.integral().into_iter().fold(0.0, f64::max);
+                let cs = total.min(1.0 - cd).max(0.0);
+                if total > 0.0 {
+                    for v in q.values.iter_mut() {
+                        *v = v.map(|x| x / total);
+                    }
+                }
+                q.conserve_energy();
+                (q, cs)
+            })
+            .collect();
+        refits = refit(&materials);
+    }
+    seconds.push(("material fit".to_string(), t.elapsed().as_secs_f64()));
+
+    let max_depth = meso.depth.iter().copied().fold(0.0, f64::max).max(1e-6);
+    let mut g = GBrdf {
+        width: w as u32,
+        height: h as u32,
+        depth: meso.depth.iter().map(|&d| (1.0 - d / max_depth) as f32).collect(),
+        depth_range: [0.0, max_depth as f32],
+        orientation: cl.orientation.iter().map(|&a| a as f32).collect(),
+        diffuse: vec![[0.0; 3]; n],
+        fresnel: refits.iter().map(|r| r.1 as f32).collect(),
+        weights: cl.labels.iter().flat_map(|&l| (0..m).map(move |j| if l == j { 1.0 } else { 0.0 })).collect(),
+        specular: materials.iter().map(|(_, cs)| *cs as f32).collect(),
+        names: (0..m).map(|j| format!("material_{j}")).collect(),
+        ndf_size: size as u32,
+        ndfs: materials.iter().map(|(p, _)| p.values.iter().map(|v| v.map(|x| x as f32)).collect()).collect(),
+        irradiance: irradiance as f32,
+        report: serde_json::Value::Null,
+    };
+    // Energy: c_d no larger than 1 − c_s of the texel's material.
+    for k in 0..n {
+        let cap = (1.0 - g.specular[cl.labels[k]]).max(0.0);
+        g.diffuse[k] = refits[k].0.map(|v| (v as f32).min(cap));
+    }
+
+    let t = Instant::now();
+    progress("error report: rendering every input pair");
+    let rms_jnd = rms_delta_e(&g, btf);
+    seconds.push(("error report".to_string(), t.elapsed().as_secs_f64()));
+    let mut logs: Vec<f64> = fits.iter().map(|f| f.rms_log).collect();
+    logs.sort_by(f64::total_cmp);
+    let report = DecomposeReport {
+        seconds,
+        reciprocal_pairs: meso.pairs_used,
+        materials: m,
+        separation_index: cl.separation.clone(),
+        rms_jnd,
+        median_fit_log_rms: logs[logs.len() / 2],
+    };
+    g.report = serde_json::to_value(&report).unwrap_or(serde_json::Value::Null);
+    (g, report)
+}
+
+/// RMS ΔE00 of `g` rendered for every image of `btf` against it.
+pub fn rms_delta_e(g: &GBrdf, btf: &BtfData) -> f64 {
+    let scene = Scene::new(g);
+    // White: a white diffuse surface lit along its normal reflects L_i/π.
+    let white = g.irradiance as f64 / std::f64::consts::PI;
+    let sums: Vec<(f64, usize)> = (0..btf.dirs.len())
+        .into_par_iter()
+        .map(|i| {
+            let (k1, k2) = btf.dirs[i];
+            let img = scene.render(k1, k2);
+            let mut s = 0.0;
+            for (a, b) in img.chunks_exact(3).zip(btf.images[i].chunks_exact(3)) {
+                let la = lab([a[0] as f64 / white, a[1] as f64 / white, a[2] as f64 / white]);
+                let lb = lab([b[0] as f64 / white, b[1] as f64 / white, b[2] as f64 / white]);
+                s += delta_e00(la, lb).powi(2);
+            }
+            (s, img.len() / 3)
+        })
+        .collect();
+    let (s, n) = sums.iter().fold((0.0, 0usize), |a, b| (a.0 + b.0, a.1 + b.1));
+    (s / n.max(1) as f64).sqrt()
+}
