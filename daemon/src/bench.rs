@@ -28,9 +28,10 @@ use crate::rss::{peak_rss_bytes, reset_peak_rss};
 pub struct BenchArgs {
     /// Stage to measure: import, simplify (side by side with meshopt),
     /// lightfield (pack stages, RMS against terms, BC1 encoders), client
-    /// (view-dependent fetching and refinement) or perceptual (the
-    /// perceptual test against geometric simplification).
-    #[arg(value_parser = ["import", "simplify", "lightfield", "client", "perceptual"])]
+    /// (view-dependent fetching and refinement), perceptual (the
+    /// perceptual test against geometric simplification) or btf (g-BRDF
+    /// decomposition of generated BTFs).
+    #[arg(value_parser = ["import", "simplify", "lightfield", "client", "perceptual", "btf"])]
     pub stage: String,
     /// Generated terrain sizes in triangles, comma-separated [default:
     /// 1000000 for import; 1000000,4000000,16000000 for simplify].
@@ -55,6 +56,12 @@ pub struct BenchArgs {
     /// lightfield: image size of the generated set, WxH.
     #[arg(long, default_value = "1024x1024", value_parser = crate::cmd_lightfield::parse_size)]
     pub size: (usize, usize),
+    /// btf: texel sizes of the generated BTFs, WxH, comma-separated.
+    #[arg(long, value_delimiter = ',', default_value = "64x64", value_parser = crate::cmd_lightfield::parse_size)]
+    pub texels: Vec<(usize, usize)>,
+    /// btf: largest θ of the Bonn directions, degrees, comma-separated.
+    #[arg(long, value_delimiter = ',', default_value = "45")]
+    pub max_theta: Vec<f64>,
     /// lightfield: terms of the measured pack [default: 16].
     #[arg(long)]
     pub terms: Option<usize>,
@@ -150,6 +157,9 @@ pub fn run(a: &BenchArgs, cfg: &Config) -> Result<Value> {
     }
     if a.stage == "client" {
         return crate::bench_client::run(a, &inputs, work.path(), cfg.memory_budget_bytes()?);
+    }
+    if a.stage == "btf" {
+        return crate::bench_btf::run(&a.texels, &a.max_theta);
     }
     if a.stage == "perceptual" {
         return crate::bench_perceptual::run(a, cfg, &inputs, work.path(), cfg.memory_budget_bytes()?);

@@ -365,6 +365,20 @@ fn build_asset(input: &Path, stem: &str, reported: &Path, outbox: &Path, staging
                 "tonemapped_rms": meta.error.tonemapped_rms, "warnings": meta.warnings,
             })
         }
+        crate::pipeline::Plan::Btf(folder) => {
+            let name = format!("{stem}.gbrdf");
+            let (data, summary) = crate::cmd_btf::load_btf(&folder, budget)?;
+            let stage = task.counter();
+            let (g, report) = jnd_material::decompose::decompose(&data, &jnd_material::decompose::DecomposeSettings::default(), 3.0, &|what| stage(what, 0, 1));
+            crate::cmd_btf::write_with_preview(&staging.path().join(&name), &g)?;
+            json!({
+                "input": input, "plan": "gbrdf", "outputs": [dir.join(&name)],
+                "skipped": {"mesh": "a BTF folder, no mesh", "lightfield": "images with a light and a view each: a BTF"},
+                "seconds": t.elapsed().as_secs_f64(), "error": null,
+                "stages": report.seconds.iter().map(|(k, v)| (k.clone(), json!(v))).collect::<serde_json::Map<_, _>>(),
+                "btf": summary, "materials": report.materials, "rms_jnd": report.rms_jnd,
+            })
+        }
         crate::pipeline::Plan::Mesh(mesh) => {
             let r = ingest(&mesh, &staging.path().join("store"), order, budget, &cfg.spectral_options())?;
             let mut skipped = serde_json::Map::new();

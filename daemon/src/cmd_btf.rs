@@ -98,6 +98,13 @@ fn png_bytes(w: u32, h: u32, rgb: Vec<u8>) -> Result<Vec<u8>> {
     Ok(out.into_inner())
 }
 
+/// Write `g` as the bundle `dir` with its `preview.png`.
+pub fn write_with_preview(dir: &Path, g: &GBrdf) -> Result<()> {
+    let (_, png) = preview(g, (45.0, 0.0), (0.0, 0.0));
+    write_bundle(dir, g, &[("preview.png".into(), png_bytes(g.width, g.height, png)?)])?;
+    Ok(())
+}
+
 /// Load a scanned BTF folder, linearized, within `budget` bytes.
 pub fn load_btf(dir: &Path, budget: u64) -> Result<(BtfData, Value)> {
     let input = scan_btf(dir)?;
@@ -161,8 +168,7 @@ pub fn btf(a: &BtfArgs, cfg: &Config) -> Result<Value> {
     let stage = task.counter();
     let (g, report) = decompose(&data, &s, a.irradiance, &|what| stage(what, 0, 1));
     drop(task);
-    let (_, png) = preview(&g, (45.0, 0.0), (0.0, 0.0));
-    write_bundle(&a.output, &g, &[("preview.png".into(), png_bytes(g.width, g.height, png)?)])?;
+    write_with_preview(&a.output, &g)?;
     eprintln!(
         "{}: {} images {}×{} → {} ({} materials, RMS ΔE00 {:.2} JND) in {:.1} s",
         a.input.display(), data.images.len(), g.width, g.height, a.output.display(), report.materials, report.rms_jnd, t.elapsed().as_secs_f64()

@@ -7,6 +7,7 @@
 
 mod asset_sidecar;
 mod bench;
+mod bench_btf;
 mod bench_client;
 mod bench_perceptual;
 mod bench_lightfield;

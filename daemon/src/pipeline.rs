@@ -20,12 +20,17 @@ pub enum Plan {
     Mesh(PathBuf),
     /// A folder of directional images: a light-field pack, no mesh stages.
     Lightfield(Vec<jnd_storage::lightfield_input::LightImage>),
+    /// A folder of BTF images (light and view per image, reciprocal pairs
+    /// among them): a g-BRDF bundle.
+    Btf(PathBuf),
 }
 
 /// Inspect an input without processing it: a file is a mesh; a folder
 /// with one mesh file (by extension: .ply .obj .off .gltf .glb) is that
-/// mesh with its companion files; a folder without one is a reflectance
-/// field (its images and directions must be complete, or this says why not).
+/// mesh with its companion files; a folder without one is a BTF when its
+/// images carry a light and a view each (Bonn names or a `"btf"` sidecar)
+/// with reciprocal pairs among them, else a reflectance field (its images
+/// and directions must be complete, or this says why not).
 pub fn plan(input: &Path) -> Result<Plan> {
     if input.is_dir() {
         let mut meshes: Vec<PathBuf> = std::fs::read_dir(input)?
@@ -35,6 +40,9 @@ pub fn plan(input: &Path) -> Result<Plan> {
         meshes.sort();
         match meshes.len() {
             0 => {
+                if jnd_storage::btf_input::scan_btf(input).is_ok_and(|b| b.reciprocal_pairs() > 0) {
+                    return Ok(Plan::Btf(input.to_path_buf()));
+                }
                 let lights = jnd_storage::lightfield_input::scan_folder(input)
                     .context("a folder without a mesh file is taken as a reflectance field (directional HDR images)")?;
                 return Ok(Plan::Lightfield(lights));

@@ -19,6 +19,13 @@ fn a_generated_btf_becomes_a_bundle_that_renders_and_checks() {
     for f in ["bundle.json", "depth.exr", "orientation.png", "diffuse_fresnel.png", "clusters_0.png", "ndf_0.exr", "preview.png"] {
         assert!(dir.path().join("s.gbrdf").join(f).is_file(), "{f}");
     }
+    // The pipeline plans a BTF folder as a g-BRDF bundle.
+    let out = jnd(&["process", &d("btf"), "--outbox", &d("outbox"), "--json"], &[]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let j = json_of(&out);
+    let entry = if j["assets"].is_array() { j["assets"][0].clone() } else { j.clone() };
+    assert_eq!(entry["plan"], "gbrdf", "{j}");
+    assert!(dir.path().join("outbox").join("btf").join("btf.gbrdf").join("bundle.json").is_file(), "{j}");
     let out = jnd(&["render", &d("s.gbrdf"), "--light", "60,90", "--view", "15,0", "-o", &d("r.png"), "--json"], &[]);
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let png = image::open(dir.path().join("r.png")).unwrap();
