@@ -16,6 +16,7 @@ use jnd_material::directions::{bonn_angles, direction};
 use jnd_material::render::Scene;
 use jnd_storage::btf_input::{bonn_name, scan_btf};
 use jnd_storage::gbrdf_bundle::{read_bundle, write_bundle, GBrdf};
+use jnd_storage::gbrdf_gltf::{gltf_files, MaterialLobe};
 use jnd_storage::hdr_image::{read_rgb_mapped, write_exr, write_png_rgb8, ExrPrecision};
 use jnd_texture::tonemap;
 
@@ -98,10 +99,23 @@ fn png_bytes(w: u32, h: u32, rgb: Vec<u8>) -> Result<Vec<u8>> {
     Ok(out.into_inner())
 }
 
-/// Write `g` as the bundle `dir` with its `preview.png`.
+/// Write `g` as the bundle `dir` with its `preview.png` and its glTF
+/// approximation (`material.gltf` and textures).
 pub fn write_with_preview(dir: &Path, g: &GBrdf) -> Result<()> {
     let (_, png) = preview(g, (45.0, 0.0), (0.0, 0.0));
-    write_bundle(dir, g, &[("preview.png".into(), png_bytes(g.width, g.height, png)?)])?;
+    let mut extra = vec![("preview.png".to_string(), png_bytes(g.width, g.height, png)?)];
+    let normals = jnd_material::render::sobel_normals(g.width as usize, g.height as usize, |k| g.height_at(k) as f64);
+    let lobes: Vec<MaterialLobe> = g
+        .ndfs
+        .iter()
+        .map(|v| {
+            let ndf = jnd_material::parabolic_ndf::ParabolicNdf { size: g.ndf_size as usize, values: v.iter().map(|c| c.map(|x| x as f64)).collect() };
+            let l = jnd_material::gltf_approximation::approximate(&ndf);
+            MaterialLobe { roughness: l.roughness as f32, anisotropy: l.anisotropy as f32, direction: l.direction as f32 }
+        })
+        .collect();
+    extra.extend(gltf_files(g, &normals, &lobes)?);
+    write_bundle(dir, g, &extra)?;
     Ok(())
 }
 

@@ -18,6 +18,7 @@ pub mod decompose;
 pub mod depth_graph_cut;
 pub mod depth_normal_fusion;
 pub mod directions;
+pub mod gltf_approximation;
 pub mod max_flow;
 pub mod meso_structure;
 pub mod ndf_clustering;

@@ -17,6 +17,7 @@ pub mod collapse_queue;
 pub mod byte_stream;
 pub mod error;
 pub mod gbrdf_bundle;
+pub mod gbrdf_gltf;
 pub mod glb_export;
 pub mod gltf_import;
 pub mod hdr_image;

@@ -16,9 +16,16 @@ fn a_generated_btf_becomes_a_bundle_that_renders_and_checks() {
     assert_eq!(j["input"]["images"], 361);
     assert!(j["report"]["materials"].as_u64().unwrap() >= 1);
     assert!(j["report"]["rms_jnd"].as_f64().unwrap().is_finite());
-    for f in ["bundle.json", "depth.exr", "orientation.png", "diffuse_fresnel.png", "clusters_0.png", "ndf_0.exr", "preview.png"] {
+    for f in ["bundle.json", "depth.exr", "orientation.png", "diffuse_fresnel.png", "clusters_0.png", "ndf_0.exr", "preview.png", "material.gltf", "gltf_normal.png", "gltf_orm.png", "gltf_anisotropy.png"] {
         assert!(dir.path().join("s.gbrdf").join(f).is_file(), "{f}");
     }
+    // The glTF parses and validates, with its extensions and textures.
+    let gltf = gltf::Gltf::from_slice(&std::fs::read(dir.path().join("s.gbrdf").join("material.gltf")).unwrap()).unwrap();
+    assert_eq!(gltf.materials().count(), 1);
+    assert!(gltf.extensions_used().any(|e| e == "KHR_materials_anisotropy"));
+    assert_eq!(gltf.textures().count(), 4);
+    let quad = gltf.meshes().next().unwrap().primitives().next().unwrap();
+    assert!(quad.get(&gltf::Semantic::Tangents).is_some() && quad.get(&gltf::Semantic::TexCoords(0)).is_some());
     // The pipeline plans a BTF folder as a g-BRDF bundle.
     let out = jnd(&["process", &d("btf"), "--outbox", &d("outbox"), "--json"], &[]);
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
