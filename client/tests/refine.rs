@@ -2,21 +2,11 @@
 //! close views, that the mesh stays valid through any sequence of views,
 //! and that a corrupt page is an error that leaves the mesh alone.
 
-use jnd_client::{Camera, LodMesh};
-use jnd_mesh::generate::noisy_scan;
-use jnd_mesh::stats::triangle_shapes;
-use jnd_mesh::simplify::{simplify, SimplifyOptions};
+mod common;
 
-fn write_jpm(triangles: usize, page_bytes: usize) -> (tempfile::TempDir, std::path::PathBuf, [[f32; 3]; 2]) {
-    let m = noisy_scan(triangles);
-    let dir = tempfile::tempdir().unwrap();
-    let bbox = jnd_storage::store::bbox_of(m.positions.iter().copied());
-    let r = simplify(&m.positions, &m.triangles, bbox, &SimplifyOptions::default(), None, dir.path()).unwrap();
-    let pm = jnd_mesh::progressive::build(&m.positions, &m.triangles, &r, bbox, dir.path()).unwrap();
-    let path = dir.path().join("scan.jpm");
-    std::fs::write(&path, pm.to_bytes(page_bytes)).unwrap();
-    (dir, path, bbox)
-}
+use common::{assert_valid, write_jpm};
+use jnd_client::{Camera, LodMesh};
+use jnd_mesh::stats::triangle_shapes;
 
 fn open(path: &std::path::Path) -> LodMesh {
     LodMesh::open(jnd_client::open_source(path.to_str().unwrap()).unwrap()).unwrap()
@@ -24,14 +14,6 @@ fn open(path: &std::path::Path) -> LodMesh {
 
 fn camera(eye: [f64; 3], target: [f64; 3]) -> Camera {
     Camera::new(eye, target, 60.0, (1024, 768))
-}
-
-/// Closed, manifold, Euler characteristic 2: the scan's topology.
-fn assert_valid(lod: &LodMesh, what: &str) {
-    let (pos, tris) = lod.mesh();
-    let st = jnd_mesh::stats::mesh_stats(&pos, &tris, jnd_storage::store::bbox_of(pos.iter().copied()));
-    assert_eq!((st.boundary_edges, st.non_manifold_edges, st.degenerate_triangles, st.duplicate_triangles), (0, 0, 0, 0), "{what}");
-    assert_eq!(st.vertices as i64 - st.edges as i64 + st.triangles as i64, 2, "{what}: Euler characteristic");
 }
 
 #[test]

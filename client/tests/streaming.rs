@@ -7,22 +7,12 @@
 use std::sync::{Arc, Condvar, Mutex};
 use std::time::{Duration, Instant};
 
+mod common;
+
+use common::{assert_valid, write_jpm};
 use jnd_client::source::FileSource;
 use jnd_client::{Camera, ClientError, LodMesh, Source};
-use jnd_mesh::generate::noisy_scan;
-use jnd_mesh::simplify::{simplify, SimplifyOptions};
 use jnd_mesh::stats::triangle_shapes;
-
-fn write_jpm(triangles: usize, page_bytes: usize) -> (tempfile::TempDir, std::path::PathBuf, [[f32; 3]; 2]) {
-    let m = noisy_scan(triangles);
-    let dir = tempfile::tempdir().unwrap();
-    let bbox = jnd_storage::store::bbox_of(m.positions.iter().copied());
-    let r = simplify(&m.positions, &m.triangles, bbox, &SimplifyOptions::default(), None, dir.path()).unwrap();
-    let pm = jnd_mesh::progressive::build(&m.positions, &m.triangles, &r, bbox, dir.path()).unwrap();
-    let path = dir.path().join("scan.jpm");
-    std::fs::write(&path, pm.to_bytes(page_bytes)).unwrap();
-    (dir, path, bbox)
-}
 
 /// A file whose reads past `open_below` wait until the gate opens, and
 /// whose bytes in `corrupt` read as 0xFF.
@@ -73,13 +63,6 @@ fn gated(path: &std::path::Path, corrupt: Option<std::ops::Range<u64>>) -> (LodM
 fn open_gate(gate: &(Mutex<bool>, Condvar)) {
     *gate.0.lock().unwrap() = true;
     gate.1.notify_all();
-}
-
-fn assert_valid(lod: &LodMesh, what: &str) {
-    let (pos, tris) = lod.mesh();
-    let st = jnd_mesh::stats::mesh_stats(&pos, &tris, jnd_storage::store::bbox_of(pos.iter().copied()));
-    assert_eq!((st.boundary_edges, st.non_manifold_edges, st.degenerate_triangles), (0, 0, 0), "{what}");
-    assert_eq!(st.vertices as i64 - st.edges as i64 + st.triangles as i64, 2, "{what}: Euler characteristic");
 }
 
 /// Step until nothing is missing (or 60 s pass: then the test fails).

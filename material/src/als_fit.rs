@@ -24,6 +24,7 @@
 //! prints δ_p and δ_s without the (k1·n) factor on c_d/π; since L_r/L_i =
 //! ρ·(k1·n), the factor belongs there and is kept.
 
+use crate::conjugate_gradients::solve;
 use crate::dbrdf::{denominator, half_vector, schlick, DBrdf};
 use crate::parabolic_ndf::ParabolicNdf;
 
@@ -305,7 +306,7 @@ pub fn fit_material_lobe(texels: &[(usize, [f64; 3], f64)], samples_of: &dyn Fn(
     let mut q = grid;
     for c in 0..3 {
         let r: Vec<f64> = rhs.iter().map(|v| v[c]).collect();
-        let x = conjugate_gradients(&mul, &r, 400);
+        let x = solve(&mul, &r, None, 400, 1e-14);
         for k in 0..n {
             q.values[k][c] = x[k];
         }
@@ -356,7 +357,7 @@ fn solve_linear(ps: &[Prepared], r0: f64, size: usize) -> (DBrdf, ParabolicNdf) 
     let mut q = grid;
     for c in 0..3 {
         let rhs: Vec<f64> = std::iter::once(r_d[c]).chain(r_q.iter().map(|r| r[c])).collect();
-        let x = conjugate_gradients(&mul, &rhs, 300);
+        let x = solve(&mul, &rhs, None, 300, 1e-14);
         b.c_d[c] = x[0].clamp(0.0, 1.0);
         for k in 0..n {
             q.values[k][c] = x[1 + k];
@@ -366,38 +367,6 @@ fn solve_linear(ps: &[Prepared], r0: f64, size: usize) -> (DBrdf, ParabolicNdf) 
     (b, q)
 }
 
-/// Solve the symmetric positive definite system `mul(x) = rhs` from 0.
-fn conjugate_gradients(mul: &dyn Fn(&[f64], &mut [f64]), rhs: &[f64], iterations: usize) -> Vec<f64> {
-    let m = rhs.len();
-    let mut x = vec![0.0; m];
-    let mut r = rhs.to_vec();
-    let mut d = r.clone();
-    let mut rr: f64 = r.iter().map(|v| v * v).sum();
-    let stop = 1e-14 * rr;
-    let mut ad = vec![0.0; m];
-    for _ in 0..iterations {
-        if rr <= stop || rr == 0.0 {
-            break;
-        }
-        mul(&d, &mut ad);
-        let dad: f64 = d.iter().zip(&ad).map(|(a, b)| a * b).sum();
-        if dad <= 0.0 {
-            break;
-        }
-        let alpha = rr / dad;
-        for i in 0..m {
-            x[i] += alpha * d[i];
-            r[i] -= alpha * ad[i];
-        }
-        let next: f64 = r.iter().map(|v| v * v).sum();
-        let beta = next / rr;
-        rr = next;
-        for i in 0..m {
-            d[i] = r[i] + beta * d[i];
-        }
-    }
-    x
-}
 
 /// Split q into c_s and p: c_s is the largest channel's ∫q dω and p =
 /// q/c_s. Under the energy constraints c_s is at most 1 − max(c_d) and p

@@ -84,6 +84,24 @@ fn turned(n: &ParabolicNdf, psi: f64) -> ParabolicNdf {
     ParabolicNdf::from_fn(n.size, |h| n.lookup([c * h[0] + s * h[1], -s * h[0] + c * h[1], h[2]]))
 }
 
+/// A material's lobe q = c_s·p split into (p, c_s) under the energy
+/// constraints: c_s the largest channel's ∫q dω, at most 1 − the median
+/// largest c_d of its texels (`cds`).
+fn split_lobe(mut q: ParabolicNdf, cds: impl Iterator<Item = [f64; 3]>) -> (ParabolicNdf, f64) {
+    let mut cds: Vec<f64> = cds.map(|c| c.into_iter().fold(0.0, f64::max)).collect();
+    cds.sort_by(f64::total_cmp);
+    let cd = cds.get(cds.len() / 2).copied().unwrap_or(0.0);
+    let total = q.integral().into_iter().fold(0.0, f64::max);
+    let cs = total.min(1.0 - cd).max(0.0);
+    if total > 0.0 {
+        for v in q.values.iter_mut() {
+            *v = v.map(|x| x / total);
+        }
+    }
+    q.conserve_energy();
+    (q, cs)
+}
+
 pub fn decompose(btf: &BtfData, s: &DecomposeSettings, irradiance: f64, progress: &(dyn Fn(&str) + Sync)) -> (GBrdf, DecomposeReport) {
     let (w, h) = (btf.width, btf.height);
     let n = w * h;
@@ -122,18 +140,7 @@ pub fn decompose(btf: &BtfData, s: &DecomposeSettings, irradiance: f64, progress
                 }
             }
         }
-        let mut cds: Vec<f64> = members.iter().map(|&k| fits[k].brdf.c_d.into_iter().fold(0.0, f64::max)).collect();
-        cds.sort_by(f64::total_cmp);
-        let cd = cds.get(cds.len() / 2).copied().unwrap_or(0.0);
-        let total = acc.integral().into_iter().fold(0.0, f64::max);
-        let cs = total.min(1.0 - cd).max(0.0);
-        if total > 0.0 {
-            for v in acc.values.iter_mut() {
-                *v = v.map(|x| x / total);
-            }
-        }
-        acc.conserve_energy();
-        materials.push((acc, cs));
+        materials.push(split_lobe(acc, members.iter().map(|&k| fits[k].brdf.c_d)));
     }
     let mut materials = materials;
     seconds.push(("clustering".to_string(), t.elapsed().as_secs_f64()));
@@ -156,19 +163,8 @@ pub fn decompose(btf: &BtfData, s: &DecomposeSettings, irradiance: f64, progress
             .into_par_iter()
             .map(|j| {
                 let members: Vec<(usize, [f64; 3], f64)> = (0..n).filter(|&k| cl.labels[k] == j).map(|k| (k, refits[k].0, refits[k].1)).collect();
-                let mut q = fit_material_lobe(&members, &|k| samples_of(btf, &meso, k, cl.orientation[k]), &fit);
-                let mut cds: Vec<f64> = members.iter().map(|m| m.1.into_iter().fold(0.0, f64::max)).collect();
-                cds.sort_by(f64::total_cmp);
-                let cd = cds.get(cds.len() / 2).copied().unwrap_or(0.0);
-                let total = q.integral().into_iter().fold(0.0, f64::max);
-                let cs = total.min(1.0 - cd).max(0.0);
-                if total > 0.0 {
-                    for v in q.values.iter_mut() {
-                        *v = v.map(|x| x / total);
-                    }
-                }
-                q.conserve_energy();
-                (q, cs)
+                let q = fit_material_lobe(&members, &|k| samples_of(btf, &meso, k, cl.orientation[k]), &fit);
+                split_lobe(q, members.iter().map(|m| m.1))
             })
             .collect();
         refits = refit(&materials);

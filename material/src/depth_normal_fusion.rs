@@ -44,36 +44,13 @@ pub fn fuse(depth: &[f64], gradients: &[[f64; 2]], width: usize, height: usize, 
             }
         }
     };
-    let mut x = depth.to_vec();
-    let mut ax = vec![0.0; n];
-    mul(&x, &mut ax);
-    let mut r: Vec<f64> = (0..n).map(|i| b[i] - ax[i]).collect();
-    let mut p = r.clone();
-    let mut rr: f64 = r.iter().map(|v| v * v).sum();
-    let stop = 1e-20 * b.iter().map(|v| v * v).sum::<f64>().max(1e-300);
-    let mut ap = vec![0.0; n];
-    for _ in 0..4 * n.max(16) {
-        if rr <= stop {
-            break;
-        }
-        mul(&p, &mut ap);
-        let pap: f64 = p.iter().zip(&ap).map(|(a, b)| a * b).sum();
-        if pap <= 0.0 {
-            break;
-        }
-        let alpha = rr / pap;
-        for i in 0..n {
-            x[i] += alpha * p[i];
-            r[i] -= alpha * ap[i];
-        }
-        let next: f64 = r.iter().map(|v| v * v).sum();
-        let beta = next / rr;
-        rr = next;
-        for i in 0..n {
-            p[i] = r[i] + beta * p[i];
-        }
-    }
-    x
+    let scale = b.iter().map(|v| v * v).sum::<f64>().max(1e-300);
+    let start: f64 = {
+        let mut ax = vec![0.0; n];
+        mul(depth, &mut ax);
+        (0..n).map(|i| (b[i] - ax[i]).powi(2)).sum::<f64>().max(1e-300)
+    };
+    crate::conjugate_gradients::solve(&mul, &b, Some(depth), 4 * n.max(16), 1e-20 * scale / start)
 }
 
 #[cfg(test)]

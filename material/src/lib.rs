@@ -13,6 +13,7 @@
 pub mod als_fit;
 pub mod btf_data;
 pub mod ciede2000;
+pub mod conjugate_gradients;
 pub mod dbrdf;
 pub mod decompose;
 pub mod depth_graph_cut;

@@ -22,6 +22,7 @@ use serde::Deserialize;
 
 use crate::error::{ImportError, ImportErrorKind, Location};
 use crate::hdr_image::{probe_image, ImageFormat, ImageInfo};
+use crate::lightfield_input::{direction_from_angles, sorted_file_names};
 
 #[derive(Debug, Clone, PartialEq)]
 pub struct BtfImage {
@@ -93,24 +94,13 @@ pub fn bonn_name(light: (f64, f64), view: (f64, f64), ext: &str) -> String {
 }
 
 fn angle_distance_deg(a: (f64, f64), b: (f64, f64)) -> f64 {
-    let d = |(t, p): (f64, f64)| {
-        let (t, p) = (t.to_radians(), p.to_radians());
-        [t.sin() * p.cos(), t.sin() * p.sin(), t.cos()]
-    };
-    let (x, y) = (d(a), d(b));
+    let (x, y) = (direction_from_angles(a.0, a.1), direction_from_angles(b.0, b.1));
     (x[0] * y[0] + x[1] * y[1] + x[2] * y[2]).clamp(-1.0, 1.0).acos().to_degrees()
 }
 
 /// The BTF images of `dir`, sorted by file name, with their sizes checked.
 pub fn scan_btf(dir: &Path) -> Result<BtfInput, ImportError> {
-    let io = |e: std::io::Error| ImportError::new(dir, Location::File, ImportErrorKind::Io(e.to_string()));
-    let mut names: Vec<String> = std::fs::read_dir(dir)
-        .map_err(io)?
-        .filter_map(|e| e.ok())
-        .filter(|e| e.file_type().map(|t| t.is_file()).unwrap_or(false))
-        .filter_map(|e| e.file_name().into_string().ok())
-        .collect();
-    names.sort();
+    let names = sorted_file_names(dir)?;
     let sidecars: Vec<&String> = names.iter().filter(|n| n.ends_with(".jnd.json")).collect();
     let (listed, linear) = match sidecars.as_slice() {
         [] => (None, false),

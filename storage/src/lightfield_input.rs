@@ -69,8 +69,9 @@ fn unit(path: &Path, d: [f64; 3]) -> Result<[f32; 3], ImportError> {
     Ok([(d[0] / n) as f32, (d[1] / n) as f32, (d[2] / n) as f32])
 }
 
-/// The images of `dir` and their directions, sorted by file name.
-pub fn scan_folder(dir: &Path) -> Result<Vec<LightImage>, ImportError> {
+/// The names of the plain files of `dir`, sorted (for the folder inputs:
+/// light fields and BTFs).
+pub fn sorted_file_names(dir: &Path) -> Result<Vec<String>, ImportError> {
     let io = |e: std::io::Error| ImportError::new(dir, Location::File, ImportErrorKind::Io(e.to_string()));
     let mut names: Vec<String> = std::fs::read_dir(dir)
         .map_err(io)?
@@ -79,6 +80,12 @@ pub fn scan_folder(dir: &Path) -> Result<Vec<LightImage>, ImportError> {
         .filter_map(|e| e.file_name().into_string().ok())
         .collect();
     names.sort();
+    Ok(names)
+}
+
+/// The images of `dir` and their directions, sorted by file name.
+pub fn scan_folder(dir: &Path) -> Result<Vec<LightImage>, ImportError> {
+    let names = sorted_file_names(dir)?;
     let sidecars: Vec<&String> = names.iter().filter(|n| n.ends_with(".jnd.json")).collect();
     let mut lights = Vec::new();
     let listed = match sidecars.as_slice() {
