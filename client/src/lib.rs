@@ -4,8 +4,11 @@
 //! [`source`] reads byte ranges from a file or over HTTP (`jnd serve`);
 //! [`lod::LodMesh`] opens a `.jpm` with one request for the header, page
 //! index and base mesh (two when they exceed the first guess), then for a
-//! [`view::Camera`] fetches the pages whose splits the view wants and the
-//! pages those splits need, and applies them.
+//! [`view::Camera`] fetches the pages whose splits the view wants (near
+//! enough, in the view cone, not facing away) and the pages those splits
+//! need, and applies them — all at once ([`LodMesh::refine`]), a few pages
+//! a step, or without waiting while a background thread fetches
+//! ([`LodMesh::refine_streaming`]).
 
 mod fetcher;
 pub mod lod;

@@ -12,7 +12,9 @@
 //! the mesh stays as it was.
 //! Positions and triangles only; attributes stay in the file for now.
 //! [`LodMesh::refine_with_geomorphs`] also returns the geomorphs from the
-//! old mesh to the new one.
+//! old mesh to the new one; [`LodMesh::refine_prioritized`] and
+//! [`LodMesh::refine_streaming`] refine to what has arrived, fetching a
+//! few pages a step or on the background thread of `fetcher.rs`.
 
 use std::collections::HashMap;
 use std::sync::Arc;

@@ -1,10 +1,12 @@
-//! `jnd-material`: the pieces of the g-BRDF (thesis ch. 6; DESIGN §4's
-//! bundle) that do not touch files: the d-BRDF model
-//! ([`dbrdf`], Ashikhmin 2006 with Schlick's Fresnel), the normal
-//! distribution on a parabolic map ([`parabolic_ndf`]), the per-texel
-//! alternating least-squares fit of its parameters ([`als_fit`]), the BTF
-//! direction sampling ([`directions`]) and the Boykov–Kolmogorov max-flow
-//! ([`max_flow`]) that the graph-cut depth reconstruction runs on.
+//! `jnd-material`: the g-BRDF (thesis ch. 6; DESIGN §4's bundle) — the
+//! d-BRDF model ([`dbrdf`], Ashikhmin 2006 with Schlick's Fresnel), NDFs on
+//! a parabolic map ([`parabolic_ndf`]), per-texel and per-material
+//! least-squares fits ([`als_fit`]), BTF decomposition ([`decompose`]:
+//! meso-structure by [`depth_graph_cut`] on the [`max_flow`],
+//! [`reciprocity_normals`] and [`depth_normal_fusion`]; materials by
+//! [`ndf_clustering`]), rendering ([`render`]), the error in JND
+//! ([`ciede2000`]), the glTF approximation ([`gltf_approximation`]) and
+//! generated bundles for tests ([`synthetic`]).
 //!
 //! Conventions: directions are unit vectors in the local frame of a
 //! texel, z along its normal; `k1` points to the light, `k2` to the
