@@ -3,7 +3,7 @@
 //! widens it along its direction to α_t = α + s²·(1 − α) (s the strength).
 //! Fitted by moments: slopes tan θ_h·(cos φ, sin φ) weighted by
 //! p(h)·cos θ_h·dω over the sampled hemisphere give a 2 × 2 second
-//! moment; along each principal axis α = √(2·E[slope²]) (the small-angle
+//! moment; along each principal axis α = √(2·E(slope²)) (the small-angle
 //! width of a lobe of that spread). The roughness is the narrower axis's
 //! √α, the strength solves the extension's mapping for the wider axis, and
 //! the direction is the wider axis's angle from the tangent.
