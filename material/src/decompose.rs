@@ -8,7 +8,8 @@
 //!
 //! Samples of texel x (depth δ below the top): image (k1, k2) at x +
 //! δ·(k2_x, k2_y)/k2_z, kept when the point sees both k1 and k2 over the
-//! reconstructed surface (lit and visible).
+//! reconstructed surface (lit and visible) and is not darker than 2 % of
+//! the texel's median (a shadow the reconstruction missed).
 
 use std::time::Instant;
 
@@ -75,8 +76,20 @@ fn samples_of(btf: &BtfData, meso: &Meso, k: usize, psi: f64) -> Vec<Sample> {
             out.push(Sample { k1: l1, k2: l2, radiance: c.map(|v| v as f64) });
         }
     }
+    // Samples far darker than the texel's median are shadows or occlusions
+    // the reconstructed surface missed; under log-error weights (1/L²) a
+    // few of them would outweigh everything else.
+    let lum = |s: &Sample| (s.radiance[0] + s.radiance[1] + s.radiance[2]) / 3.0;
+    let mut l: Vec<f64> = out.iter().map(lum).collect();
+    l.sort_by(f64::total_cmp);
+    let median = l.get(l.len() / 2).copied().unwrap_or(0.0);
+    out.retain(|s| lum(s) >= DARK * median);
     out
 }
+
+/// A sample below this fraction of its texel's median luminance is left out
+/// as an unmodelled shadow.
+pub const DARK: f64 = 0.02;
 
 /// `n` turned by `psi` about the normal: out(h) = n(R(−ψ)·h).
 fn turned(n: &ParabolicNdf, psi: f64) -> ParabolicNdf {
