@@ -44,11 +44,16 @@ pub struct DepthSettings {
     pub pairs: usize,
     /// Rounds that recompute the costs with visibility over the last depth.
     pub visibility_rounds: usize,
+    /// Pairs whose light or view lies lower than this many degrees from
+    /// the normal are left out: grazing views see mostly walls and shadows
+    /// (with the 81 Bonn directions up to 75°, depth RMS went from 6 % of
+    /// the relief at 60° to 33 % on a generated BTF).
+    pub max_pair_theta: f64,
 }
 
 impl Default for DepthSettings {
     fn default() -> Self {
-        DepthSettings { max_depth: 3.0, layers: 25, window: 3, smoothness: 0.1, pairs: 64, visibility_rounds: 2 }
+        DepthSettings { max_depth: 3.0, layers: 25, window: 3, smoothness: 0.1, pairs: 64, visibility_rounds: 2, max_pair_theta: 50.0 }
     }
 }
 
@@ -66,12 +71,15 @@ fn parallax(k: [f64; 3]) -> (f64, f64) {
     (k[0] / k[2], k[1] / k[2])
 }
 
-/// The reciprocal pairs used (A, B with A < B): of those whose two views
-/// see parallax differently, `n` spread evenly from the most to the least
+/// The reciprocal pairs used (A, B with A < B): of those whose directions
+/// lie within `max_theta_deg` of the normal and whose two views see
+/// parallax differently, `n` spread evenly from the most to the least
 /// different.
-pub fn choose_pairs(btf: &BtfData, n: usize) -> Vec<(usize, usize)> {
+pub fn choose_pairs(btf: &BtfData, n: usize, max_theta_deg: f64) -> Vec<(usize, usize)> {
+    let min_z = max_theta_deg.to_radians().cos() - 1e-9;
     let mut pairs: Vec<(f64, usize, usize)> = (0..btf.dirs.len())
         .filter_map(|a| btf.reciprocal[a].filter(|&b| b > a).map(|b| (a, b)))
+        .filter(|&(a, _)| btf.dirs[a].0[2] >= min_z && btf.dirs[a].1[2] >= min_z)
         .map(|(a, b)| {
             let (pa, pb) = (parallax(btf.dirs[a].1), parallax(btf.dirs[b].1));
             (((pa.0 - pb.0).powi(2) + (pa.1 - pb.1).powi(2)).sqrt(), a, b)
@@ -123,7 +131,7 @@ pub fn sees(surface: &[f64], w: usize, h: usize, x: f64, y: f64, delta: f64, k: 
 /// where the point sees both of its directions over that surface (the
 /// thesis' visibility v(x, k1, k2)); with none seen, the cost is 1.
 pub fn cost_volume(btf: &BtfData, s: &DepthSettings, surface: Option<&[f64]>) -> (Vec<f32>, usize) {
-    let pairs = choose_pairs(btf, s.pairs);
+    let pairs = choose_pairs(btf, s.pairs, s.max_pair_theta);
     let (w, h, l) = (btf.width, btf.height, s.layers.max(2));
     // Log luminance, with a floor so black (shadowed) pixels stay finite.
     let logs: Vec<Vec<f32>> = btf
