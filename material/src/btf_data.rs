@@ -25,17 +25,11 @@ impl BtfData {
     /// Channel `c` of image `i` at (x, y) in texel units (pixel centres at
     /// +½), bilinear, wrapping.
     pub fn sample(&self, i: usize, x: f64, y: f64) -> [f32; 3] {
-        let (w, h) = (self.width as i64, self.height as i64);
-        let (fx, fy) = (x - 0.5, y - 0.5);
-        let (x0, y0) = (fx.floor(), fy.floor());
-        let (ax, ay) = ((fx - x0) as f32, (fy - y0) as f32);
+        let (k, ax, ay) = crate::wrap_bilinear::corners(self.width, self.height, x, y);
+        let (ax, ay) = (ax as f32, ay as f32);
         let img = &self.images[i];
-        let at = |c: i64, r: i64| {
-            let k = ((r.rem_euclid(h) * w + c.rem_euclid(w)) * 3) as usize;
-            [img[k], img[k + 1], img[k + 2]]
-        };
-        let (c, r) = (x0 as i64, y0 as i64);
-        let (p, q, s, t) = (at(c, r), at(c + 1, r), at(c, r + 1), at(c + 1, r + 1));
+        let at = |k: usize| [img[3 * k], img[3 * k + 1], img[3 * k + 2]];
+        let (p, q, s, t) = (at(k[0]), at(k[1]), at(k[2]), at(k[3]));
         [0, 1, 2].map(|k| (1.0 - ay) * ((1.0 - ax) * p[k] + ax * q[k]) + ay * ((1.0 - ax) * s[k] + ax * t[k]))
     }
 

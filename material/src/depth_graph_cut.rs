@@ -26,6 +26,7 @@ use rayon::prelude::*;
 
 use crate::btf_data::BtfData;
 use crate::max_flow::{Graph, Segment};
+use crate::wrap_bilinear::corners;
 
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct DepthSettings {
@@ -106,12 +107,9 @@ pub fn sees(surface: &[f64], w: usize, h: usize, x: f64, y: f64, delta: f64, k: 
         return true;
     }
     let depth_at = |x: f64, y: f64| {
-        let (fx, fy) = (x - 0.5, y - 0.5);
-        let (x0, y0) = (fx.floor(), fy.floor());
-        let (ax, ay) = (fx - x0, fy - y0);
-        let at = |c: i64, r: i64| surface[(r.rem_euclid(h as i64) * w as i64 + c.rem_euclid(w as i64)) as usize];
-        let (c, r) = (x0 as i64, y0 as i64);
-        (1.0 - ay) * ((1.0 - ax) * at(c, r) + ax * at(c + 1, r)) + ay * ((1.0 - ax) * at(c, r + 1) + ax * at(c + 1, r + 1))
+        let (k, ax, ay) = corners(w, h, x, y);
+        let at = |i: usize| surface[k[i]];
+        (1.0 - ay) * ((1.0 - ax) * at(0) + ax * at(1)) + ay * ((1.0 - ax) * at(2) + ax * at(3))
     };
     // Rise in steps of half a texel across; blocked where the surface is
     // above the ray (smaller depth) by more than a quarter texel.
@@ -144,12 +142,10 @@ pub fn cost_volume(btf: &BtfData, s: &DepthSettings, surface: Option<&[f64]>) ->
         })
         .collect();
     let sample = |i: usize, x: f64, y: f64| -> f32 {
-        let (fx, fy) = (x - 0.5, y - 0.5);
-        let (x0, y0) = (fx.floor(), fy.floor());
-        let (ax, ay) = ((fx - x0) as f32, (fy - y0) as f32);
-        let at = |c: i64, r: i64| logs[i][(r.rem_euclid(h as i64) * w as i64 + c.rem_euclid(w as i64)) as usize];
-        let (c, r) = (x0 as i64, y0 as i64);
-        (1.0 - ay) * ((1.0 - ax) * at(c, r) + ax * at(c + 1, r)) + ay * ((1.0 - ax) * at(c, r + 1) + ax * at(c + 1, r + 1))
+        let (k, ax, ay) = corners(w, h, x, y);
+        let (ax, ay) = (ax as f32, ay as f32);
+        let at = |j: usize| logs[i][k[j]];
+        (1.0 - ay) * ((1.0 - ax) * at(0) + ax * at(1)) + ay * ((1.0 - ax) * at(2) + ax * at(3))
     };
     let half = (s.window / 2) as i64;
     let mut cost = vec![0f32; w * h * l];

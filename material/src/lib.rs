@@ -29,3 +29,4 @@ pub mod parabolic_ndf;
 pub mod reciprocity_normals;
 pub mod render;
 pub mod synthetic;
+pub mod wrap_bilinear;

@@ -76,13 +76,9 @@ impl<'a> Scene<'a> {
 
     /// Height at a surface point (bilinear, wrapping).
     pub fn height(&self, x: f64, y: f64) -> f64 {
-        let (w, h) = (self.g.width as i64, self.g.height as i64);
-        let (fx, fy) = (x - 0.5, y - 0.5);
-        let (x0, y0) = (fx.floor(), fy.floor());
-        let (ax, ay) = (fx - x0, fy - y0);
-        let at = |c: i64, r: i64| self.g.height_at((r.rem_euclid(h) * w + c.rem_euclid(w)) as usize) as f64;
-        let (c, r) = (x0 as i64, y0 as i64);
-        (1.0 - ay) * ((1.0 - ax) * at(c, r) + ax * at(c + 1, r)) + ay * ((1.0 - ax) * at(c, r + 1) + ax * at(c + 1, r + 1))
+        let (k, ax, ay) = crate::wrap_bilinear::corners(self.g.width as usize, self.g.height as usize, x, y);
+        let at = |i: usize| self.g.height_at(k[i]) as f64;
+        (1.0 - ay) * ((1.0 - ax) * at(0) + ax * at(1)) + ay * ((1.0 - ax) * at(2) + ax * at(3))
     }
 
     fn texel(&self, x: f64, y: f64) -> usize {

@@ -1,0 +1,15 @@
+//! Bilinear sampling of a tiling texel grid: the four texels around a
+//! point (x, y) in texel units (texel centres at +½), wrapping at the
+//! edges, and the point's fractions between them. Callers blend their own
+//! values as (1 − a_y)·((1 − a_x)·p + a_x·q) + a_y·((1 − a_x)·s + a_x·t).
+
+/// Row-major indices of (p, q, s, t) = the texels at (c, r), (c + 1, r),
+/// (c, r + 1), (c + 1, r + 1), and (a_x, a_y).
+pub fn corners(width: usize, height: usize, x: f64, y: f64) -> ([usize; 4], f64, f64) {
+    let (w, h) = (width as i64, height as i64);
+    let (fx, fy) = (x - 0.5, y - 0.5);
+    let (x0, y0) = (fx.floor(), fy.floor());
+    let (c, r) = (x0 as i64, y0 as i64);
+    let at = |c: i64, r: i64| (r.rem_euclid(h) * w + c.rem_euclid(w)) as usize;
+    ([at(c, r), at(c + 1, r), at(c, r + 1), at(c + 1, r + 1)], fx - x0, fy - y0)
+}
