@@ -226,15 +226,27 @@ pub fn read_rgb_mapped(path: &Path, info: &ImageInfo, out: &mut [f32], map: impl
     }
 }
 
+fn finish(path: &Path, info: &ImageInfo, src: &[f32], out: &mut [f32], map: impl Fn(f32) -> f32) -> Result<ReadReport, ImportError> {
+    check_and_map(path, info, 0, src, out, map)
+}
+
 /// Check, clamp and map decoded samples into `out`, a chunk at a time (the
 /// checks are branch-free reductions, so the common case vectorizes).
-fn finish(path: &Path, info: &ImageInfo, src: &[f32], out: &mut [f32], map: impl Fn(f32) -> f32) -> Result<ReadReport, ImportError> {
+/// `src[0]` is sample `first` of the whole image (errors name its pixel).
+pub(crate) fn check_and_map(
+    path: &Path,
+    info: &ImageInfo,
+    first: usize,
+    src: &[f32],
+    out: &mut [f32],
+    map: impl Fn(f32) -> f32,
+) -> Result<ReadReport, ImportError> {
     const CHUNK: usize = 3 * 1024;
     let mut report = ReadReport::default();
     for (c, (s, d)) in src.chunks(CHUNK).zip(out.chunks_mut(CHUNK)).enumerate() {
         let finite = s.iter().fold(true, |ok, v| ok & v.is_finite());
         if !finite {
-            let i = c * CHUNK + s.iter().position(|v| !v.is_finite()).unwrap_or(0);
+            let i = first + c * CHUNK + s.iter().position(|v| !v.is_finite()).unwrap_or(0);
             let p = (i / 3) as u32;
             let channel = ["red", "green", "blue"][i % 3];
             return Err(err(path, Location::Pixel { x: p % info.width, y: p / info.width }, ImportErrorKind::NonFinitePixel { channel }));

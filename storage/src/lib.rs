@@ -16,6 +16,7 @@ pub mod builder;
 pub mod collapse_queue;
 pub mod byte_stream;
 pub mod error;
+pub mod exr_rows;
 pub mod gbrdf_bundle;
 pub mod gbrdf_gltf;
 pub mod glb_export;

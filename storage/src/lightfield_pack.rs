@@ -42,6 +42,10 @@ pub struct ErrorReport {
     pub sampled_lights: Vec<usize>,
     /// PSNR in dB of each BC1 eigenimage against its 8-bit quantization.
     pub bc1_psnr: Vec<f64>,
+    /// RMS in the transformed domain that the one-pass sketch's projected
+    /// eigenimages add to `pca_rms`, in quadrature (0 when computed exactly).
+    #[serde(default)]
+    pub projection_rms: f32,
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]

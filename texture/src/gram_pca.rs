@@ -4,11 +4,14 @@
 //!
 //! `G = M̃ᵀ M̃` (N × N, N = number of images) is accumulated over blocks of
 //! [`BLOCK_ROWS`] rows: each block's product (its lower triangle) in f32,
-//! summed into f64. The
-//! blocks are split into [`TASKS`] fixed contiguous ranges, summed in order
-//! inside and across ranges, so the result does not depend on the number of
-//! threads. Its eigenvectors are the weights; the eigenimages are `M̃ v_i`,
-//! computed in a second streaming pass. No centering: as the thesis notes,
+//! summed into f64. Block `b` goes to accumulator `b % TASKS` ([`TASKS`]
+//! of them), each summed in increasing `b` and all in order, so the result
+//! does not depend on the number of threads. [`accumulate_band`] does this
+//! for one band of rows at a time, for a stored matrix ([`gram`]) or one
+//! streamed from the images (`sketched_pca`). Its eigenvectors are the
+//! weights; the eigenimages are `M̃ v_i`, from a second pass over the
+//! stored matrix ([`Pca::eigenimages`]) or the sketch of `sketched_pca`.
+//! No centering: as the thesis notes,
 //! the first term then carries the mean image.
 //!
 //! Cost: `rows · N² / 2` multiply-adds for G, `rows · N · k` for the eigenimages;
@@ -23,16 +26,13 @@ use std::path::Path;
 
 use faer::linalg::matmul::triangular::{self, BlockStructure};
 use faer::linalg::matmul::matmul;
-use faer::{Accum, Mat, Par, Side};
+use faer::{Accum, Mat, MatRef, Par, Side};
 use rayon::prelude::*;
 
 use jnd_storage::scratch::{over_budget, ScratchVec};
 use jnd_storage::StoreError;
 
 use crate::field_matrix::FieldMatrix;
-
-pub const BLOCK_ROWS: usize = 4096;
-pub const TASKS: usize = 16;
 
 /// Eigen-decomposition of the Gram matrix.
 #[derive(Debug, Clone)]
@@ -47,56 +47,133 @@ pub struct Pca {
     pub vectors: Vec<Vec<f64>>,
 }
 
-/// `G = M̃ᵀ M̃`, deterministic for any thread count.
-pub fn gram(m: &FieldMatrix, budget: Option<u64>) -> Mat<f64> {
-    let n = m.cols;
-    let blocks = m.rows.div_ceil(BLOCK_ROWS);
-    let partials: Vec<Mat<f64>> = (0..TASKS)
-        .into_par_iter()
-        .map(|t| {
-            let mut acc = Mat::<f64>::zeros(n, n);
-            let mut prod = Mat::<f32>::zeros(n, n);
-            for b in (t * blocks / TASKS)..((t + 1) * blocks / TASKS) {
-                let a = m.block(b * BLOCK_ROWS, ((b + 1) * BLOCK_ROWS).min(m.rows));
-                // Lower triangle only: G is symmetric, half the work.
-                triangular::matmul(
-                    prod.as_mut(),
-                    BlockStructure::TriangularLower,
-                    Accum::Replace,
-                    a.transpose(),
-                    BlockStructure::Rectangular,
-                    a,
-                    BlockStructure::Rectangular,
-                    1.0f32,
-                    Par::Seq,
-                );
-                crate::simd_state::clear_upper();
-                for j in 0..n {
-                    for i in j..n {
-                        acc[(i, j)] += prod[(i, j)] as f64;
+/// Rows per block product: each block's Gram contribution is one f32
+/// product, summed into f64.
+pub const BLOCK_ROWS: usize = 4096;
+/// Gram accumulators: block `b` (counted over the whole pass) is summed
+/// into accumulator `b % TASKS`, in increasing `b`, and the accumulators
+/// in order, so the result is the same for any thread count.
+pub const TASKS: usize = 16;
+/// Rows per band when a stored matrix is streamed.
+const MATRIX_BAND_ROWS: usize = 64 * BLOCK_ROWS;
+
+/// The `TASKS` partial sums of a Gram matrix being accumulated.
+pub struct GramSum {
+    partials: Vec<Mat<f64>>,
+    /// Blocks summed so far (the next block's index).
+    blocks: usize,
+}
+
+impl GramSum {
+    pub fn new(n: usize) -> GramSum {
+        GramSum { partials: (0..TASKS).map(|_| Mat::zeros(n, n)).collect(), blocks: 0 }
+    }
+
+    /// The sum, symmetric.
+    pub fn finish(&self) -> Mat<f64> {
+        let n = self.partials[0].nrows();
+        let mut g = Mat::<f64>::zeros(n, n);
+        for p in &self.partials {
+            for j in 0..n {
+                for i in j..n {
+                    g[(i, j)] += p[(i, j)];
+                }
+            }
+        }
+        for j in 0..n {
+            for i in j + 1..n {
+                g[(j, i)] = g[(i, j)];
+            }
+        }
+        g
+    }
+}
+
+/// One band of rows (`band`, `rows × N`) of the matrix: add `bandᵀ band` to
+/// `gram` (when given) and store `band · omega` (when given; `N × s`) into
+/// `out`, whose `s` slices are the band's rows of the output columns.
+/// Blocks of [`BLOCK_ROWS`] run in parallel.
+pub fn accumulate_band(band: MatRef<'_, f32>, mut gram: Option<&mut GramSum>, omega: Option<MatRef<'_, f32>>, out: Vec<&mut [f32]>) {
+    let (rows, n) = (band.nrows(), band.ncols());
+    let s = omega.map_or(0, |o| o.ncols());
+    assert_eq!(out.len(), s, "one output slice per column of omega");
+    let blocks = rows.div_ceil(BLOCK_ROWS);
+    let mut per_block: Vec<Vec<&mut [f32]>> = (0..blocks).map(|_| Vec::with_capacity(s)).collect();
+    for col in out {
+        assert_eq!(col.len(), rows, "output slices cover the band");
+        for (b, piece) in col.chunks_mut(BLOCK_ROWS).enumerate() {
+            per_block[b].push(piece);
+        }
+    }
+    let first = gram.as_ref().map_or(0, |g| g.blocks);
+    let mut groups: Vec<Vec<(usize, Vec<&mut [f32]>)>> = (0..TASKS).map(|_| Vec::new()).collect();
+    for (b, slices) in per_block.into_iter().enumerate() {
+        groups[(first + b) % TASKS].push((b, slices));
+    }
+    let accs: Vec<Option<&mut Mat<f64>>> = match gram.as_mut() {
+        Some(g) => g.partials.iter_mut().map(Some).collect(),
+        None => (0..TASKS).map(|_| None).collect(),
+    };
+    accs.into_par_iter().zip(groups).for_each_init(
+        || (Mat::<f32>::zeros(n, n), Mat::<f32>::zeros(BLOCK_ROWS, s)),
+        |(prod, sketch), (mut acc, group)| {
+            for (b, mut slices) in group {
+                let r0 = b * BLOCK_ROWS;
+                let r1 = (r0 + BLOCK_ROWS).min(rows);
+                let a = band.subrows(r0, r1 - r0);
+                if let Some(acc) = acc.as_mut() {
+                    // Lower triangle only: G is symmetric, half the work.
+                    triangular::matmul(
+                        prod.as_mut(),
+                        BlockStructure::TriangularLower,
+                        Accum::Replace,
+                        a.transpose(),
+                        BlockStructure::Rectangular,
+                        a,
+                        BlockStructure::Rectangular,
+                        1.0f32,
+                        Par::Seq,
+                    );
+                    crate::simd_state::clear_upper();
+                    for j in 0..n {
+                        for i in j..n {
+                            acc[(i, j)] += prod[(i, j)] as f64;
+                        }
                     }
                 }
-                if over_budget(budget) {
-                    m.release();
+                if let Some(omega) = omega {
+                    let mut dst = sketch.as_mut().subrows_mut(0, r1 - r0);
+                    matmul(dst.as_mut(), Accum::Replace, a, omega, 1.0f32, Par::Seq);
+                    crate::simd_state::clear_upper();
+                    for (i, out) in slices.iter_mut().enumerate() {
+                        out.copy_from_slice(dst.as_ref().col(i).try_as_col_major().expect("a column of an owned matrix is contiguous").as_slice());
+                    }
                 }
             }
-            acc
-        })
-        .collect();
-    let mut g = Mat::<f64>::zeros(n, n);
-    for p in &partials {
-        for j in 0..n {
-            for i in j..n {
-                g[(i, j)] += p[(i, j)];
-            }
+        },
+    );
+    if let Some(g) = gram {
+        g.blocks += blocks;
+    }
+}
+
+/// `out[c]`'s rows `r0..r1`, for every column `c` of a term-major array of
+/// `rows`-long columns.
+pub fn column_rows(out: &mut [f32], rows: usize, r0: usize, r1: usize) -> Vec<&mut [f32]> {
+    out.chunks_mut(rows.max(1)).map(|c| &mut c[r0..r1]).collect()
+}
+
+/// `G = M̃ᵀ M̃` of a stored matrix, deterministic for any thread count.
+pub fn gram(m: &FieldMatrix, budget: Option<u64>) -> Mat<f64> {
+    let mut sum = GramSum::new(m.cols);
+    for r0 in (0..m.rows).step_by(MATRIX_BAND_ROWS) {
+        let r1 = (r0 + MATRIX_BAND_ROWS).min(m.rows);
+        accumulate_band(m.block(r0, r1), Some(&mut sum), None, Vec::new());
+        if over_budget(budget) {
+            m.release();
         }
     }
-    for j in 0..n {
-        for i in j + 1..n {
-            g[(j, i)] = g[(i, j)];
-        }
-    }
-    g
+    sum.finish()
 }
 
 impl Pca {
@@ -147,35 +224,20 @@ impl Pca {
         let (rows, n) = (m.rows, m.cols);
         let k = k.min(self.vectors.len());
         let mut out: ScratchVec<f32> = ScratchVec::filled(dir, "eigenimages.f32", rows * k, 0.0)?;
-        let v = Mat::<f32>::from_fn(n, k, |j, i| self.vectors[i][j] as f32);
-        // For each block of rows, the k output slices it fills.
-        let blocks = rows.div_ceil(BLOCK_ROWS);
-        let mut per_block: Vec<Vec<&mut [f32]>> = (0..blocks).map(|_| Vec::with_capacity(k)).collect();
-        for term in out.chunks_mut(rows.max(1)).take(k) {
-            for (b, piece) in term.chunks_mut(BLOCK_ROWS).enumerate() {
-                per_block[b].push(piece);
+        let v = self.weights_f32(n, k);
+        for r0 in (0..rows).step_by(MATRIX_BAND_ROWS) {
+            let r1 = (r0 + MATRIX_BAND_ROWS).min(rows);
+            accumulate_band(m.block(r0, r1), None, Some(v.as_ref()), column_rows(&mut out, rows, r0, r1));
+            if over_budget(budget) {
+                m.release();
             }
         }
-        per_block.into_par_iter().enumerate().for_each_init(
-            || Mat::<f32>::zeros(BLOCK_ROWS, k),
-            |e, (b, mut slices)| {
-                let r0 = b * BLOCK_ROWS;
-                let r1 = (r0 + BLOCK_ROWS).min(rows);
-                let a = m.block(r0, r1);
-                let mut dst = e.as_mut().subrows_mut(0, r1 - r0);
-                matmul(dst.as_mut(), Accum::Replace, a, v.as_ref(), 1.0f32, Par::Seq);
-                crate::simd_state::clear_upper();
-                for (i, s) in slices.iter_mut().enumerate() {
-                    for (r, x) in s.iter_mut().enumerate() {
-                        *x = dst[(r, i)];
-                    }
-                }
-                if over_budget(budget) {
-                    m.release();
-                }
-            },
-        );
         Ok(out)
+    }
+
+    /// The first `k` eigenvectors as the columns of an `n × k` f32 matrix.
+    pub fn weights_f32(&self, n: usize, k: usize) -> Mat<f32> {
+        Mat::<f32>::from_fn(n, k, |j, i| self.vectors[i][j] as f32)
     }
 }
 

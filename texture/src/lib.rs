@@ -14,6 +14,7 @@
 //! this crate holds the algorithms.
 
 pub mod bc1;
+pub mod field_bands;
 pub mod field_matrix;
 pub mod gram_pca;
 pub mod lanczos;
@@ -23,6 +24,7 @@ pub mod rbf_cube;
 pub mod reflectance_gen;
 pub mod rms_curve;
 pub mod simd_state;
+pub mod sketched_pca;
 pub mod relight;
 pub mod tonemap;
 pub mod transform;

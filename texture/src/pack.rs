@@ -1,13 +1,15 @@
 //! Building a light-field pack from a folder's images (thesis ch. 4 §1–§5).
 //!
 //! Stages, each timed in `pack.json`: probe every image (sizes must agree)
-//! → decode into the transformed matrix (`field_matrix`) → Gram matrix and
-//! its eigen-decomposition (`gram_pca`), choosing k → eigenimages →
+//! → one pass over the transformed matrix (`sketched_pca`: Gram matrix,
+//! sketch, eigen-decomposition, choosing k, eigenimages), read band by band
+//! from OpenEXR images (`field_bands`) or, for other formats, from the
+//! matrix decoded into a scratch file first (`field_matrix`) →
 //! quantization and BC1 per term → 8-bit weights and the RBF cube map →
 //! the error report, measured on the decoded pack exactly as `jnd relight`
 //! reconstructs it → the folder, written atomically.
 //!
-//! Scratch files (the matrix, the eigenimages) live in a hidden folder
+//! Scratch files (the matrix, when one is stored) live in a hidden folder
 //! beside the output and are removed when the build ends, whatever happens.
 
 use std::collections::BTreeMap;
@@ -16,18 +18,20 @@ use std::time::Instant;
 
 use rayon::prelude::*;
 
-use jnd_storage::hdr_image::{probe_image, ImageInfo};
+use jnd_storage::hdr_image::{probe_image, read_rgb_mapped, ImageInfo};
 use jnd_storage::ktx2_file::{Ktx2Format, Ktx2Texture};
 use jnd_storage::lightfield_input::LightImage;
 use jnd_storage::lightfield_pack::{ErrorReport, Light, Pack, PackMeta, PACK_FORMAT, PACK_VERSION};
 use jnd_storage::{ImportError, ImportErrorKind, Location, StoreError};
 
 use crate::bc1;
+use crate::field_bands::ImageBands;
 use crate::field_matrix::{FieldError, FieldMatrix};
 use crate::gram_pca::Pca;
 use crate::quantize::{quantize_rgb_padded, rgb_ranges, Range};
 use crate::rbf_cube::{resample, Rbf};
 use crate::relight::reconstruct_decoded_into;
+use crate::sketched_pca::one_pass_pca;
 use crate::tonemap;
 use crate::transform::Transform;
 
@@ -145,26 +149,43 @@ pub fn build(lights: &[LightImage], out: &Path, opts: &BuildOptions, progress: P
     let scratch = tempfile::Builder::new().prefix(".jnd-lightfield-").tempdir_in(&parent).map_err(|e| StoreError::io(&parent, e))?;
     let (w, h) = (first.width as usize, first.height as usize);
 
-    let (m, decoded) = FieldMatrix::from_images(scratch.path(), &images, opts.transform, opts.memory_budget, &|d, n| progress("decode", d, n))?;
-    if decoded.clamped_negative > 0 {
-        warnings.push(format!("{} negative samples clamped to 0", decoded.clamped_negative));
-    }
-    seconds.insert("decode".to_string(), decoded.seconds);
-
-    let t = Instant::now();
-    progress("pca", 0, 1);
-    let pca = Pca::of(&m, opts.memory_budget);
-    let k = match opts.terms {
+    let choose = |p: &Pca| match opts.terms {
         TermCount::Fixed(k) => k,
-        TermCount::Rms(e) => pca.terms_for_rms(e),
+        TermCount::Rms(e) => p.terms_for_rms(e),
     };
-    seconds.insert("gram_eigen".to_string(), t.elapsed().as_secs_f64());
-    let t = Instant::now();
-    let eig = pca.eigenimages(&m, k, scratch.path(), opts.memory_budget)?;
-    seconds.insert("eigenimages".to_string(), t.elapsed().as_secs_f64());
+    let decode_progress = |d: usize, n: usize| progress("decode", d, n);
+    let one = match ImageBands::new(&images, opts.transform)? {
+        // OpenEXR: one pass over the images, band by band; no stored matrix.
+        Some(bands) => one_pass_pca(&bands, choose, opts.memory_budget, &decode_progress)?,
+        // Other formats decode whole: into the scratch matrix first.
+        None => {
+            let (m, decoded) = FieldMatrix::from_images(scratch.path(), &images, opts.transform, opts.memory_budget, &decode_progress)?;
+            seconds.insert("decode".to_string(), decoded.seconds);
+            let mut one = one_pass_pca(&m, choose, opts.memory_budget, &|_, _| {})?;
+            one.clamped_negative += decoded.clamped_negative;
+            one
+        }
+    };
+    if one.clamped_negative > 0 {
+        warnings.push(format!("{} negative samples clamped to 0", one.clamped_negative));
+    }
+    let r = &one.report;
+    for (stage, s) in [
+        ("pilot", r.pilot_seconds),
+        ("decode", r.read_seconds),
+        ("gram_sketch", r.gram_seconds),
+        ("eigen", r.eigen_seconds),
+        ("second_pass", r.second_pass_seconds),
+    ] {
+        if s > 0.0 {
+            *seconds.entry(stage.to_string()).or_insert(0.0) += s;
+        }
+    }
+    let (pca, k, eig) = (one.pca, one.terms, one.eigenimages);
+    let projection_rms = (one.report.projection_energy / (w * h * 3 * images.len()).max(1) as f64).sqrt() as f32;
 
     let t = Instant::now();
-    let rows = m.rows;
+    let rows = w * h * 3;
     // Per term: ranges, BC1 blocks, PSNR, and the decoded texels (kept for
     // the error report, which reconstructs from exactly these).
     let encoded: Vec<([Range; 3], Vec<u8>, f64, Vec<u8>)> = (0..k)
@@ -228,27 +249,32 @@ pub fn build(lights: &[LightImage], out: &Path, opts: &BuildOptions, progress: P
     let t = Instant::now();
     let sampled = spread(n, opts.error_lights);
     let ranges: Vec<[Range; 3]> = term_ranges.iter().map(|t| t.map(|[min, max]| Range { min, max })).collect();
+    // Lights in parallel (each also parallel inside), summed in light order.
+    let done = std::sync::atomic::AtomicUsize::new(0);
+    let tr = opts.transform;
+    let per_light: Result<Vec<(f64, f64, usize)>, ImportError> = sampled
+        .par_iter()
+        .map_init(
+            || (vec![0f32; rows], vec![0f32; rows], vec![0f32; rows]),
+            |(rec, reference, col), &j| {
+                // The captured image again, transformed as the matrix held it.
+                read_rgb_mapped(&images[j].0, &images[j].1, col, |v| tr.forward(v))?;
+                let wj: Vec<f32> = (0..k).map(|i| weight_ranges[i].dequantize(weight_texels[i * n + j])).collect();
+                reconstruct_decoded_into(&texels, &ranges, &wj, tr, rec);
+                reference.par_chunks_mut(1 << 14).zip(col.par_chunks(1 << 14)).for_each(|(r, c)| tr.inverse_into(c, r));
+                let se_log = tonemap::sum_squared_differences(rec, col, |r, o| tr.forward_into(r, o), |c, o| o.copy_from_slice(c));
+                let (se_tm, c) = tonemap::squared_error(reference, rec, tonemap::exposure(reference));
+                progress("error", done.fetch_add(1, std::sync::atomic::Ordering::Relaxed) + 1, sampled.len());
+                Ok((se_log, se_tm, c))
+            },
+        )
+        .collect();
     let (mut se_log, mut se_tm, mut count, mut worst) = (0f64, 0f64, 0usize, 0f64);
-    let (mut rec, mut reference) = (vec![0f32; rows], vec![0f32; rows]);
-    for (s, &j) in sampled.iter().enumerate() {
-        let wj: Vec<f32> = (0..k).map(|i| weight_ranges[i].dequantize(weight_texels[i * n + j])).collect();
-        reconstruct_decoded_into(&texels, &ranges, &wj, opts.transform, &mut rec);
-        let col = m.column(j);
-        reference.par_iter_mut().zip(col.par_iter()).for_each(|(r, &v)| *r = opts.transform.inverse(v));
-        let partial: Vec<f64> = rec
-            .par_chunks(1 << 14)
-            .zip(col.par_chunks(1 << 14))
-            .map(|(r, c)| r.iter().zip(c).map(|(&r, &c)| (opts.transform.forward(r) as f64 - c as f64).powi(2)).sum::<f64>())
-            .collect();
-        se_log += partial.iter().sum::<f64>();
-        let (se, c) = tonemap::squared_error(&reference, &rec, tonemap::exposure(&reference));
-        worst = worst.max((se / c.max(1) as f64).sqrt());
-        se_tm += se;
+    for (l, tm, c) in per_light? {
+        se_log += l;
+        se_tm += tm;
         count += c;
-        if jnd_storage::scratch::over_budget(opts.memory_budget) {
-            m.release();
-        }
-        progress("error", s + 1, sampled.len());
+        worst = worst.max((tm / c.max(1) as f64).sqrt());
     }
     let error = ErrorReport {
         pca_rms: pca.rms(k),
@@ -257,6 +283,7 @@ pub fn build(lights: &[LightImage], out: &Path, opts: &BuildOptions, progress: P
         tonemapped_rms_max: worst,
         sampled_lights: sampled,
         bc1_psnr,
+        projection_rms,
     };
     seconds.insert("error".to_string(), t.elapsed().as_secs_f64());
 
@@ -297,7 +324,6 @@ pub fn build(lights: &[LightImage], out: &Path, opts: &BuildOptions, progress: P
         data: cube_texels,
         key_values: vec![("jndContent".into(), "RBF-resampled weights: one cube-map layer per term".into())],
     };
-    drop(m);
     let mut pack = Pack { meta, terms, weights: weights_tex, cube: cube_tex };
     pack.meta.seconds = seconds;
     pack.write(out)?;

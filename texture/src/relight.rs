@@ -108,9 +108,10 @@ pub fn reconstruct_decoded_into(texels: &[Vec<u8>], ranges: &[[Range; 3]], weigh
                 }
             }
         }
-        for v in acc.iter_mut() {
-            *v = t.inverse(*v);
-        }
+        let mut back = [0f32; CHUNK];
+        let back = &mut back[..acc.len()];
+        t.inverse_into(acc, back);
+        acc.copy_from_slice(back);
     });
 }
 

@@ -17,20 +17,34 @@ pub fn exposure(rgb: &[f32]) -> f32 {
     if n == 0 {
         return 1.0;
     }
-    let mean_log = rgb
-        .chunks_exact(3)
-        .map(|p| (EPS + 0.2126 * p[0] as f64 + 0.7152 * p[1] as f64 + 0.0722 * p[2] as f64).ln())
-        .sum::<f64>()
-        / n as f64;
+    use rayon::prelude::*;
+    // Fixed chunks summed in order: the same result for any thread count;
+    // logs formed 256 at a time in f32 (`fast_ln`, so the loop vectorizes).
+    let partial: Vec<f64> = rgb
+        .par_chunks(3 << 14)
+        .map(|c| {
+            let mut l = [0f32; 256];
+            let mut sum = 0f64;
+            for px in c.chunks(3 * 256) {
+                let l = &mut l[..px.len() / 3];
+                for (l, p) in l.iter_mut().zip(px.chunks_exact(3)) {
+                    *l = crate::transform::fast_ln(EPS as f32 + 0.2126 * p[0] + 0.7152 * p[1] + 0.0722 * p[2]);
+                }
+                sum += l.iter().map(|&v| v as f64).sum::<f64>();
+            }
+            sum
+        })
+        .collect();
+    let mean_log = partial.iter().sum::<f64>() / n as f64;
     (KEY / mean_log.exp()) as f32
 }
 
-#[inline]
+#[inline(always)]
 pub fn display(v: f32, exposure: f32) -> f32 {
     let x = (v * exposure).clamp(0.0, 1.0);
-    // x^(1/2.2) as exp(ln x / 2.2): half the cost of powf, within 1e−5 levels.
+    // x^(1/2.2) as exp(ln x / 2.2), both branch-free: within 1e−3 levels.
     if x > 0.0 {
-        255.0 * (crate::transform::fast_ln(x) * (1.0 / 2.2)).exp()
+        255.0 * crate::transform::fast_exp(crate::transform::fast_ln(x) * (1.0 / 2.2))
     } else {
         0.0
     }
@@ -39,14 +53,44 @@ pub fn display(v: f32, exposure: f32) -> f32 {
 /// Sum of squared display differences and the sample count, so callers can
 /// pool several images.
 pub fn squared_error(reference: &[f32], test: &[f32], exposure: f32) -> (f64, usize) {
+    let to_display = |src: &[f32], out: &mut [f32]| display_into(src, exposure, out);
+    (sum_squared_differences(reference, test, to_display, to_display), reference.len())
+}
+
+/// [`display`] of every value of `src` into `out` (a plain loop over
+/// inlined code, so it vectorizes).
+pub fn display_into(src: &[f32], exposure: f32, out: &mut [f32]) {
+    for (o, &v) in out.iter_mut().zip(src) {
+        *o = display(v, exposure);
+    }
+}
+
+/// `Σ (fa(a)_i − fb(b)_i)²` in f64, where `fa` and `fb` map a slice of
+/// values into one of equal length, over fixed chunks summed in order (the
+/// same result for any thread count). The maps run 256 values at a time:
+/// an in-order f64 sum over a per-value closure keeps the whole loop scalar.
+pub fn sum_squared_differences(a: &[f32], b: &[f32], fa: impl Fn(&[f32], &mut [f32]) + Sync, fb: impl Fn(&[f32], &mut [f32]) + Sync) -> f64 {
     use rayon::prelude::*;
-    // Fixed chunks summed in order: the same result for any thread count.
-    let partial: Vec<f64> = reference
+    assert_eq!(a.len(), b.len());
+    let partial: Vec<f64> = a
         .par_chunks(1 << 14)
-        .zip(test.par_chunks(1 << 14))
-        .map(|(r, t)| r.iter().zip(t).map(|(&a, &b)| ((display(a, exposure) - display(b, exposure)) as f64).powi(2)).sum())
+        .zip(b.par_chunks(1 << 14))
+        .map(|(a, b)| {
+            let (mut x, mut y) = ([0f32; 256], [0f32; 256]);
+            let mut sum = 0f64;
+            for (a, b) in a.chunks(256).zip(b.chunks(256)) {
+                let (x, y) = (&mut x[..a.len()], &mut y[..a.len()]);
+                fa(a, x);
+                fb(b, y);
+                for (x, y) in x.iter_mut().zip(y.iter()) {
+                    *x -= y;
+                }
+                sum += x.iter().map(|&v| (v as f64) * (v as f64)).sum::<f64>();
+            }
+            sum
+        })
         .collect();
-    (partial.iter().sum(), reference.len())
+    partial.iter().sum()
 }
 
 /// Tone-mapped RMS of one image against its reference.

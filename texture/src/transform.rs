@@ -29,8 +29,24 @@ impl Transform {
     #[inline]
     pub fn inverse(self, v: f32) -> f32 {
         match self {
-            Transform::Log { delta } => (v.exp() - delta).max(0.0),
+            Transform::Log { delta } => (fast_exp(v) - delta).max(0.0),
             Transform::Linear => v.max(0.0),
+        }
+    }
+
+    /// [`Transform::forward`] of every value of `src` into `out`.
+    pub fn forward_into(self, src: &[f32], out: &mut [f32]) {
+        match self {
+            Transform::Log { delta } => out.iter_mut().zip(src).for_each(|(o, &m)| *o = fast_ln(delta + m)),
+            Transform::Linear => out.copy_from_slice(src),
+        }
+    }
+
+    /// [`Transform::inverse`] of every value of `src` into `out`.
+    pub fn inverse_into(self, src: &[f32], out: &mut [f32]) {
+        match self {
+            Transform::Log { delta } => out.iter_mut().zip(src).for_each(|(o, &v)| *o = (fast_exp(v) - delta).max(0.0)),
+            Transform::Linear => out.iter_mut().zip(src).for_each(|(o, &v)| *o = v.max(0.0)),
         }
     }
 
@@ -56,7 +72,7 @@ impl Transform {
 /// Branch-free, so slices of it vectorize; absolute error ≤ 1.5e−6 plus one
 /// rounding of the result on normal numbers (test below), against ≈ 6e−8 for libm's `logf`, and about three
 /// times faster on the decode path, where it runs on every sample.
-#[inline]
+#[inline(always)]
 pub fn fast_ln(x: f32) -> f32 {
     let bits = x.to_bits() as i32;
     let mut e = ((bits >> 23) & 0xff) - 127;
@@ -73,8 +89,43 @@ pub fn fast_ln(x: f32) -> f32 {
     e * 0.693_359_4 + (e * -2.121_944_4e-4 + series)
 }
 
+/// `e^x` for f32, branch-free so slices of it vectorize: `x = n·ln 2 + r`
+/// with |r| ≤ ln 2 / 2 (ln 2 split in two), `e^r` by its Taylor series to
+/// r⁷ (truncation below 6e−9), `2^n` put into the exponent bits. Inputs
+/// are clamped to [−87.3, 88.7], so the result is finite and at least the
+/// smallest normal f32. Relative error ≤ 4 f32 roundings (test below).
+#[inline(always)]
+pub fn fast_exp(x: f32) -> f32 {
+    let x = x.clamp(-87.3, 88.7);
+    // Round to nearest by adding and removing 1.5 · 2²³ (no `roundf` call,
+    // which baseline x86-64 has no vector instruction for).
+    const SHIFT: f32 = 12_582_912.0;
+    let n = (x * std::f32::consts::LOG2_E + SHIFT) - SHIFT;
+    let r = (x - n * 0.693_359_4) - n * -2.121_944_4e-4;
+    let p = 1.0 + r * (1.0 + r * (0.5 + r * (1.0 / 6.0 + r * (1.0 / 24.0 + r * (1.0 / 120.0 + r * (1.0 / 720.0 + r * (1.0 / 5040.0)))))));
+    // n ∈ [−126, 128]: 2^n as two halves, so n = 128 does not overflow the exponent field.
+    let half = (n as i32) >> 1;
+    let a = f32::from_bits(((half + 127) << 23) as u32);
+    let b = f32::from_bits(((n as i32 - half + 127) << 23) as u32);
+    p * a * b
+}
+
 #[cfg(test)]
 mod tests {
+    #[test]
+    fn fast_exp_is_accurate_over_the_f32_range() {
+        let mut worst = 0f64;
+        let mut x = -87.0f32;
+        while x < 88.5 {
+            let exact = (x as f64).exp();
+            worst = worst.max(((super::fast_exp(x) as f64 - exact) / exact).abs());
+            x += 0.000_731;
+        }
+        assert!(worst <= 4.0 * f32::EPSILON as f64, "worst relative error {worst:e}");
+        assert!(super::fast_exp(-1000.0) > 0.0 && super::fast_exp(1000.0).is_finite());
+        assert_eq!(super::fast_exp(0.0), 1.0);
+    }
+
     #[test]
     fn fast_ln_is_accurate_over_the_normal_range() {
         let mut worst = 0f64;
