@@ -242,19 +242,24 @@ impl Pca {
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
     use crate::Transform;
 
-    /// A rank-3 matrix plus small noise, as columns.
-    fn low_rank(rows: usize, cols: usize, noise: f32) -> Vec<Vec<f32>> {
-        let mut s = 0x9E37_79B9u32;
-        let mut rnd = move || {
+    /// Uniform noise in [−0.5, 0.5] from a xorshift generator (tests).
+    pub(crate) fn noise(seed: u32) -> impl FnMut() -> f32 {
+        let mut s = seed;
+        move || {
             s ^= s << 13;
             s ^= s >> 17;
             s ^= s << 5;
             (s as f32 / u32::MAX as f32) - 0.5
-        };
+        }
+    }
+
+    /// A rank-3 matrix plus small noise, as columns.
+    fn low_rank(rows: usize, cols: usize, noise: f32) -> Vec<Vec<f32>> {
+        let mut rnd = self::noise(0x9E37_79B9);
         let basis: Vec<Vec<f32>> = (0..3).map(|_| (0..rows).map(|_| rnd()).collect()).collect();
         (0..cols)
             .map(|j| {

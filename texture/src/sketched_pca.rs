@@ -274,13 +274,7 @@ mod tests {
     /// A smooth field: a few spatial patterns times smooth functions of the
     /// direction, plus noise, like a relit surface.
     fn field(rows: usize, cols: usize, noise: f32) -> Vec<Vec<f32>> {
-        let mut s = 0x2545_F491u32;
-        let mut rnd = move || {
-            s ^= s << 13;
-            s ^= s >> 17;
-            s ^= s << 5;
-            (s as f32 / u32::MAX as f32) - 0.5
-        };
+        let mut rnd = crate::gram_pca::tests::noise(0x2545_F491);
         let basis: Vec<Vec<f32>> =
             (0..6).map(|b| (0..rows).map(|r| ((r as f32 * 0.001 * (b + 1) as f32).sin() + 1.5) * (1.0 + 0.2 * rnd())).collect()).collect();
         (0..cols)
