@@ -34,6 +34,9 @@ pub trait RowBands: Sync {
     /// column-major `(r1 − r0) × cols` view; `buffer` may be used to hold
     /// it. Returns `f`'s result and the number of negative samples clamped.
     fn with_rows<R>(&self, r0: usize, r1: usize, buffer: &mut Vec<f32>, f: impl FnOnce(MatRef<'_, f32>) -> R) -> Result<(R, u64), FieldError>;
+    /// Called after each band: give back resident memory when the process
+    /// is over `budget` (a stored matrix drops its mapped pages).
+    fn relieve(&self, _budget: Option<u64>) {}
 }
 
 impl RowBands for FieldMatrix {
@@ -48,6 +51,11 @@ impl RowBands for FieldMatrix {
     }
     fn with_rows<R>(&self, r0: usize, r1: usize, _: &mut Vec<f32>, f: impl FnOnce(MatRef<'_, f32>) -> R) -> Result<(R, u64), FieldError> {
         Ok((f(self.block(r0, r1)), 0))
+    }
+    fn relieve(&self, budget: Option<u64>) {
+        if jnd_storage::scratch::over_budget(budget) {
+            self.release();
+        }
     }
 }
 

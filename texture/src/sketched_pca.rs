@@ -115,8 +115,9 @@ pub fn one_pass_pca(
     for g in crate::pack::spread(granules, strips) {
         is_pilot[g] = true;
         let (r0, r1) = (g * granule, ((g + 1) * granule).min(rows));
-        let ((), c) = src.with_rows(r0, r1, &mut buffer, |band| accumulate_band(band, Some(&mut gram), None, Vec::new()))?;
-        clamped += c;
+        // Negative samples are counted by the pass, which reads every row once.
+        src.with_rows(r0, r1, &mut buffer, |band| accumulate_band(band, Some(&mut gram), None, Vec::new()))?;
+        src.relieve(budget);
         report.pilot_rows += r1 - r0;
     }
     let pilot = Pca::from_gram(&gram.finish(), report.pilot_rows);
@@ -150,10 +151,8 @@ pub fn one_pass_pca(
             }
             gram_s = t.elapsed().as_secs_f64();
         })?;
-        // A pilot strip's negative samples were counted by the pilot.
-        if !(r0..r1).step_by(granule).all(|r| is_pilot[r / granule]) {
-            clamped += c;
-        }
+        src.relieve(budget);
+        clamped += c;
         report.gram_seconds += gram_s;
         report.read_seconds += t.elapsed().as_secs_f64() - gram_s;
         progress(b + 1, band_ranges.len());
@@ -195,6 +194,7 @@ pub fn one_pass_pca(
             let mut out = vec![0f32; rows * k];
             for &(r0, r1) in &band_ranges {
                 src.with_rows(r0, r1, &mut buffer, |band| accumulate_band(band, None, Some(v.as_ref()), column_rows(&mut out, rows, r0, r1)))?;
+                src.relieve(budget);
             }
             report.second_pass_seconds = t.elapsed().as_secs_f64();
             out

@@ -177,3 +177,21 @@ fn bad_input_is_a_clear_error_and_leaves_nothing() {
     assert!(meta.warnings.iter().any(|w| w.contains("1 of 6 images are 8-bit")), "{:?}", meta.warnings);
     assert!(meta.error.tonemapped_rms.is_finite());
 }
+
+/// Negative samples are clamped and counted once each, although the
+/// one-pass build reads its pilot rows twice.
+#[test]
+fn negative_samples_are_counted_once() {
+    let tmp = tempfile::tempdir().unwrap();
+    let input = tmp.path().join("in");
+    write_set(&input, 12);
+    let lights = scan_folder(&input).unwrap();
+    let (info, mut px, _) = jnd_storage::hdr_image::read_rgb(&lights[3].path).unwrap();
+    // Seven negative samples spread over the image's rows.
+    for i in 0..7 {
+        px[i * (W * H * 3 / 7)] = -0.5;
+    }
+    write_exr(&lights[3].path, info.width, info.height, &px, ExrPrecision::Half).unwrap();
+    let meta = build(&lights, &tmp.path().join("n.lightfield"), &opts(3, Transform::Log { delta: 1e-4 }), &quiet).unwrap();
+    assert!(meta.warnings.iter().any(|w| w == "7 negative samples clamped to 0"), "{:?}", meta.warnings);
+}
