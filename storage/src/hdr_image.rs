@@ -242,21 +242,33 @@ pub(crate) fn check_and_map(
     map: impl Fn(f32) -> f32,
 ) -> Result<ReadReport, ImportError> {
     const CHUNK: usize = 3 * 1024;
-    let mut report = ReadReport::default();
-    for (c, (s, d)) in src.chunks(CHUNK).zip(out.chunks_mut(CHUNK)).enumerate() {
-        let finite = s.iter().fold(true, |ok, v| ok & v.is_finite());
-        if !finite {
+    // The negative samples, or the first chunk holding a non-finite one.
+    // `move`: the map's captures become the closure's own values, which
+    // LLVM keeps in registers instead of reloading them past every store.
+    let checked = crate::wide_simd::wide(#[inline(always)] move || {
+        let mut negative = 0u64;
+        for (c, (s, d)) in src.chunks(CHUNK).zip(out.chunks_mut(CHUNK)).enumerate() {
+            let finite = s.iter().fold(true, |ok, v| ok & v.is_finite());
+            if !finite {
+                return Err(c);
+            }
+            negative += s.iter().fold(0u32, |n, &v| n + (v < 0.0) as u32) as u64;
+            for (d, &v) in d.iter_mut().zip(s) {
+                *d = map(v.max(0.0));
+            }
+        }
+        Ok(negative)
+    });
+    match checked {
+        Ok(clamped_negative) => Ok(ReadReport { clamped_negative }),
+        Err(c) => {
+            let s = &src[c * CHUNK..];
             let i = first + c * CHUNK + s.iter().position(|v| !v.is_finite()).unwrap_or(0);
             let p = (i / 3) as u32;
             let channel = ["red", "green", "blue"][i % 3];
-            return Err(err(path, Location::Pixel { x: p % info.width, y: p / info.width }, ImportErrorKind::NonFinitePixel { channel }));
-        }
-        report.clamped_negative += s.iter().filter(|&&v| v < 0.0).count() as u64;
-        for (d, &v) in d.iter_mut().zip(s) {
-            *d = map(v.max(0.0));
+            Err(err(path, Location::Pixel { x: p % info.width, y: p / info.width }, ImportErrorKind::NonFinitePixel { channel }))
         }
     }
-    Ok(report)
 }
 
 /// Read a whole image (probe + decode).

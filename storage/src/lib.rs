@@ -34,6 +34,7 @@ pub mod ply;
 pub mod reorder;
 pub mod scratch;
 pub mod store;
+pub mod wide_simd;
 
 pub use error::{ImportError, ImportErrorKind, Location, StoreError};
 pub use import::{import_mesh, MeshFormat, DEFAULT_MEMORY_BUDGET_BYTES};

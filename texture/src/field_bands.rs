@@ -124,7 +124,7 @@ impl RowBands for ImageBands {
             .zip(buffer.par_chunks_mut(n.max(1)))
             .map(|((path, info), column)| {
                 crate::simd_state::clear_upper();
-                Ok(read_rows_mapped(path, info, y0, y1, column, |v| t.forward(v))?.clamped_negative)
+                Ok(read_rows_mapped(path, info, y0, y1, column, move |v| t.forward(v))?.clamped_negative)
             })
             .collect();
         let clamped = clamped?.iter().sum();

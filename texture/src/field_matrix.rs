@@ -84,7 +84,7 @@ impl FieldMatrix {
                 .zip(cols)
                 .map(|((path, info), col)| {
                     crate::simd_state::clear_upper();
-                    let r = read_rgb_mapped(path, info, col, |v| t.forward(v))?;
+                    let r = read_rgb_mapped(path, info, col, move |v| t.forward(v))?;
                     Ok(r.clamped_negative)
                 })
                 .collect();

@@ -258,7 +258,7 @@ pub fn build(lights: &[LightImage], out: &Path, opts: &BuildOptions, progress: P
             || (vec![0f32; rows], vec![0f32; rows], vec![0f32; rows]),
             |(rec, reference, col), &j| {
                 // The captured image again, transformed as the matrix held it.
-                read_rgb_mapped(&images[j].0, &images[j].1, col, |v| tr.forward(v))?;
+                read_rgb_mapped(&images[j].0, &images[j].1, col, move |v| tr.forward(v))?;
                 let wj: Vec<f32> = (0..k).map(|i| weight_ranges[i].dequantize(weight_texels[i * n + j])).collect();
                 reconstruct_decoded_into(&texels, &ranges, &wj, tr, rec);
                 reference.par_chunks_mut(1 << 14).zip(col.par_chunks(1 << 14)).for_each(|(r, c)| tr.inverse_into(c, r));

@@ -96,7 +96,7 @@ pub fn reconstruct_decoded(texels: &[Vec<u8>], ranges: &[[Range; 3]], weights: &
 /// freeing and re-faulting 12 MB per image costs more than the arithmetic).
 pub fn reconstruct_decoded_into(texels: &[Vec<u8>], ranges: &[[Range; 3]], weights: &[f32], t: Transform, out: &mut [f32]) {
     const CHUNK: usize = 3 * 4096;
-    out.par_chunks_mut(CHUNK).enumerate().for_each(|(c, acc)| {
+    out.par_chunks_mut(CHUNK).enumerate().for_each(|(c, acc)| jnd_storage::wide_simd::wide(#[inline(always)] move || {
         acc.fill(0.0);
         let (at, len) = (c * CHUNK, acc.len());
         for (i, term) in texels.iter().enumerate() {
@@ -112,7 +112,7 @@ pub fn reconstruct_decoded_into(texels: &[Vec<u8>], ranges: &[[Range; 3]], weigh
         let back = &mut back[..acc.len()];
         t.inverse_into(acc, back);
         acc.copy_from_slice(back);
-    });
+    }));
 }
 
 /// Relight a pack on the CPU: the image for light direction `d`.

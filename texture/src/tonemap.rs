@@ -9,6 +9,8 @@
 //! what one display shows of both. Units: 8-bit display levels.
 
 pub const KEY: f64 = 0.18;
+
+use jnd_storage::wide_simd::{lane_sum, wide};
 const EPS: f64 = 1e-6;
 
 /// The exposure `s` of an RGB image.
@@ -23,16 +25,18 @@ pub fn exposure(rgb: &[f32]) -> f32 {
     let partial: Vec<f64> = rgb
         .par_chunks(3 << 14)
         .map(|c| {
-            let mut l = [0f32; 256];
-            let mut sum = 0f64;
-            for px in c.chunks(3 * 256) {
-                let l = &mut l[..px.len() / 3];
-                for (l, p) in l.iter_mut().zip(px.chunks_exact(3)) {
-                    *l = crate::transform::fast_ln(EPS as f32 + 0.2126 * p[0] + 0.7152 * p[1] + 0.0722 * p[2]);
+            wide(#[inline(always)] move || {
+                let mut l = [0f32; 256];
+                let mut sum = 0f64;
+                for px in c.chunks(3 * 256) {
+                    let l = &mut l[..px.len() / 3];
+                    for (l, p) in l.iter_mut().zip(px.chunks_exact(3)) {
+                        *l = crate::transform::fast_ln(EPS as f32 + 0.2126 * p[0] + 0.7152 * p[1] + 0.0722 * p[2]);
+                    }
+                    sum += lane_sum(l, |v| v as f64);
                 }
-                sum += l.iter().map(|&v| v as f64).sum::<f64>();
-            }
-            sum
+                sum
+            })
         })
         .collect();
     let mean_log = partial.iter().sum::<f64>() / n as f64;
@@ -53,13 +57,18 @@ pub fn display(v: f32, exposure: f32) -> f32 {
 /// Sum of squared display differences and the sample count, so callers can
 /// pool several images.
 pub fn squared_error(reference: &[f32], test: &[f32], exposure: f32) -> (f64, usize) {
-    let to_display = |src: &[f32], out: &mut [f32]| display_into(src, exposure, out);
+    let to_display = |src: &[f32], out: &mut [f32]| display_slice(src, exposure, out);
     (sum_squared_differences(reference, test, to_display, to_display), reference.len())
 }
 
 /// [`display`] of every value of `src` into `out` (a plain loop over
 /// inlined code, so it vectorizes).
 pub fn display_into(src: &[f32], exposure: f32, out: &mut [f32]) {
+    wide(#[inline(always)] move || display_slice(src, exposure, out))
+}
+
+#[inline(always)]
+fn display_slice(src: &[f32], exposure: f32, out: &mut [f32]) {
     for (o, &v) in out.iter_mut().zip(src) {
         *o = display(v, exposure);
     }
@@ -67,27 +76,31 @@ pub fn display_into(src: &[f32], exposure: f32, out: &mut [f32]) {
 
 /// `Σ (fa(a)_i − fb(b)_i)²` in f64, where `fa` and `fb` map a slice of
 /// values into one of equal length, over fixed chunks summed in order (the
-/// same result for any thread count). The maps run 256 values at a time:
-/// an in-order f64 sum over a per-value closure keeps the whole loop scalar.
+/// same result for any thread count). The maps run 256 values at a time,
+/// inside [`wide`] (so maps that inline vectorize at its width): an in-order
+/// f64 sum over a per-value closure keeps the whole loop scalar.
 pub fn sum_squared_differences(a: &[f32], b: &[f32], fa: impl Fn(&[f32], &mut [f32]) + Sync, fb: impl Fn(&[f32], &mut [f32]) + Sync) -> f64 {
     use rayon::prelude::*;
     assert_eq!(a.len(), b.len());
+    let (fa, fb) = (&fa, &fb);
     let partial: Vec<f64> = a
         .par_chunks(1 << 14)
         .zip(b.par_chunks(1 << 14))
         .map(|(a, b)| {
-            let (mut x, mut y) = ([0f32; 256], [0f32; 256]);
-            let mut sum = 0f64;
-            for (a, b) in a.chunks(256).zip(b.chunks(256)) {
-                let (x, y) = (&mut x[..a.len()], &mut y[..a.len()]);
-                fa(a, x);
-                fb(b, y);
-                for (x, y) in x.iter_mut().zip(y.iter()) {
-                    *x -= y;
+            wide(#[inline(always)] move || {
+                let (mut x, mut y) = ([0f32; 256], [0f32; 256]);
+                let mut sum = 0f64;
+                for (a, b) in a.chunks(256).zip(b.chunks(256)) {
+                    let (x, y) = (&mut x[..a.len()], &mut y[..a.len()]);
+                    fa(a, x);
+                    fb(b, y);
+                    for (x, y) in x.iter_mut().zip(y.iter()) {
+                        *x -= y;
+                    }
+                    sum += lane_sum(x, |v| (v as f64) * (v as f64));
                 }
-                sum += x.iter().map(|&v| (v as f64) * (v as f64)).sum::<f64>();
-            }
-            sum
+                sum
+            })
         })
         .collect();
     partial.iter().sum()

@@ -11,6 +11,8 @@
 /// enough that black pixels (m = 0) do not dominate the log range.
 pub const DEFAULT_DELTA: f32 = 1e-4;
 
+use jnd_storage::wide_simd::wide;
+
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum Transform {
     Log { delta: f32 },
@@ -18,7 +20,7 @@ pub enum Transform {
 }
 
 impl Transform {
-    #[inline]
+    #[inline(always)]
     pub fn forward(self, m: f32) -> f32 {
         match self {
             Transform::Log { delta } => fast_ln(delta + m),
@@ -26,7 +28,7 @@ impl Transform {
         }
     }
 
-    #[inline]
+    #[inline(always)]
     pub fn inverse(self, v: f32) -> f32 {
         match self {
             Transform::Log { delta } => (fast_exp(v) - delta).max(0.0),
@@ -35,19 +37,21 @@ impl Transform {
     }
 
     /// [`Transform::forward`] of every value of `src` into `out`.
+    #[inline]
     pub fn forward_into(self, src: &[f32], out: &mut [f32]) {
-        match self {
+        wide(#[inline(always)] move || match self {
             Transform::Log { delta } => out.iter_mut().zip(src).for_each(|(o, &m)| *o = fast_ln(delta + m)),
             Transform::Linear => out.copy_from_slice(src),
-        }
+        })
     }
 
     /// [`Transform::inverse`] of every value of `src` into `out`.
+    #[inline]
     pub fn inverse_into(self, src: &[f32], out: &mut [f32]) {
-        match self {
+        wide(#[inline(always)] move || match self {
             Transform::Log { delta } => out.iter_mut().zip(src).for_each(|(o, &v)| *o = (fast_exp(v) - delta).max(0.0)),
             Transform::Linear => out.iter_mut().zip(src).for_each(|(o, &v)| *o = v.max(0.0)),
-        }
+        })
     }
 
     pub fn name(self) -> &'static str {
