@@ -115,7 +115,7 @@ pub fn run(a: &BenchArgs, work: &Path, budget: Option<u64>) -> Result<Value> {
             let lanczos_s = t0.elapsed().as_secs_f64();
             let sigma_err = (0..terms).map(|i| (pca.eigenvalues[i].sqrt() - lz.eigenvalues[i].sqrt()).abs()).fold(0.0, f64::max) / pca.eigenvalues[0].sqrt();
             let min_cos = (0..terms).map(|i| pca.vectors[i].iter().zip(&lz.vectors[i]).map(|(a, b)| a * b).sum::<f64>().abs()).fold(1.0, f64::min);
-            solvers.push(json!({"solver": "gram", "seconds": gram_s}));
+            solvers.push(json!({"solver": "gram", "seconds": gram_s, "log_rms": pca.rms(terms)}));
             solvers.push(json!({"solver": "lanczos", "steps": 4 * terms, "seconds": lanczos_s, "max_sigma_error_rel": sigma_err, "min_abs_cos": min_cos}));
         }
         let kmax = *ks.last().unwrap_or(&1);
@@ -147,6 +147,15 @@ pub fn run(a: &BenchArgs, work: &Path, budget: Option<u64>) -> Result<Value> {
                   σ within {:.1e} of σ₁, weights |cos| ≥ {:.6}",
             g["seconds"].as_f64().unwrap_or(0.0), l["steps"], l["seconds"].as_f64().unwrap_or(0.0),
             l["max_sigma_error_rel"].as_f64().unwrap_or(0.0), l["min_abs_cos"].as_f64().unwrap_or(0.0));
+        // The pack's own solver against the exact truncation it approximates.
+        let exact = g["log_rms"].as_f64().unwrap_or(0.0);
+        println!(
+            "the pack's solver: {} ({} sketch columns), log RMS {:.5} against the exact truncation's {exact:.5} ({:+.3} %)",
+            meta.error.pca_solver,
+            meta.error.sketch_columns,
+            meta.error.pca_rms,
+            100.0 * (meta.error.pca_rms / exact - 1.0)
+        );
     }
 
     // 3. BC1 encoders, one thread each, on the first eigenimages.

@@ -30,7 +30,9 @@ pub struct Light {
 /// Errors measured when the pack was built.
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
 pub struct ErrorReport {
-    /// RMS in the transformed domain predicted by the discarded eigenvalues.
+    /// RMS in the transformed domain of the unquantized rank-k
+    /// approximation the pack stores, `√((‖M̃‖² − Σ_{i≤k} σ_i²) / entries)`
+    /// (exact for both solvers).
     pub pca_rms: f64,
     /// RMS in the transformed domain of the decoded pack (PCA + 8 bits + BC1), on the sampled lights.
     pub decoded_rms: f64,
@@ -42,10 +44,13 @@ pub struct ErrorReport {
     pub sampled_lights: Vec<usize>,
     /// PSNR in dB of each BC1 eigenimage against its 8-bit quantization.
     pub bc1_psnr: Vec<f64>,
-    /// RMS in the transformed domain that the one-pass sketch's projected
-    /// eigenimages add to `pca_rms`, in quadrature (0 when computed exactly).
+    /// How the components were found: "ritz" (one pass, Rayleigh–Ritz in a
+    /// pilot-directed sketch of `sketch_columns` directions) or "gram" (the
+    /// exact eigenpairs of the Gram matrix). Empty in older packs.
     #[serde(default)]
-    pub projection_rms: f32,
+    pub pca_solver: String,
+    #[serde(default)]
+    pub sketch_columns: usize,
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]

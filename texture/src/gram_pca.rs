@@ -57,7 +57,8 @@ pub const TASKS: usize = 16;
 /// Rows per band when a stored matrix is streamed.
 const MATRIX_BAND_ROWS: usize = 64 * BLOCK_ROWS;
 
-/// The `TASKS` partial sums of a Gram matrix being accumulated.
+/// The `TASKS` partial sums of a Gram matrix (or any block product) being
+/// accumulated.
 pub struct GramSum {
     partials: Vec<Mat<f64>>,
     /// Blocks summed so far (the next block's index).
@@ -65,11 +66,17 @@ pub struct GramSum {
 }
 
 impl GramSum {
+    /// For an `n × n` Gram matrix (its lower triangle).
     pub fn new(n: usize) -> GramSum {
-        GramSum { partials: (0..TASKS).map(|_| Mat::zeros(n, n)).collect(), blocks: 0 }
+        GramSum::with_shape(n, n)
     }
 
-    /// The sum, symmetric.
+    /// For an `n × m` block product.
+    pub fn with_shape(n: usize, m: usize) -> GramSum {
+        GramSum { partials: (0..TASKS).map(|_| Mat::zeros(n, m)).collect(), blocks: 0 }
+    }
+
+    /// The sum, symmetric (from the lower triangles).
     pub fn finish(&self) -> Mat<f64> {
         let n = self.partials[0].nrows();
         let mut g = Mat::<f64>::zeros(n, n);
@@ -87,74 +94,115 @@ impl GramSum {
         }
         g
     }
+
+    /// The sum of the whole partial matrices, in order.
+    pub fn total(&self) -> Mat<f64> {
+        let mut t = Mat::<f64>::zeros(self.partials[0].nrows(), self.partials[0].ncols());
+        for p in &self.partials {
+            t += p;
+        }
+        t
+    }
 }
 
-/// One band of rows (`band`, `rows × N`) of the matrix: add `bandᵀ band` to
-/// `gram` (when given) and store `band · omega` (when given; `N × s`) into
-/// `out`, whose `s` slices are the band's rows of the output columns.
-/// Blocks of [`BLOCK_ROWS`] run in parallel.
-pub fn accumulate_band(band: MatRef<'_, f32>, mut gram: Option<&mut GramSum>, omega: Option<MatRef<'_, f32>>, out: Vec<&mut [f32]>) {
-    let (rows, n) = (band.nrows(), band.ncols());
-    let s = omega.map_or(0, |o| o.ncols());
-    assert_eq!(out.len(), s, "one output slice per column of omega");
+/// Per-thread work space of [`blockwise`]: an `N × m` product and a block
+/// of sketch rows.
+pub(crate) struct BlockScratch {
+    pub product: Mat<f32>,
+    pub sketch: Mat<f32>,
+}
+
+/// Run `work` on every block of [`BLOCK_ROWS`] rows of `band`, in
+/// parallel: with the block, the accumulator it goes into (block `b`
+/// counted over the whole pass into accumulator `b % TASKS`, in increasing
+/// `b`, when `sums` is given) and the block's pieces of the `out` slices
+/// (each `band.nrows()` long). `shape` is the scratch product's `N × m`.
+pub(crate) fn blockwise(
+    band: MatRef<'_, f32>,
+    mut sums: Option<&mut GramSum>,
+    shape: (usize, usize),
+    sketch_columns: usize,
+    out: Vec<&mut [f32]>,
+    work: impl Fn(&mut BlockScratch, MatRef<'_, f32>, Option<&mut Mat<f64>>, &mut [&mut [f32]]) + Sync,
+) {
+    let rows = band.nrows();
     let blocks = rows.div_ceil(BLOCK_ROWS);
-    let mut per_block: Vec<Vec<&mut [f32]>> = (0..blocks).map(|_| Vec::with_capacity(s)).collect();
+    let mut per_block: Vec<Vec<&mut [f32]>> = (0..blocks).map(|_| Vec::with_capacity(out.len())).collect();
     for col in out {
         assert_eq!(col.len(), rows, "output slices cover the band");
         for (b, piece) in col.chunks_mut(BLOCK_ROWS).enumerate() {
             per_block[b].push(piece);
         }
     }
-    let first = gram.as_ref().map_or(0, |g| g.blocks);
+    let first = sums.as_ref().map_or(0, |g| g.blocks);
     let mut groups: Vec<Vec<(usize, Vec<&mut [f32]>)>> = (0..TASKS).map(|_| Vec::new()).collect();
     for (b, slices) in per_block.into_iter().enumerate() {
         groups[(first + b) % TASKS].push((b, slices));
     }
-    let accs: Vec<Option<&mut Mat<f64>>> = match gram.as_mut() {
+    let accs: Vec<Option<&mut Mat<f64>>> = match sums.as_mut() {
         Some(g) => g.partials.iter_mut().map(Some).collect(),
         None => (0..TASKS).map(|_| None).collect(),
     };
     accs.into_par_iter().zip(groups).for_each_init(
-        || (Mat::<f32>::zeros(n, n), Mat::<f32>::zeros(BLOCK_ROWS, s)),
-        |(prod, sketch), (mut acc, group)| {
+        || BlockScratch { product: Mat::zeros(shape.0, shape.1), sketch: Mat::zeros(BLOCK_ROWS, sketch_columns) },
+        |scratch, (mut acc, group)| {
             for (b, mut slices) in group {
                 let r0 = b * BLOCK_ROWS;
                 let r1 = (r0 + BLOCK_ROWS).min(rows);
-                let a = band.subrows(r0, r1 - r0);
-                if let Some(acc) = acc.as_mut() {
-                    // Lower triangle only: G is symmetric, half the work.
-                    triangular::matmul(
-                        prod.as_mut(),
-                        BlockStructure::TriangularLower,
-                        Accum::Replace,
-                        a.transpose(),
-                        BlockStructure::Rectangular,
-                        a,
-                        BlockStructure::Rectangular,
-                        1.0f32,
-                        Par::Seq,
-                    );
-                    crate::simd_state::clear_upper();
-                    for j in 0..n {
-                        for i in j..n {
-                            acc[(i, j)] += prod[(i, j)] as f64;
-                        }
-                    }
-                }
-                if let Some(omega) = omega {
-                    let mut dst = sketch.as_mut().subrows_mut(0, r1 - r0);
-                    matmul(dst.as_mut(), Accum::Replace, a, omega, 1.0f32, Par::Seq);
-                    crate::simd_state::clear_upper();
-                    for (i, out) in slices.iter_mut().enumerate() {
-                        out.copy_from_slice(dst.as_ref().col(i).try_as_col_major().expect("a column of an owned matrix is contiguous").as_slice());
-                    }
-                }
+                work(scratch, band.subrows(r0, r1 - r0), acc.as_deref_mut(), &mut slices);
             }
         },
     );
-    if let Some(g) = gram {
+    if let Some(g) = sums {
         g.blocks += blocks;
     }
+}
+
+/// `block · omega` into the scratch's first rows, copied to the block's
+/// `slices` (one per column of omega).
+pub(crate) fn sketch_block(scratch: &mut BlockScratch, a: MatRef<'_, f32>, omega: MatRef<'_, f32>, slices: &mut [&mut [f32]]) {
+    let mut dst = scratch.sketch.as_mut().subrows_mut(0, a.nrows());
+    matmul(dst.as_mut(), Accum::Replace, a, omega, 1.0f32, Par::Seq);
+    crate::simd_state::clear_upper();
+    for (i, out) in slices.iter_mut().enumerate() {
+        out.copy_from_slice(dst.as_ref().col(i).try_as_col_major().expect("a column of an owned matrix is contiguous").as_slice());
+    }
+}
+
+/// One band of rows (`band`, `rows × N`) of the matrix: add `bandᵀ band` to
+/// `gram` (when given) and store `band · omega` (when given; `N × s`) into
+/// `out`, whose `s` slices are the band's rows of the output columns.
+/// Blocks of [`BLOCK_ROWS`] run in parallel.
+pub fn accumulate_band(band: MatRef<'_, f32>, gram: Option<&mut GramSum>, omega: Option<MatRef<'_, f32>>, out: Vec<&mut [f32]>) {
+    let n = band.ncols();
+    let s = omega.map_or(0, |o| o.ncols());
+    assert_eq!(out.len(), s, "one output slice per column of omega");
+    let shape = if gram.is_some() { (n, n) } else { (0, 0) };
+    blockwise(band, gram, shape, s, out, |scratch, a, acc, slices| {
+        if let Some(acc) = acc {
+            // Lower triangle only: G is symmetric, half the work.
+            triangular::matmul(
+                scratch.product.as_mut(),
+                BlockStructure::TriangularLower,
+                Accum::Replace,
+                a.transpose(),
+                BlockStructure::Rectangular,
+                a,
+                BlockStructure::Rectangular,
+                1.0f32,
+                Par::Seq,
+            );
+            crate::simd_state::clear_upper();
+            for j in 0..n {
+                for i in j..n {
+                    acc[(i, j)] += scratch.product[(i, j)] as f64;
+                }
+            }
+        }
+        if let Some(omega) = omega {
+            sketch_block(scratch, a, omega, slices);
+        }
+    });
 }
 
 /// `out[c]`'s rows `r0..r1`, for every column `c` of a term-major array of

@@ -18,7 +18,7 @@ use std::time::Instant;
 
 use rayon::prelude::*;
 
-use jnd_storage::hdr_image::{probe_image, read_rgb_mapped, ImageInfo};
+use jnd_storage::hdr_image::{probe_image, read_rgb_into, ImageInfo};
 use jnd_storage::ktx2_file::{Ktx2Format, Ktx2Texture};
 use jnd_storage::lightfield_input::LightImage;
 use jnd_storage::lightfield_pack::{ErrorReport, Light, Pack, PackMeta, PACK_FORMAT, PACK_VERSION};
@@ -30,7 +30,7 @@ use crate::field_matrix::{FieldError, FieldMatrix};
 use crate::gram_pca::Pca;
 use crate::quantize::{quantize_rgb_padded, rgb_ranges, Range};
 use crate::rbf_cube::{resample, Rbf};
-use crate::relight::reconstruct_decoded_into;
+use crate::relight::reconstruction_errors;
 use crate::sketched_pca::one_pass_pca;
 use crate::tonemap;
 use crate::transform::Transform;
@@ -173,16 +173,16 @@ pub fn build(lights: &[LightImage], out: &Path, opts: &BuildOptions, progress: P
     for (stage, s) in [
         ("pilot", r.pilot_seconds),
         ("decode", r.read_seconds),
-        ("gram_sketch", r.gram_seconds),
-        ("eigen", r.eigen_seconds),
-        ("second_pass", r.second_pass_seconds),
+        ("sketch_products", r.product_seconds),
+        ("ritz", r.ritz_seconds),
+        ("exact_fallback", r.fallback_seconds),
     ] {
         if s > 0.0 {
             *seconds.entry(stage.to_string()).or_insert(0.0) += s;
         }
     }
     let (pca, k, eig) = (one.pca, one.terms, one.eigenimages);
-    let projection_rms = (one.report.projection_energy / (w * h * 3 * images.len()).max(1) as f64).sqrt() as f32;
+    let (pca_solver, sketch_columns) = if r.exact_fallback { ("gram", 0) } else { ("ritz", r.sketch_columns) };
 
     let t = Instant::now();
     let rows = w * h * 3;
@@ -255,17 +255,14 @@ pub fn build(lights: &[LightImage], out: &Path, opts: &BuildOptions, progress: P
     let per_light: Result<Vec<(f64, f64, usize)>, ImportError> = sampled
         .par_iter()
         .map_init(
-            || (vec![0f32; rows], vec![0f32; rows], vec![0f32; rows]),
-            |(rec, reference, col), &j| {
-                // The captured image again, transformed as the matrix held it.
-                read_rgb_mapped(&images[j].0, &images[j].1, col, move |v| tr.forward(v))?;
+            || vec![0f32; rows],
+            |reference, &j| {
+                // The captured image again, checked and clamped as the pass read it.
+                read_rgb_into(&images[j].0, &images[j].1, reference)?;
                 let wj: Vec<f32> = (0..k).map(|i| weight_ranges[i].dequantize(weight_texels[i * n + j])).collect();
-                reconstruct_decoded_into(&texels, &ranges, &wj, tr, rec);
-                reference.par_chunks_mut(1 << 14).zip(col.par_chunks(1 << 14)).for_each(|(r, c)| tr.inverse_into(c, r));
-                let se_log = tonemap::sum_squared_differences(rec, col, |r, o| tr.forward_into(r, o), |c, o| o.copy_from_slice(c));
-                let (se_tm, c) = tonemap::squared_error(reference, rec, tonemap::exposure(reference));
+                let (se_log, se_tm) = reconstruction_errors(&texels, &ranges, &wj, tr, reference, tonemap::exposure(reference));
                 progress("error", done.fetch_add(1, std::sync::atomic::Ordering::Relaxed) + 1, sampled.len());
-                Ok((se_log, se_tm, c))
+                Ok((se_log, se_tm, rows))
             },
         )
         .collect();
@@ -283,7 +280,8 @@ pub fn build(lights: &[LightImage], out: &Path, opts: &BuildOptions, progress: P
         tonemapped_rms_max: worst,
         sampled_lights: sampled,
         bc1_psnr,
-        projection_rms,
+        pca_solver: pca_solver.into(),
+        sketch_columns,
     };
     seconds.insert("error".to_string(), t.elapsed().as_secs_f64());
 

@@ -10,6 +10,8 @@
 
 use rayon::prelude::*;
 
+use jnd_storage::wide_simd::{lane_sum, wide};
+
 use jnd_storage::lightfield_pack::Pack;
 
 use crate::quantize::Range;
@@ -95,24 +97,76 @@ pub fn reconstruct_decoded(texels: &[Vec<u8>], ranges: &[[Range; 3]], weights: &
 /// [`reconstruct_decoded`] into a caller's buffer (reused across lights:
 /// freeing and re-faulting 12 MB per image costs more than the arithmetic).
 pub fn reconstruct_decoded_into(texels: &[Vec<u8>], ranges: &[[Range; 3]], weights: &[f32], t: Transform, out: &mut [f32]) {
-    const CHUNK: usize = 3 * 4096;
-    out.par_chunks_mut(CHUNK).enumerate().for_each(|(c, acc)| jnd_storage::wide_simd::wide(#[inline(always)] move || {
-        acc.fill(0.0);
-        let (at, len) = (c * CHUNK, acc.len());
-        for (i, term) in texels.iter().enumerate() {
-            let (w, r) = (weights[i], &ranges[i]);
-            let (min, step) = ([r[0].min, r[1].min, r[2].min], [r[0].step(), r[1].step(), r[2].step()]);
-            for (a, q) in acc.chunks_exact_mut(3).zip(term[at..at + len].chunks_exact(3)) {
-                for ch in 0..3 {
-                    a[ch] += w * (min[ch] + q[ch] as f32 * step[ch]);
-                }
+    out.par_chunks_mut(CHUNK).enumerate().for_each(|(c, acc)| {
+        wide(
+            #[inline(always)]
+            move || {
+                weighted_sum(texels, ranges, weights, c * CHUNK, acc);
+                let mut back = [0f32; CHUNK];
+                let back = &mut back[..acc.len()];
+                t.inverse_slice(acc, back);
+                acc.copy_from_slice(back);
+            },
+        )
+    });
+}
+
+/// Samples per chunk of the reconstruction loops (whole pixels).
+const CHUNK: usize = 3 * 4096;
+
+/// `acc = Σ_i w_i E_i` over samples `at..at + acc.len()`, in the
+/// transformed domain (inlined into its callers' [`wide`] loops).
+#[inline(always)]
+fn weighted_sum(texels: &[Vec<u8>], ranges: &[[Range; 3]], weights: &[f32], at: usize, acc: &mut [f32]) {
+    acc.fill(0.0);
+    let len = acc.len();
+    for (i, term) in texels.iter().enumerate() {
+        let (w, r) = (weights[i], &ranges[i]);
+        let (min, step) = ([r[0].min, r[1].min, r[2].min], [r[0].step(), r[1].step(), r[2].step()]);
+        for (a, q) in acc.chunks_exact_mut(3).zip(term[at..at + len].chunks_exact(3)) {
+            for ch in 0..3 {
+                a[ch] += w * (min[ch] + q[ch] as f32 * step[ch]);
             }
         }
-        let mut back = [0f32; CHUNK];
-        let back = &mut back[..acc.len()];
-        t.inverse_into(acc, back);
-        acc.copy_from_slice(back);
-    }));
+    }
+}
+
+/// The squared errors of [`reconstruct_decoded`] against the captured
+/// image `reference` (linear, checked), without storing the
+/// reconstruction: `(Σ (T(rec) − T(ref))², Σ (D(rec) − D(ref))²)` with T
+/// the transform and D the tone mapping at `exposure`
+/// ([`crate::tonemap::display`]). `T(rec)` is the weighted sum clamped as
+/// the inverse transform clamps (`T(T⁻¹(x)) = max(x, T(0))`). Chunks are
+/// summed in order: the same result for any thread count.
+pub fn reconstruction_errors(texels: &[Vec<u8>], ranges: &[[Range; 3]], weights: &[f32], t: Transform, reference: &[f32], exposure: f32) -> (f64, f64) {
+    let floor = t.forward(0.0);
+    let partial: Vec<(f64, f64)> = reference
+        .par_chunks(CHUNK)
+        .enumerate()
+        .map(|(c, r)| {
+            wide(
+                #[inline(always)]
+                move || {
+                    let (mut acc, mut x, mut y) = ([0f32; CHUNK], [0f32; CHUNK], [0f32; CHUNK]);
+                    let (acc, x, y) = (&mut acc[..r.len()], &mut x[..r.len()], &mut y[..r.len()]);
+                    weighted_sum(texels, ranges, weights, c * CHUNK, acc);
+                    t.forward_slice(r, y);
+                    for (x, (&a, &y)) in x.iter_mut().zip(acc.iter().zip(y.iter())) {
+                        *x = a.max(floor) - y;
+                    }
+                    let se_t = lane_sum(x, |v| (v as f64) * (v as f64));
+                    t.inverse_slice(acc, y);
+                    crate::tonemap::display_slice(y, exposure, x);
+                    crate::tonemap::display_slice(r, exposure, y);
+                    for (x, &y) in x.iter_mut().zip(y.iter()) {
+                        *x -= y;
+                    }
+                    (se_t, lane_sum(x, |v| (v as f64) * (v as f64)))
+                },
+            )
+        })
+        .collect();
+    partial.iter().fold((0.0, 0.0), |(a, b), &(x, y)| (a + x, b + y))
 }
 
 /// Relight a pack on the CPU: the image for light direction `d`.

@@ -1,57 +1,71 @@
 //! The truncated PCA of a reflectance field (thesis ch. 4 §2) in one pass
-//! over its rows, exact eigenpairs included, without storing the matrix.
+//! over its rows: the Rayleigh–Ritz approximation in a sketch that a pilot
+//! points at the leading components, with its exact error, without storing
+//! the matrix or forming all of `G = M̃ᵀM̃`.
 //!
-//! The Gram route (`gram_pca`) needs the matrix twice: once for
-//! `G = M̃ᵀM̃`, once more for the eigenimages `M̃ v_i`. Stored, the matrix of
-//! 253 × 1 MP is 3 GB of scratch, and writing it costs more than decoding
-//! the images. Here the images are read once, band by band:
+//! The exact route (`gram_pca`) costs `rows · N²/2` multiply-adds for G and
+//! reads the matrix a second time for the eigenimages `M̃ v_i`. Here the
+//! images are read once, band by band, at `2 · rows · N · s`:
 //!
 //! 1. **Pilot.** `G_p` over a spread of about 1/16 of the rows
 //!    ([`PILOT_FRACTION`], whole granules, at least [`MIN_PILOT_STRIPS`]
 //!    strips); its `s` leading eigenvectors are the sketch directions `Ω`
-//!    (`N × s`), `s` = [`sketch_columns`] of the pilot's term count.
-//! 2. **The pass.** Per band: `G += bandᵀ band` for the rows the pilot did
-//!    not sum (exactly as `gram_pca`, deterministic for any thread count)
-//!    and `Y = band · Ω` for all (`rows × s`, term-major, in memory). The
-//!    pilot strips are thus read twice, 1/16 to 1/8 of the images.
-//! 3. **Eigenpairs** of the exact `G` ([`Pca::from_gram`]); the term count
-//!    `k` is chosen on them.
-//! 4. **Eigenimages.** `M̃ v_i` is replaced by its least-squares projection
-//!    onto `range(Y) = M̃·span(Ω)`: `c_i = (ΩᵀGΩ)⁺ ΩᵀG v_i`, `e_i = Y c_i`.
-//!    Its error is known exactly from `G`:
-//!    `‖M̃ v_i − Y c_i‖² = (v_i − Ωc_i)ᵀ G (v_i − Ωc_i)`, and because the
-//!    rows of `M̃(I − VVᵀ)` are orthogonal to `span(V)`, the rank-k
-//!    approximation's squared error is exactly the truncation's plus the
-//!    sum of these. When that sum exceeds [`MAX_PROJECTION_SHARE`] of the
-//!    truncation's (or `k > s`, or the sketch did not fit the memory
-//!    budget), a second pass computes `M̃ v_i` exactly.
+//!    (`N × s`, orthonormal), `s` = [`sketch_columns`] of the pilot's term
+//!    count.
+//! 2. **The pass.** Per block `A` of rows: `Y_A = AΩ` (kept: `Y` is
+//!    `rows × s`, term-major, in memory), `C += AᵀY_A` (`N × s`) and the
+//!    column energies `‖A e_j‖²`, summed in f64 block by block as
+//!    `gram_pca` sums G (the same bits for any thread count). The pilot's
+//!    strips are read twice, 1/16 to 1/8 of the images.
+//! 3. **Rayleigh–Ritz.** `K = YᵀY = ΩᵀC`. With `D = diag(K)^−½` and the
+//!    eigenpairs `DKD = WΛWᵀ` above round-off (rank r), `Z = DWΛ^−½` makes
+//!    `Q = YZ` orthonormal, a basis of `range(Y)`, and `B = QᵀM̃ = ZᵀCᵀ`
+//!    (`r × N`) needs no second look at the matrix. Its SVD `B = UΣVᵀ`
+//!    gives the weights `v_i` and the eigenimages
+//!    `e_i = Q u_i σ_i = Y (Z u_i σ_i)`. `Σ_{i≤k} e_i v_iᵀ` is the best
+//!    rank-k approximation whose images lie in `range(Y)`; since
+//!    `M̃ − QB ⊥ range(Y)`, its squared error is exactly
+//!    `‖M̃‖² − Σ_{i≤k} σ_i²`, so `Pca::rms` and the term choice (`--rms`)
+//!    hold for it as they do for the exact eigenpairs. It exceeds the exact
+//!    truncation's by what `range(Y)` misses of the leading singular
+//!    subspace (measured: docs/lightfield.md).
+//! 4. **Fallback.** When the terms asked exceed r (a `--rms` target the
+//!    sketch cannot reach, a pilot that saw fewer terms), or half the
+//!    memory budget holds fewer than [`MIN_OVERSAMPLING`] columns beyond the
+//!    terms expected (a sketch that does not fit whole is cut down to what
+//!    fits), the exact route runs instead: a pass
+//!    for G, its eigenpairs, a pass for `M̃ v_i`.
 //!
 //! Units: those of the transformed matrix. Memory: one band of every column
 //! (at most [`BAND_BYTES`]), the sketch (`rows · s` f32, at most half the
-//! budget), `TASKS` Gram accumulators.
+//! budget), `TASKS` accumulators of `N × (s + 1)` f64.
 
 use std::time::Instant;
 
-use faer::{Mat, Side};
+use faer::{Mat, MatRef, Side};
 
 use crate::field_bands::RowBands;
 use crate::field_matrix::FieldError;
-use crate::gram_pca::{accumulate_band, column_rows, GramSum, Pca, BLOCK_ROWS};
+use crate::gram_pca::{accumulate_band, blockwise, column_rows, sketch_block, GramSum, Pca, BLOCK_ROWS};
 
 /// Share of the rows the pilot reads.
 pub const PILOT_FRACTION: f64 = 1.0 / 16.0;
 /// The pilot reads at least this many strips (or every granule).
 pub const MIN_PILOT_STRIPS: usize = 8;
-/// The projected eigenimages may add at most this share of the truncation's
-/// own squared error `‖M̃‖² − Σ_{i≤k} λ_i` (so the rank-k RMS grows by at
-/// most half of it, 0.5 %); beyond it a second pass computes them exactly.
-pub const MAX_PROJECTION_SHARE: f64 = 0.01;
 /// One band of every column takes at most this many bytes.
 pub const BAND_BYTES: usize = 64 << 20;
+/// Eigenvalues of the scaled `YᵀY` below this share of the largest are
+/// round-off: their directions are dropped from the Ritz basis.
+const RANK_TOLERANCE: f64 = 1e-10;
 
-/// Sketch directions for `k` expected terms.
+/// A sketch cut down to fit the memory budget keeps at least this many
+/// columns beyond the terms expected (else the exact route runs).
+pub const MIN_OVERSAMPLING: usize = 4;
+
+/// Sketch directions for `k` expected terms: `k + ⌈k/2⌉ + 8` (measured
+/// against `2k + 8` and `k + 8` in docs/lightfield.md).
 pub fn sketch_columns(k: usize) -> usize {
-    2 * k + 8
+    k + k.div_ceil(2) + 8
 }
 
 /// What the pass did, for the report.
@@ -59,26 +73,30 @@ pub fn sketch_columns(k: usize) -> usize {
 pub struct SketchReport {
     pub pilot_rows: usize,
     pub sketch_columns: usize,
-    /// `Σ_i ‖e_i − M̃ v_i‖²` of the projected eigenimages (0 when the
-    /// second pass computed them), in squared transformed units.
-    pub projection_energy: f64,
-    /// The same, as a share of the truncation's squared error.
-    pub projection_share: f64,
-    pub second_pass: bool,
-    /// Seconds: reading (decode + transform), Gram + sketch products, pilot,
-    /// eigen-decompositions and projection, second pass.
+    /// Directions of the sketch the Ritz basis kept (r).
+    pub ritz_rank: usize,
+    /// `‖M̃ − QB‖² / ‖M̃‖²`: the share of the matrix's energy outside the
+    /// sketch, which no number of Ritz terms recovers.
+    pub outside_share: f64,
+    /// The exact route ran instead (terms beyond the sketch, or no room
+    /// for it).
+    pub exact_fallback: bool,
+    /// Seconds: reading (decode + transform), sketch products, pilot,
+    /// Rayleigh–Ritz and eigenimages, exact fallback.
     pub read_seconds: f64,
-    pub gram_seconds: f64,
+    pub product_seconds: f64,
     pub pilot_seconds: f64,
-    pub eigen_seconds: f64,
-    pub second_pass_seconds: f64,
+    pub ritz_seconds: f64,
+    pub fallback_seconds: f64,
 }
 
 pub struct OnePassPca {
+    /// The weights `v_i` and `σ_i²` (Ritz values, or the exact eigenpairs
+    /// after a fallback), with `‖M̃‖²`.
     pub pca: Pca,
     /// Terms kept.
     pub terms: usize,
-    /// The eigenimages `M̃ v_i`, term-major (`terms × rows`).
+    /// The eigenimages, term-major (`terms × rows`).
     pub eigenimages: Vec<f32>,
     pub clamped_negative: u64,
     pub report: SketchReport,
@@ -95,7 +113,6 @@ pub fn one_pass_pca(
 ) -> Result<OnePassPca, FieldError> {
     let (rows, n) = (src.rows(), src.cols());
     let mut report = SketchReport::default();
-    let mut clamped = 0u64;
     let mut buffer = Vec::new();
     let granule = src.granule().max(1);
     let granules = rows.div_ceil(granule);
@@ -104,103 +121,175 @@ pub fn one_pass_pca(
     let fit = (BAND_BYTES / (granule * n.max(1) * 4)).max(1);
     let align = BLOCK_ROWS / gcd(granule, BLOCK_ROWS);
     let band_granules = if fit >= align { fit / align * align } else { fit };
-    let band_ranges: Vec<(usize, usize)> = (0..granules).step_by(band_granules).map(|g| (g * granule, ((g + band_granules) * granule).min(rows))).collect();
+    let bands: Vec<(usize, usize)> = (0..granules).step_by(band_granules).map(|g| (g * granule, ((g + band_granules) * granule).min(rows))).collect();
 
-    // 1. The pilot. Its strips' Gram contributions are the pass's own: they
-    // are summed once, here, and only their sketch rows are read again.
+    // 1. The pilot.
     let t = Instant::now();
     let strips = ((granules as f64 * PILOT_FRACTION).ceil() as usize).max(MIN_PILOT_STRIPS).min(granules);
-    let mut is_pilot = vec![false; granules];
-    let mut gram = GramSum::new(n);
+    let mut pilot_gram = GramSum::new(n);
     for g in crate::pack::spread(granules, strips) {
-        is_pilot[g] = true;
         let (r0, r1) = (g * granule, ((g + 1) * granule).min(rows));
         // Negative samples are counted by the pass, which reads every row once.
-        src.with_rows(r0, r1, &mut buffer, |band| accumulate_band(band, Some(&mut gram), None, Vec::new()))?;
+        src.with_rows(r0, r1, &mut buffer, |band| accumulate_band(band, Some(&mut pilot_gram), None, Vec::new()))?;
         src.relieve(budget);
         report.pilot_rows += r1 - r0;
     }
-    let pilot = Pca::from_gram(&gram.finish(), report.pilot_rows);
-    let expected = choose_terms(&pilot).min(n);
-    let fits = |s: usize| budget.is_none_or(|b| (rows * s * 4) as u64 <= b / 2);
-    let s = sketch_columns(expected).min(n);
-    let s = if fits(s) { s } else { 0 };
+    let pilot = Pca::from_gram(&pilot_gram.finish(), report.pilot_rows);
+    let expected = choose_terms(&pilot).clamp(1, n.max(1)).min(n);
+    // As many columns as half the budget holds, down to MIN_OVERSAMPLING
+    // beyond the terms expected.
+    let fit = budget.map_or(usize::MAX, |b| (b / 2 / (rows.max(1) as u64 * 4)) as usize);
+    let s = sketch_columns(expected).min(fit).min(n);
+    report.pilot_seconds = t.elapsed().as_secs_f64();
+    if s < (expected + MIN_OVERSAMPLING).min(n) {
+        return exact(src, &bands, choose_terms, budget, progress, report);
+    }
     report.sketch_columns = s;
     let omega = pilot.weights_f32(n, s);
-    report.pilot_seconds = t.elapsed().as_secs_f64();
 
-    // 2. The pass: the rest of the Gram matrix, and the sketch.
+    // 2. The pass: the sketch, `C = M̃ᵀY` and the column energies.
     let mut sketch = vec![0f32; rows * s];
-    for (b, &(r0, r1)) in band_ranges.iter().enumerate() {
+    let mut sums = GramSum::with_shape(n, s + 1);
+    let mut clamped = 0u64;
+    for (b, &(r0, r1)) in bands.iter().enumerate() {
         let t = Instant::now();
-        let mut gram_s = 0.0;
+        let mut product_s = 0.0;
         let ((), c) = src.with_rows(r0, r1, &mut buffer, |band| {
             let t = Instant::now();
-            // Runs of granules that are all pilot strips or all not.
-            let mut a = r0;
-            while a < r1 {
-                let pilot_run = is_pilot[a / granule];
-                let mut z = a;
-                while z < r1 && is_pilot[z / granule] == pilot_run {
-                    z = (z + granule).min(r1);
-                }
-                let sub = band.subrows(a - r0, z - a);
-                let g = if pilot_run { None } else { Some(&mut gram) };
-                accumulate_band(sub, g, (s > 0).then(|| omega.as_ref()), column_rows(&mut sketch, rows, a, z));
-                a = z;
-            }
-            gram_s = t.elapsed().as_secs_f64();
+            sketch_and_cross(band, omega.as_ref(), &mut sums, column_rows(&mut sketch, rows, r0, r1));
+            product_s = t.elapsed().as_secs_f64();
         })?;
         src.relieve(budget);
         clamped += c;
-        report.gram_seconds += gram_s;
-        report.read_seconds += t.elapsed().as_secs_f64() - gram_s;
-        progress(b + 1, band_ranges.len());
+        report.product_seconds += product_s;
+        report.read_seconds += t.elapsed().as_secs_f64() - product_s;
+        progress(b + 1, bands.len());
     }
 
-    // 3. Exact eigenpairs; the terms.
+    // 3. Rayleigh–Ritz; the terms; the eigenimages.
     let t = Instant::now();
-    let g = gram.finish();
-    let pca = Pca::from_gram(&g, rows);
-    let k = choose_terms(&pca).clamp(1, n.max(1)).min(n);
+    let ritz = rayleigh_ritz(&sums.total(), omega.as_ref(), rows);
+    let k = choose_terms(&ritz.pca).clamp(1, n.max(1)).min(n);
+    report.ritz_rank = ritz.pca.eigenvalues.len();
+    report.outside_share = ritz.outside / ritz.pca.energy.max(f64::MIN_POSITIVE);
+    if k > report.ritz_rank {
+        drop(sketch);
+        report.ritz_seconds = t.elapsed().as_secs_f64();
+        let mut exact = exact(src, &bands, choose_terms, budget, &|_, _| {}, report)?;
+        exact.clamped_negative = clamped;
+        return Ok(exact);
+    }
+    apply_in_place(&mut sketch, rows, s, ritz.coefficients.as_ref().subcols(0, k));
+    sketch.truncate(k * rows);
+    report.ritz_seconds = t.elapsed().as_secs_f64();
+    Ok(OnePassPca { pca: ritz.pca, terms: k, eigenimages: sketch, clamped_negative: clamped, report })
+}
 
-    // 4. Eigenimages: projected from the sketch, or a second pass.
-    let projected = if s >= k && k > 0 { project(&g, &pca, omega.as_ref(), k) } else { None };
-    let truncation = (pca.energy - pca.eigenvalues.iter().take(k).sum::<f64>()).max(0.0);
-    let share = |energy: f64| {
-        if energy == 0.0 {
-            0.0
-        } else {
-            energy / truncation
-        }
-    };
-    let eigenimages = match projected {
-        Some((coefficients, energy)) if share(energy) <= MAX_PROJECTION_SHARE => {
-            report.projection_energy = energy;
-            report.projection_share = share(energy);
-            apply_in_place(&mut sketch, rows, s, coefficients.as_ref());
-            sketch.truncate(k * rows);
-            report.eigen_seconds = t.elapsed().as_secs_f64();
-            sketch
-        }
-        other => {
-            // Kept for the report: what the sketch would have added.
-            report.projection_share = other.map_or(f64::INFINITY, |(_, e)| share(e));
-            report.eigen_seconds = t.elapsed().as_secs_f64();
-            drop(sketch);
-            let t = Instant::now();
-            report.second_pass = true;
-            let v = pca.weights_f32(n, k);
-            let mut out = vec![0f32; rows * k];
-            for &(r0, r1) in &band_ranges {
-                src.with_rows(r0, r1, &mut buffer, |band| accumulate_band(band, None, Some(v.as_ref()), column_rows(&mut out, rows, r0, r1)))?;
-                src.relieve(budget);
+/// The exact route: G in one pass, its eigenpairs, `M̃ v_i` in another.
+fn exact(
+    src: &impl RowBands,
+    bands: &[(usize, usize)],
+    choose_terms: impl Fn(&Pca) -> usize,
+    budget: Option<u64>,
+    progress: &(dyn Fn(usize, usize) + Sync),
+    mut report: SketchReport,
+) -> Result<OnePassPca, FieldError> {
+    let t = Instant::now();
+    report.exact_fallback = true;
+    let (rows, n) = (src.rows(), src.cols());
+    let mut buffer = Vec::new();
+    let mut gram = GramSum::new(n);
+    let mut clamped = 0u64;
+    for (b, &(r0, r1)) in bands.iter().enumerate() {
+        let ((), c) = src.with_rows(r0, r1, &mut buffer, |band| accumulate_band(band, Some(&mut gram), None, Vec::new()))?;
+        src.relieve(budget);
+        clamped += c;
+        progress(b + 1, bands.len());
+    }
+    let pca = Pca::from_gram(&gram.finish(), rows);
+    let k = choose_terms(&pca).clamp(1, n.max(1)).min(n);
+    let v = pca.weights_f32(n, k);
+    let mut out = vec![0f32; rows * k];
+    for &(r0, r1) in bands {
+        src.with_rows(r0, r1, &mut buffer, |band| accumulate_band(band, None, Some(v.as_ref()), column_rows(&mut out, rows, r0, r1)))?;
+        src.relieve(budget);
+    }
+    report.fallback_seconds = t.elapsed().as_secs_f64();
+    Ok(OnePassPca { pca, terms: k, eigenimages: out, clamped_negative: clamped, report })
+}
+
+/// One band: `Y = band · Ω` into `out` (its `s` slices), and into `sums`
+/// (`N × (s + 1)`) `bandᵀY` (first s columns) and the column energies (the
+/// last), block by block.
+fn sketch_and_cross(band: MatRef<'_, f32>, omega: MatRef<'_, f32>, sums: &mut GramSum, out: Vec<&mut [f32]>) {
+    let (n, s) = (band.ncols(), omega.ncols());
+    blockwise(band, Some(sums), (n, s), s, out, |scratch, a, acc, slices| {
+        let acc = acc.expect("sums are given");
+        sketch_block(scratch, a, omega, slices);
+        let y = scratch.sketch.as_ref().subrows(0, a.nrows());
+        faer::linalg::matmul::matmul(scratch.product.as_mut(), faer::Accum::Replace, a.transpose(), y, 1.0f32, faer::Par::Seq);
+        crate::simd_state::clear_upper();
+        for j in 0..s {
+            for i in 0..n {
+                acc[(i, j)] += scratch.product[(i, j)] as f64;
             }
-            report.second_pass_seconds = t.elapsed().as_secs_f64();
-            out
         }
-    };
-    Ok(OnePassPca { pca, terms: k, eigenimages, clamped_negative: clamped, report })
+        for j in 0..n {
+            let col = a.col(j).try_as_col_major().expect("band columns are contiguous").as_slice();
+            acc[(j, s)] += jnd_storage::wide_simd::wide(#[inline(always)] move || jnd_storage::wide_simd::lane_sum(col, |v| (v as f64) * (v as f64)));
+        }
+    });
+}
+
+/// The Ritz decomposition of the pass's sums.
+struct Ritz {
+    /// `σ_i²` (r of them, descending), the weights `v_i`, `‖M̃‖²`.
+    pca: Pca,
+    /// `Z u_i σ_i` (`s × r`): eigenimage i is `Y` times column i.
+    coefficients: Mat<f32>,
+    /// `‖M̃‖² − ‖B‖²`, the energy outside `range(Y)`.
+    outside: f64,
+}
+
+/// Step 3 of the module header, from `[C | energies]` (`N × (s + 1)`).
+fn rayleigh_ritz(sums: &Mat<f64>, omega: MatRef<'_, f32>, rows: usize) -> Ritz {
+    let (n, s) = (omega.nrows(), omega.ncols());
+    let c = sums.as_ref().subcols(0, s);
+    let energy: f64 = (0..n).map(|j| sums[(j, s)]).sum();
+    let om = Mat::<f64>::from_fn(n, s, |r, col| omega[(r, col)] as f64);
+    let k = om.transpose() * c;
+    let d: Vec<f64> = (0..s).map(|i| if k[(i, i)] > 0.0 { 1.0 / k[(i, i)].sqrt() } else { 0.0 }).collect();
+    let scaled = Mat::<f64>::from_fn(s, s, |i, j| 0.5 * (k[(i, j)] + k[(j, i)]) * d[i] * d[j]);
+    let e = scaled.self_adjoint_eigen(Side::Lower).expect("the eigensolver converges on a symmetric matrix");
+    crate::simd_state::clear_upper_everywhere();
+    let top = (0..s).map(|i| e.S()[i]).fold(0.0, f64::max);
+    let kept: Vec<usize> = (0..s).filter(|&i| top > 0.0 && e.S()[i] > RANK_TOLERANCE * top).collect();
+    let r = kept.len();
+    let z = Mat::<f64>::from_fn(s, r, |i, col| d[i] * e.U()[(i, kept[col])] / e.S()[kept[col]].sqrt());
+    // Bᵀ = C Z (N × r); its thin SVD Bᵀ = V Σ Uᵀ.
+    let bt = c * &z;
+    let (mut eigenvalues, mut vectors, mut coefficients) = (Vec::with_capacity(r), Vec::with_capacity(r), Mat::<f32>::zeros(s, r));
+    let mut captured = 0.0;
+    if r > 0 {
+        let svd = bt.thin_svd().expect("the SVD converges");
+        crate::simd_state::clear_upper_everywhere();
+        let zu = &z * svd.V();
+        for i in 0..r {
+            let sigma = svd.S()[i];
+            let mut v: Vec<f64> = (0..n).map(|j| svd.U()[(j, i)]).collect();
+            // Deterministic sign, as `Pca::from_gram`: the largest component is positive.
+            let big = v.iter().enumerate().fold(0, |b, (j, x)| if x.abs() > v[b].abs() { j } else { b });
+            let sign = if v[big] < 0.0 { -1.0 } else { 1.0 };
+            v.iter_mut().for_each(|x| *x *= sign);
+            for row in 0..s {
+                coefficients[(row, i)] = (zu[(row, i)] * sigma * sign) as f32;
+            }
+            eigenvalues.push(sigma * sigma);
+            captured += sigma * sigma;
+            vectors.push(v);
+        }
+    }
+    Ritz { pca: Pca { rows, cols: n, eigenvalues, energy, vectors }, coefficients, outside: (energy - captured).max(0.0) }
 }
 
 pub(crate) fn gcd(mut a: usize, mut b: usize) -> usize {
@@ -208,31 +297,6 @@ pub(crate) fn gcd(mut a: usize, mut b: usize) -> usize {
         (a, b) = (b, a % b);
     }
     a
-}
-
-/// The projection coefficients `C = (ΩᵀGΩ)⁺ ΩᵀG V_k` (`s × k`) and the
-/// squared error they leave, `Σ_i (v_i − Ωc_i)ᵀG(v_i − Ωc_i)` (`None` when
-/// the pseudo-inverse is empty).
-fn project(g: &Mat<f64>, pca: &Pca, omega: faer::MatRef<'_, f32>, k: usize) -> Option<(Mat<f32>, f64)> {
-    let (n, s) = (omega.nrows(), omega.ncols());
-    let om = Mat::<f64>::from_fn(n, s, |r, c| omega[(r, c)] as f64);
-    let v = Mat::<f64>::from_fn(n, k, |j, i| pca.vectors[i][j]);
-    let g_om = g * &om;
-    let a = om.transpose() * &g_om;
-    let e = a.self_adjoint_eigen(Side::Lower).ok()?;
-    crate::simd_state::clear_upper_everywhere();
-    let top = (0..s).map(|i| e.S()[i]).fold(0.0, f64::max);
-    if top <= 0.0 {
-        return None;
-    }
-    // A⁺ = Q diag(1/λ) Qᵀ over the eigenvalues above round-off.
-    let inv = Mat::<f64>::from_fn(s, s, |r, c| (0..s).filter(|&i| e.S()[i] > 1e-12 * top).map(|i| e.U()[(r, i)] * e.U()[(c, i)] / e.S()[i]).sum::<f64>());
-    let c = &inv * (g_om.transpose() * &v);
-    let residual = &v - &om * &c;
-    let gr = g * &residual;
-    crate::simd_state::clear_upper_everywhere();
-    let energy: f64 = (0..k).map(|i| (0..n).map(|j| residual[(j, i)] * gr[(j, i)]).sum::<f64>().max(0.0)).sum();
-    Some((Mat::<f32>::from_fn(s, k, |r, c2| c[(r, c2)] as f32), energy))
 }
 
 /// Overwrite the first `k` columns of the term-major `rows × s` array `y`
@@ -286,49 +350,58 @@ mod tests {
             .collect()
     }
 
-    /// The one pass gives the stored-matrix route's eigenvalues (the same
-    /// blocks, summed in another order) and its eigenimages within the
-    /// reported projection error.
+    /// The Ritz approximation: near the exact truncation, its reported
+    /// error the one measured, the same bits for any thread count.
     #[test]
-    fn one_pass_matches_the_two_pass_gram_route() {
+    fn ritz_is_near_the_exact_truncation_and_reports_its_own_error() {
         let dir = tempfile::tempdir().unwrap();
         let (rows, n) = (3 * 20_000, 40);
-        let m = FieldMatrix::from_columns(dir.path(), &field(rows, n, 0.01), Transform::Linear).unwrap();
-        let two = Pca::of(&m, None);
+        let cols = field(rows, n, 0.01);
+        let m = FieldMatrix::from_columns(dir.path(), &cols, Transform::Linear).unwrap();
+        let exact = Pca::of(&m, None);
         let k = 4;
         let one = one_pass_pca(&m, |_| k, None, &|_, _| {}).unwrap();
         assert_eq!(one.terms, k);
-        for i in 0..n {
-            let (a, b) = (one.pca.eigenvalues[i], two.eigenvalues[i]);
-            assert!((a - b).abs() <= 1e-9 * two.eigenvalues[0], "λ_{i}: {a} against {b}");
+        assert!(!one.report.exact_fallback);
+        assert_eq!(one.report.sketch_columns, sketch_columns(k));
+        // Never better than the optimum, and within 1 % of it.
+        let (ritz, best) = (one.pca.rms(k), exact.rms(k));
+        assert!(ritz >= best * (1.0 - 1e-6) && ritz <= best * 1.01, "Ritz RMS {ritz}, exact {best}");
+        // The leading values agree with the exact eigenvalues.
+        for i in 0..k {
+            let (a, b) = (one.pca.eigenvalues[i], exact.eigenvalues[i]);
+            assert!((a - b).abs() <= 1e-4 * b, "σ²_{i}: {a} against λ {b}");
         }
+        // The error of Σ e_i v_iᵀ, measured against the matrix.
+        let mut se = 0f64;
+        for (j, col) in cols.iter().enumerate() {
+            for (r, &x) in col.iter().enumerate() {
+                let approx: f64 = (0..k).map(|i| one.eigenimages[i * rows + r] as f64 * one.pca.vectors[i][j]).sum();
+                se += (approx - x as f64).powi(2);
+            }
+        }
+        let measured = (se / (rows * n) as f64).sqrt();
+        assert!((measured - ritz).abs() <= 1e-3 * ritz, "measured {measured}, reported {ritz}");
         // And the same sums for any thread count.
         let again = rayon::ThreadPoolBuilder::new().num_threads(3).build().unwrap().install(|| one_pass_pca(&m, |_| k, None, &|_, _| {}).unwrap());
         assert!(one.pca.eigenvalues.iter().zip(&again.pca.eigenvalues).all(|(a, b)| a.to_bits() == b.to_bits()));
         assert!(one.eigenimages.iter().zip(&again.eigenimages).all(|(a, b)| a.to_bits() == b.to_bits()));
-        assert!(!one.report.second_pass, "projection share {}", one.report.projection_share);
-        assert!(one.report.projection_share <= MAX_PROJECTION_SHARE);
-        let exact = two.eigenimages(&m, k, dir.path(), None).unwrap();
-        // The squared difference to the exact eigenimages is the reported
-        // energy, up to f32 rounding of the two routes.
-        let diff: f64 = one.eigenimages.iter().zip(exact.iter()).map(|(x, y)| ((x - y) as f64).powi(2)).sum();
-        let norm: f64 = exact.iter().map(|&y| (y as f64).powi(2)).sum();
-        let e = one.report.projection_energy;
-        assert!((diff - e).abs() <= 0.05 * e + 1e-10 * norm, "measured {diff}, reported {e}");
     }
 
-    /// A sketch too small for the terms asked falls back to the exact
-    /// second pass.
+    /// More terms than the sketch holds take the exact route.
     #[test]
-    fn too_many_terms_for_the_sketch_take_a_second_pass() {
+    fn terms_beyond_the_sketch_take_the_exact_route() {
         let dir = tempfile::tempdir().unwrap();
         let (rows, n) = (3 * 30_000, 30);
         let m = FieldMatrix::from_columns(dir.path(), &field(rows, n, 0.05), Transform::Linear).unwrap();
         // The pilot is told 1 term (sketch of 10), the full matrix 20.
         let one = one_pass_pca(&m, |p| if p.rows < rows { 1 } else { 20 }, None, &|_, _| {}).unwrap();
-        assert!(one.report.second_pass);
-        let exact = Pca::of(&m, None).eigenimages(&m, 20, dir.path(), None).unwrap();
-        assert_eq!(one.eigenimages.len(), exact.len());
-        assert!(one.eigenimages.iter().zip(exact.iter()).all(|(a, b)| (a - b).abs() <= 1e-4 * (1.0 + b.abs())));
+        assert!(one.report.exact_fallback);
+        assert_eq!(one.terms, 20);
+        let exact = Pca::of(&m, None);
+        assert!(one.pca.eigenvalues.iter().zip(&exact.eigenvalues).all(|(a, b)| a.to_bits() == b.to_bits()));
+        let images = exact.eigenimages(&m, 20, dir.path(), None).unwrap();
+        assert_eq!(one.eigenimages.len(), images.len());
+        assert!(one.eigenimages.iter().zip(images.iter()).all(|(a, b)| (a - b).abs() <= 1e-4 * (1.0 + b.abs())));
     }
 }

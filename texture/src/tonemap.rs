@@ -57,8 +57,15 @@ pub fn display(v: f32, exposure: f32) -> f32 {
 /// Sum of squared display differences and the sample count, so callers can
 /// pool several images.
 pub fn squared_error(reference: &[f32], test: &[f32], exposure: f32) -> (f64, usize) {
-    let to_display = |src: &[f32], out: &mut [f32]| display_slice(src, exposure, out);
-    (sum_squared_differences(reference, test, to_display, to_display), reference.len())
+    let se = sum_squared_differences(
+        reference,
+        test,
+        #[inline(always)]
+        move |src, out| display_slice(src, exposure, out),
+        #[inline(always)]
+        move |src, out| display_slice(src, exposure, out),
+    );
+    (se, reference.len())
 }
 
 /// [`display`] of every value of `src` into `out` (a plain loop over
@@ -67,8 +74,9 @@ pub fn display_into(src: &[f32], exposure: f32, out: &mut [f32]) {
     wide(#[inline(always)] move || display_slice(src, exposure, out))
 }
 
+/// [`display_into`]'s loop, for callers already inside `wide`.
 #[inline(always)]
-fn display_slice(src: &[f32], exposure: f32, out: &mut [f32]) {
+pub(crate) fn display_slice(src: &[f32], exposure: f32, out: &mut [f32]) {
     for (o, &v) in out.iter_mut().zip(src) {
         *o = display(v, exposure);
     }

@@ -36,22 +36,40 @@ impl Transform {
         }
     }
 
-    /// [`Transform::forward`] of every value of `src` into `out`.
-    #[inline]
+    /// [`Transform::forward`] of every value of `src` into `out`, at the
+    /// CPU's vector width.
     pub fn forward_into(self, src: &[f32], out: &mut [f32]) {
-        wide(#[inline(always)] move || match self {
-            Transform::Log { delta } => out.iter_mut().zip(src).for_each(|(o, &m)| *o = fast_ln(delta + m)),
-            Transform::Linear => out.copy_from_slice(src),
-        })
+        wide(
+            #[inline(always)]
+            move || self.forward_slice(src, out),
+        )
     }
 
-    /// [`Transform::inverse`] of every value of `src` into `out`.
-    #[inline]
+    /// [`Transform::inverse`] of every value of `src` into `out`, at the
+    /// CPU's vector width.
     pub fn inverse_into(self, src: &[f32], out: &mut [f32]) {
-        wide(#[inline(always)] move || match self {
+        wide(
+            #[inline(always)]
+            move || self.inverse_slice(src, out),
+        )
+    }
+
+    /// [`Transform::forward_into`]'s loop, for callers already inside `wide`.
+    #[inline(always)]
+    pub(crate) fn forward_slice(self, src: &[f32], out: &mut [f32]) {
+        match self {
+            Transform::Log { delta } => out.iter_mut().zip(src).for_each(|(o, &m)| *o = fast_ln(delta + m)),
+            Transform::Linear => out.copy_from_slice(src),
+        }
+    }
+
+    /// [`Transform::inverse_into`]'s loop, for callers already inside `wide`.
+    #[inline(always)]
+    pub(crate) fn inverse_slice(self, src: &[f32], out: &mut [f32]) {
+        match self {
             Transform::Log { delta } => out.iter_mut().zip(src).for_each(|(o, &v)| *o = (fast_exp(v) - delta).max(0.0)),
             Transform::Linear => out.iter_mut().zip(src).for_each(|(o, &v)| *o = v.max(0.0)),
-        })
+        }
     }
 
     pub fn name(self) -> &'static str {
