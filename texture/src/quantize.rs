@@ -23,13 +23,19 @@ impl Range {
         }
     }
 
-    #[inline]
+    #[inline(always)]
     pub fn quantize(&self, v: f32) -> u8 {
         let span = self.max - self.min;
         if span <= 0.0 {
             return 0;
         }
-        ((v - self.min) / span * 255.0).round().clamp(0.0, 255.0) as u8
+        // Nearest (ties to even) by adding and removing 1.5 · 2²³, the
+        // integer read from the bits: `round` is a library call and a
+        // saturating `as u8` a scalar one, either keeps loops scalar. NaN
+        // becomes 0 (`max`).
+        const SHIFT: f32 = 12_582_912.0;
+        let x = ((v - self.min) / span * 255.0).max(0.0).min(255.0);
+        ((x + SHIFT).to_bits() - SHIFT.to_bits()) as u8
     }
 
     /// The step of one code: `(max − min) / 255`.
@@ -46,15 +52,36 @@ impl Range {
 
 /// Ranges of the three channels of interleaved RGB values.
 pub fn rgb_ranges(rgb: &[f32]) -> [Range; 3] {
-    let init = ([f32::INFINITY; 3], [f32::NEG_INFINITY; 3]);
-    let (lo, hi) = rgb.chunks_exact(3).fold(init, |(mut lo, mut hi), p| {
-        for c in 0..3 {
-            lo[c] = lo[c].min(p[c]);
-            hi[c] = hi[c].max(p[c]);
+    // Per-lane extremes over runs of PERIOD samples (whole pixels, whole
+    // vectors), then per channel: min and max are exact in any order.
+    const PERIOD: usize = 48;
+    let (lo, hi) = jnd_storage::wide_simd::wide(
+        #[inline(always)]
+        move || {
+            let (mut lo, mut hi) = ([f32::INFINITY; PERIOD], [f32::NEG_INFINITY; PERIOD]);
+            let mut runs = rgb.chunks_exact(PERIOD);
+            for run in &mut runs {
+                for j in 0..PERIOD {
+                    lo[j] = lo[j].min(run[j]);
+                    hi[j] = hi[j].max(run[j]);
+                }
+            }
+            for (j, &v) in runs.remainder().iter().enumerate() {
+                lo[j] = lo[j].min(v);
+                hi[j] = hi[j].max(v);
+            }
+            (lo, hi)
+        },
+    );
+    [0, 1, 2].map(|c| {
+        let min = (c..PERIOD).step_by(3).map(|j| lo[j]).fold(f32::INFINITY, f32::min);
+        let max = (c..PERIOD).step_by(3).map(|j| hi[j]).fold(f32::NEG_INFINITY, f32::max);
+        if min > max {
+            Range { min: 0.0, max: 0.0 }
+        } else {
+            Range { min, max }
         }
-        (lo, hi)
-    });
-    [0, 1, 2].map(|c| if lo[c] > hi[c] { Range { min: 0.0, max: 0.0 } } else { Range { min: lo[c], max: hi[c] } })
+    })
 }
 
 /// Quantize an RGB image to RGBA8 padded to whole 4 × 4 blocks by repeating
@@ -63,15 +90,26 @@ pub fn rgb_ranges(rgb: &[f32]) -> [Range; 3] {
 pub fn quantize_rgb_padded(rgb: &[f32], width: usize, height: usize, ranges: &[Range; 3]) -> (Vec<u8>, usize, usize) {
     let (w4, h4) = (width.next_multiple_of(4), height.next_multiple_of(4));
     let mut out = vec![255u8; w4 * h4 * 4];
-    for y in 0..h4 {
-        let sy = y.min(height - 1);
-        for x in 0..w4 {
-            let sx = x.min(width - 1);
-            let i = (sy * width + sx) * 3;
-            let o = (y * w4 + x) * 4;
-            for c in 0..3 {
-                out[o + c] = ranges[c].quantize(rgb[i + c]);
-            }
+    if width == 0 || height == 0 {
+        return (out, w4, h4);
+    }
+    for (y, row) in out.chunks_exact_mut(w4 * 4).enumerate() {
+        let src = &rgb[y.min(height - 1) * width * 3..][..width * 3];
+        let inside = &mut row[..width * 4];
+        jnd_storage::wide_simd::wide(
+            #[inline(always)]
+            move || {
+                for (o, p) in inside.chunks_exact_mut(4).zip(src.chunks_exact(3)) {
+                    for c in 0..3 {
+                        o[c] = ranges[c].quantize(p[c]);
+                    }
+                }
+            },
+        );
+        // Columns beyond the image repeat its last one.
+        let (inside, pad) = row.split_at_mut(width * 4);
+        for o in pad.chunks_exact_mut(4) {
+            o.copy_from_slice(&inside[(width - 1) * 4..width * 4]);
         }
     }
     (out, w4, h4)

@@ -118,15 +118,25 @@ const CHUNK: usize = 3 * 4096;
 /// transformed domain (inlined into its callers' [`wide`] loops).
 #[inline(always)]
 fn weighted_sum(texels: &[Vec<u8>], ranges: &[[Range; 3]], weights: &[f32], at: usize, acc: &mut [f32]) {
+    // Runs of PERIOD samples (whole pixels, whole vectors) against the
+    // channel constants repeated as long, so the loop has no stride 3.
+    const PERIOD: usize = 48;
     acc.fill(0.0);
     let len = acc.len();
     for (i, term) in texels.iter().enumerate() {
         let (w, r) = (weights[i], &ranges[i]);
-        let (min, step) = ([r[0].min, r[1].min, r[2].min], [r[0].step(), r[1].step(), r[2].step()]);
-        for (a, q) in acc.chunks_exact_mut(3).zip(term[at..at + len].chunks_exact(3)) {
-            for ch in 0..3 {
-                a[ch] += w * (min[ch] + q[ch] as f32 * step[ch]);
+        let min: [f32; PERIOD] = std::array::from_fn(|j| r[j % 3].min);
+        let step: [f32; PERIOD] = std::array::from_fn(|j| r[j % 3].step());
+        let q = &term[at..at + len];
+        let mut runs = acc.chunks_exact_mut(PERIOD).zip(q.chunks_exact(PERIOD));
+        for (a, q) in &mut runs {
+            for j in 0..PERIOD {
+                a[j] += w * (min[j] + q[j] as f32 * step[j]);
             }
+        }
+        let done = len / PERIOD * PERIOD;
+        for (j, (a, &q)) in acc[done..].iter_mut().zip(&q[done..]).enumerate() {
+            *a += w * (min[j] + q as f32 * step[j]);
         }
     }
 }

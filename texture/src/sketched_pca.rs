@@ -236,9 +236,30 @@ fn sketch_and_cross(band: MatRef<'_, f32>, omega: MatRef<'_, f32>, sums: &mut Gr
         }
         for j in 0..n {
             let col = a.col(j).try_as_col_major().expect("band columns are contiguous").as_slice();
-            acc[(j, s)] += jnd_storage::wide_simd::wide(#[inline(always)] move || jnd_storage::wide_simd::lane_sum(col, |v| (v as f64) * (v as f64)));
+            acc[(j, s)] += jnd_storage::wide_simd::wide(
+                #[inline(always)]
+                move || sum_of_squares(col),
+            );
         }
     });
+}
+
+/// `Σ v²` of one block's column: f32 squares in 64 interleaved lanes (at
+/// most 64 terms each for a block of [`BLOCK_ROWS`], the rounding of the
+/// block products themselves), the lanes summed in f64.
+#[inline(always)]
+fn sum_of_squares(col: &[f32]) -> f64 {
+    let mut lanes = [0f32; 64];
+    let mut runs = col.chunks_exact(64);
+    for run in &mut runs {
+        for (l, &v) in lanes.iter_mut().zip(run) {
+            *l += v * v;
+        }
+    }
+    for (l, &v) in lanes.iter_mut().zip(runs.remainder()) {
+        *l += v * v;
+    }
+    lanes.iter().map(|&l| l as f64).sum()
 }
 
 /// The Ritz decomposition of the pass's sums.

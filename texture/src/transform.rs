@@ -122,13 +122,17 @@ pub fn fast_exp(x: f32) -> f32 {
     // Round to nearest by adding and removing 1.5 · 2²³ (no `roundf` call,
     // which baseline x86-64 has no vector instruction for).
     const SHIFT: f32 = 12_582_912.0;
-    let n = (x * std::f32::consts::LOG2_E + SHIFT) - SHIFT;
+    let shifted = x * std::f32::consts::LOG2_E + SHIFT;
+    let n = shifted - SHIFT;
     let r = (x - n * 0.693_359_4) - n * -2.121_944_4e-4;
     let p = 1.0 + r * (1.0 + r * (0.5 + r * (1.0 / 6.0 + r * (1.0 / 24.0 + r * (1.0 / 120.0 + r * (1.0 / 720.0 + r * (1.0 / 5040.0)))))));
+    // n as an integer straight from the bits (the spacing of f32 near SHIFT
+    // is 1): `n as i32`, a saturating conversion, keeps the loop scalar.
+    let ni = shifted.to_bits() as i32 - SHIFT.to_bits() as i32;
     // n ∈ [−126, 128]: 2^n as two halves, so n = 128 does not overflow the exponent field.
-    let half = (n as i32) >> 1;
+    let half = ni >> 1;
     let a = f32::from_bits(((half + 127) << 23) as u32);
-    let b = f32::from_bits(((n as i32 - half + 127) << 23) as u32);
+    let b = f32::from_bits(((ni - half + 127) << 23) as u32);
     p * a * b
 }
 
