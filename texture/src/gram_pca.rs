@@ -39,7 +39,8 @@ use crate::field_matrix::FieldMatrix;
 pub struct Pca {
     pub rows: usize,
     pub cols: usize,
-    /// Eigenvalues λ_i = σ_i², descending, all N of them (negative round-off clamped to 0).
+    /// λ_i = σ_i², descending: all N eigenvalues of G (negative round-off
+    /// clamped to 0), or the r Ritz values of `sketched_pca`.
     pub eigenvalues: Vec<f64>,
     /// ‖M̃‖² (the trace of G).
     pub energy: f64,

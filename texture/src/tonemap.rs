@@ -68,13 +68,8 @@ pub fn squared_error(reference: &[f32], test: &[f32], exposure: f32) -> (f64, us
     (se, reference.len())
 }
 
-/// [`display`] of every value of `src` into `out` (a plain loop over
-/// inlined code, so it vectorizes).
-pub fn display_into(src: &[f32], exposure: f32, out: &mut [f32]) {
-    wide(#[inline(always)] move || display_slice(src, exposure, out))
-}
-
-/// [`display_into`]'s loop, for callers already inside `wide`.
+/// [`display`] of every value of `src` into `out` (inlined: called inside
+/// `jnd_storage::wide_simd::wide`, it runs at that width).
 #[inline(always)]
 pub(crate) fn display_slice(src: &[f32], exposure: f32, out: &mut [f32]) {
     for (o, &v) in out.iter_mut().zip(src) {

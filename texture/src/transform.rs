@@ -11,7 +11,6 @@
 /// enough that black pixels (m = 0) do not dominate the log range.
 pub const DEFAULT_DELTA: f32 = 1e-4;
 
-use jnd_storage::wide_simd::wide;
 
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum Transform {
@@ -36,25 +35,8 @@ impl Transform {
         }
     }
 
-    /// [`Transform::forward`] of every value of `src` into `out`, at the
-    /// CPU's vector width.
-    pub fn forward_into(self, src: &[f32], out: &mut [f32]) {
-        wide(
-            #[inline(always)]
-            move || self.forward_slice(src, out),
-        )
-    }
-
-    /// [`Transform::inverse`] of every value of `src` into `out`, at the
-    /// CPU's vector width.
-    pub fn inverse_into(self, src: &[f32], out: &mut [f32]) {
-        wide(
-            #[inline(always)]
-            move || self.inverse_slice(src, out),
-        )
-    }
-
-    /// [`Transform::forward_into`]'s loop, for callers already inside `wide`.
+    /// [`Transform::forward`] of every value of `src` into `out` (inlined:
+    /// called inside `jnd_storage::wide_simd::wide`, it runs at that width).
     #[inline(always)]
     pub(crate) fn forward_slice(self, src: &[f32], out: &mut [f32]) {
         match self {
@@ -63,7 +45,8 @@ impl Transform {
         }
     }
 
-    /// [`Transform::inverse_into`]'s loop, for callers already inside `wide`.
+    /// [`Transform::inverse`] of every value of `src` into `out` (inlined,
+    /// as [`Transform::forward_slice`]).
     #[inline(always)]
     pub(crate) fn inverse_slice(self, src: &[f32], out: &mut [f32]) {
         match self {
