@@ -409,6 +409,19 @@ mod tests {
         assert!(one.eigenimages.iter().zip(&again.eigenimages).all(|(a, b)| a.to_bits() == b.to_bits()));
     }
 
+    /// A matrix of zeros (black images, linear): no Ritz basis, so the
+    /// exact route, and no NaN anywhere.
+    #[test]
+    fn a_zero_matrix_takes_the_exact_route_without_nan() {
+        let dir = tempfile::tempdir().unwrap();
+        let m = FieldMatrix::from_columns(dir.path(), &vec![vec![0f32; 3 * 500]; 5], Transform::Linear).unwrap();
+        let one = one_pass_pca(&m, |_| 2, None, &|_, _| {}).unwrap();
+        assert!(one.report.exact_fallback);
+        assert_eq!(one.terms, 2);
+        assert!(one.eigenimages.iter().all(|&v| v == 0.0));
+        assert!(one.pca.rms(2) == 0.0 && one.pca.vectors.iter().flatten().all(|v| v.is_finite()));
+    }
+
     /// More terms than the sketch holds take the exact route.
     #[test]
     fn terms_beyond_the_sketch_take_the_exact_route() {
