@@ -221,21 +221,38 @@ impl Band {
         }
     }
 
-    /// out += A·x.
+    /// out += A·x. Each row sums its neighbours in the order dj, di =
+    /// −1, 0, 1 (the same bits whichever branch below runs).
     fn mul_add(&self, x: &[f64], out: &mut [f64]) {
-        let size = self.size as i64;
-        for k in 0..self.band.len() {
-            let (i, j) = (k as i64 % size, k as i64 / size);
-            let mut v = 0.0;
-            for dj in -1..=1i64 {
-                for di in -1..=1i64 {
-                    let (ii, jj) = (i + di, j + dj);
-                    if ii >= 0 && jj >= 0 && ii < size && jj < size {
-                        v += self.band[k][((dj + 1) * 3 + (di + 1)) as usize] * x[(jj * size + ii) as usize];
+        let size = self.size;
+        for j in 0..size {
+            let interior_row = j >= 1 && j + 1 < size;
+            for i in 0..size {
+                let k = j * size + i;
+                let b = &self.band[k];
+                let mut v = 0.0;
+                if interior_row && i >= 1 && i + 1 < size {
+                    // All nine neighbours exist: no bounds to test.
+                    for dj in 0..3 {
+                        let row = &x[(j + dj - 1) * size + i - 1..][..3];
+                        for di in 0..3 {
+                            v += b[dj * 3 + di] * row[di];
+                        }
+                    }
+                } else {
+                    for dj in 0..3 {
+                        if j + dj < 1 || j + dj > size {
+                            continue;
+                        }
+                        for di in 0..3 {
+                            if i + di >= 1 && i + di <= size {
+                                v += b[dj * 3 + di] * x[(j + dj - 1) * size + i + di - 1];
+                            }
+                        }
                     }
                 }
+                out[k] += v;
             }
-            out[k] += v;
         }
     }
 
@@ -417,6 +434,40 @@ fn rms_log(ps: &[Prepared], b: &DBrdf, ndf: &ParabolicNdf) -> f64 {
 mod tests {
     use super::*;
     use crate::directions::{bonn_angles, direction};
+
+    /// `Band::mul_add` is the banded product, term for term in the order
+    /// the band documents (so the same bits as a plain nine-point loop).
+    #[test]
+    fn band_product_is_the_nine_point_sum() {
+        let size = 7;
+        let mut band = Band::new(size);
+        let mut seed = 0x1234_5678u32;
+        let mut rnd = || {
+            seed ^= seed << 13;
+            seed ^= seed >> 17;
+            seed ^= seed << 5;
+            seed as f64 / u32::MAX as f64 - 0.5
+        };
+        for b in band.band.iter_mut() {
+            b.iter_mut().for_each(|v| *v = rnd());
+        }
+        let x: Vec<f64> = (0..size * size).map(|_| rnd()).collect();
+        let mut out = vec![0.25; size * size];
+        band.mul_add(&x, &mut out);
+        for k in 0..size * size {
+            let (i, j) = ((k % size) as i64, (k / size) as i64);
+            let mut v = 0.0;
+            for dj in -1..=1i64 {
+                for di in -1..=1i64 {
+                    let (ii, jj) = (i + di, j + dj);
+                    if (0..size as i64).contains(&ii) && (0..size as i64).contains(&jj) {
+                        v += band.band[k][((dj + 1) * 3 + di + 1) as usize] * x[(jj * size as i64 + ii) as usize];
+                    }
+                }
+            }
+            assert_eq!(out[k].to_bits(), (0.25 + v).to_bits(), "row {k}");
+        }
+    }
 
     /// An anisotropic lobe: elliptical Gaussian in the parabolic plane,
     /// wider along x than y, tinted.
