@@ -150,3 +150,25 @@ impl Pack {
         Ok(Pack { meta, terms, weights, cube })
     }
 }
+
+#[cfg(test)]
+mod tests {
+    /// `pack.json` numbers read back to the same bits (serde_json's
+    /// `float_roundtrip`): the metadata written equals the metadata read,
+    /// timings included.
+    #[test]
+    fn json_floats_read_back_to_the_same_bits() {
+        let mut seed = 0x9E37_79B9_7F4A_7C15u64;
+        let mut values = vec![0.003_800_357_000_000_000_3f64, 1e-300, 5e-324, 1.0 / 3.0];
+        for _ in 0..10_000 {
+            seed ^= seed << 13;
+            seed ^= seed >> 7;
+            seed ^= seed << 17;
+            values.push(f64::from_bits(seed >> 2) * 1e-3);
+        }
+        for v in values.into_iter().filter(|v| v.is_finite()) {
+            let back: f64 = serde_json::from_str(&serde_json::to_string(&v).unwrap()).unwrap();
+            assert_eq!(back.to_bits(), v.to_bits(), "{v:e}");
+        }
+    }
+}
