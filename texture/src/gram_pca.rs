@@ -6,12 +6,13 @@
 //! [`BLOCK_ROWS`] rows: each block's product (its lower triangle) in f32,
 //! summed into f64. Block `b` goes to accumulator `b % TASKS` ([`TASKS`]
 //! of them), each summed in increasing `b` and all in order, so the result
-//! does not depend on the number of threads. [`accumulate_band`] does this
-//! for one band of rows at a time, for a stored matrix ([`gram`]) or one
-//! streamed from the images (`sketched_pca`). Its eigenvectors are the
-//! weights; the eigenimages are `M̃ v_i`, from a second pass over the
-//! stored matrix ([`Pca::eigenimages`]) or the sketch of `sketched_pca`.
-//! No centering: as the thesis notes,
+//! does not depend on the number of threads. [`blockwise`] is that block
+//! loop; [`accumulate_band`] runs it for the Gram matrix and the products
+//! `band · Ω` of one band of rows, for a stored matrix ([`gram`]) or one
+//! streamed from the images (`sketched_pca`'s pilot and exact route,
+//! which also runs its Ritz products through [`blockwise`]). G's
+//! eigenvectors are the weights; the eigenimages are `M̃ v_i`, from a
+//! second pass ([`Pca::eigenimages`]). No centering: as the thesis notes,
 //! the first term then carries the mean image.
 //!
 //! Cost: `rows · N² / 2` multiply-adds for G, `rows · N · k` for the eigenimages;
