@@ -1,8 +1,8 @@
 //! Building a light-field pack from a folder's images (thesis ch. 4 §1–§5).
 //!
 //! Stages, each timed in `pack.json`: probe every image (sizes must agree)
-//! → one pass over the transformed matrix (`sketched_pca`: Gram matrix,
-//! sketch, eigen-decomposition, choosing k, eigenimages), read band by band
+//! → one pass over the transformed matrix (`sketched_pca`: pilot, sketch
+//! products, Rayleigh–Ritz, choosing k, eigenimages), read band by band
 //! from OpenEXR images (`field_bands`) or, for other formats, from the
 //! matrix decoded into a scratch file first (`field_matrix`) →
 //! quantization and BC1 per term → 8-bit weights and the RBF cube map →

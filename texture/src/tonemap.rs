@@ -8,9 +8,9 @@
 //! applied to the reference and to the reconstruction, so the RMS compares
 //! what one display shows of both. Units: 8-bit display levels.
 
-pub const KEY: f64 = 0.18;
-
 use jnd_storage::wide_simd::{lane_sum, wide};
+
+pub const KEY: f64 = 0.18;
 const EPS: f64 = 1e-6;
 
 /// The exposure `s` of an RGB image.
@@ -55,17 +55,37 @@ pub fn display(v: f32, exposure: f32) -> f32 {
 }
 
 /// Sum of squared display differences and the sample count, so callers can
-/// pool several images.
+/// pool several images. Fixed chunks summed in order (the same result for
+/// any thread count); the display values are formed 256 at a time inside
+/// [`wide`], since an in-order f64 sum over a per-value closure keeps the
+/// whole loop scalar.
 pub fn squared_error(reference: &[f32], test: &[f32], exposure: f32) -> (f64, usize) {
-    let se = sum_squared_differences(
-        reference,
-        test,
-        #[inline(always)]
-        move |src, out| display_slice(src, exposure, out),
-        #[inline(always)]
-        move |src, out| display_slice(src, exposure, out),
-    );
-    (se, reference.len())
+    use rayon::prelude::*;
+    assert_eq!(reference.len(), test.len());
+    let partial: Vec<f64> = reference
+        .par_chunks(1 << 14)
+        .zip(test.par_chunks(1 << 14))
+        .map(|(a, b)| {
+            wide(
+                #[inline(always)]
+                move || {
+                    let (mut x, mut y) = ([0f32; 256], [0f32; 256]);
+                    let mut sum = 0f64;
+                    for (a, b) in a.chunks(256).zip(b.chunks(256)) {
+                        let (x, y) = (&mut x[..a.len()], &mut y[..a.len()]);
+                        display_slice(a, exposure, x);
+                        display_slice(b, exposure, y);
+                        for (x, y) in x.iter_mut().zip(y.iter()) {
+                            *x -= y;
+                        }
+                        sum += lane_sum(x, |v| (v as f64) * (v as f64));
+                    }
+                    sum
+                },
+            )
+        })
+        .collect();
+    (partial.iter().sum(), reference.len())
 }
 
 /// [`display`] of every value of `src` into `out` (inlined: called inside
@@ -75,38 +95,6 @@ pub(crate) fn display_slice(src: &[f32], exposure: f32, out: &mut [f32]) {
     for (o, &v) in out.iter_mut().zip(src) {
         *o = display(v, exposure);
     }
-}
-
-/// `Σ (fa(a)_i − fb(b)_i)²` in f64, where `fa` and `fb` map a slice of
-/// values into one of equal length, over fixed chunks summed in order (the
-/// same result for any thread count). The maps run 256 values at a time,
-/// inside [`wide`] (so maps that inline vectorize at its width): an in-order
-/// f64 sum over a per-value closure keeps the whole loop scalar.
-pub fn sum_squared_differences(a: &[f32], b: &[f32], fa: impl Fn(&[f32], &mut [f32]) + Sync, fb: impl Fn(&[f32], &mut [f32]) + Sync) -> f64 {
-    use rayon::prelude::*;
-    assert_eq!(a.len(), b.len());
-    let (fa, fb) = (&fa, &fb);
-    let partial: Vec<f64> = a
-        .par_chunks(1 << 14)
-        .zip(b.par_chunks(1 << 14))
-        .map(|(a, b)| {
-            wide(#[inline(always)] move || {
-                let (mut x, mut y) = ([0f32; 256], [0f32; 256]);
-                let mut sum = 0f64;
-                for (a, b) in a.chunks(256).zip(b.chunks(256)) {
-                    let (x, y) = (&mut x[..a.len()], &mut y[..a.len()]);
-                    fa(a, x);
-                    fb(b, y);
-                    for (x, y) in x.iter_mut().zip(y.iter()) {
-                        *x -= y;
-                    }
-                    sum += lane_sum(x, |v| (v as f64) * (v as f64));
-                }
-                sum
-            })
-        })
-        .collect();
-    partial.iter().sum()
 }
 
 /// Tone-mapped RMS of one image against its reference.
