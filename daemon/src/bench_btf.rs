@@ -11,7 +11,8 @@ use serde_json::{json, Value};
 
 use jnd_material::decompose::{decompose, DecomposeSettings};
 use jnd_material::directions::bonn_angles;
-use jnd_material::render::{render_btf, sobel_normals};
+use jnd_material::render::sobel_normals;
+use jnd_material::render_gpu::Renderer;
 use jnd_material::synthetic::{synthetic_gbrdf, RELIEF};
 use jnd_storage::gbrdf_bundle::{write_bundle, GBrdf};
 
@@ -34,22 +35,45 @@ fn cluster_accuracy(found: &GBrdf, truth: &GBrdf) -> f64 {
     right as f64 / n as f64
 }
 
+/// Seconds to render the BTF for `angles` on `r`, and the share of pixels
+/// differing from `reference` by more than 1e-4 of their image's largest
+/// value (as `material/tests/render_gpu.rs` counts them).
+fn timed_render(r: &Renderer, angles: &[(f64, f64)], reference: &[Vec<f32>]) -> Result<(f64, f64)> {
+    let t = Instant::now();
+    let btf = r.render_btf(angles)?;
+    let s = t.elapsed().as_secs_f64();
+    let (mut off, mut pixels) = (0usize, 0usize);
+    for (a, b) in btf.images.iter().zip(reference) {
+        let max = b.iter().copied().fold(0f32, f32::max);
+        off += a.chunks(3).zip(b.chunks(3)).filter(|(p, q)| (0..3).any(|c| (p[c] - q[c]).abs() > 1e-4 * max)).count();
+        pixels += b.len() / 3;
+    }
+    Ok((s, off as f64 / pixels.max(1) as f64))
+}
+
 pub fn run(sizes: &[(usize, usize)], max_thetas: &[f64]) -> Result<Value> {
     let work = tempfile::Builder::new().prefix("jnd-bench-btf-").tempdir()?;
     let mut rows = Vec::new();
+    let gpu = jnd_gpu::GpuContext::new().ok();
     println!("jnd bench btf — {} — generated two-material BTF (2 texels of relief), all pairs of the Bonn directions up to θmax", machine());
+    println!("rendering: CPU twin, and {}", gpu.as_ref().map_or("no GPU adapter".to_string(), |c| format!("the wgpu kernel on {}", c.describe())));
     println!();
-    println!("{:>9} {:>6} {:>7} {:>9} {:>8} {:>8} {:>8} {:>8} {:>9} {:>9} {:>10} {:>8} {:>8} {:>8} {:>7}", "texels", "θmax", "images", "render s", "meso s", "fit s", "cluster", "mat s", "error s", "total s", "peak RSS", "bundle", "JND", "depth %", "normal°");
+    println!("{:>9} {:>6} {:>7} {:>9} {:>9} {:>9} {:>8} {:>8} {:>8} {:>8} {:>9} {:>9} {:>10} {:>8} {:>8} {:>8} {:>7}", "texels", "θmax", "images", "render s", "GPU s", "GPU diff", "meso s", "fit s", "cluster", "mat s", "error s", "total s", "peak RSS", "bundle", "JND", "depth %", "normal°");
     for &(w, h) in sizes {
         for &theta in max_thetas {
             let truth = synthetic_gbrdf(w as u32, h as u32, 11);
             let angles: Vec<(f64, f64)> = bonn_angles().into_iter().filter(|a| a.0 <= theta).collect();
             let t = Instant::now();
-            let btf = render_btf(&truth, &angles);
+            let btf = Renderer::new(&truth, None)?.render_btf(&angles)?;
             let render_s = t.elapsed().as_secs_f64();
+            let on_gpu = match &gpu {
+                Some(ctx) => Some(timed_render(&Renderer::new(&truth, Some(ctx))?, &angles, &btf.images)?),
+                None => None,
+            };
+            let (gpu_s, gpu_diff) = on_gpu.map_or(("-".to_string(), "-".to_string()), |(s, d)| (format!("{s:.2}"), format!("{:.3}%", 100.0 * d)));
             reset_peak_rss();
             let t = Instant::now();
-            let (g, report) = decompose(&btf, &DecomposeSettings::default(), truth.irradiance as f64, &|_| {});
+            let (g, report) = decompose(&btf, &DecomposeSettings::default(), truth.irradiance as f64, None, &|_| {})?;
             let total = t.elapsed().as_secs_f64();
             let rss = peak_rss_bytes();
             let dir = work.path().join(format!("b{w}x{h}_{theta}.gbrdf"));
@@ -66,14 +90,15 @@ pub fn run(sizes: &[(usize, usize)], max_thetas: &[f64]) -> Result<Value> {
             let stage = |name: &str| report.seconds.iter().find(|s| s.0 == name).map_or(0.0, |s| s.1);
             let accuracy = cluster_accuracy(&g, &truth);
             println!(
-                "{:>9} {:>6.0} {:>7} {:>9.1} {:>8.1} {:>8.1} {:>7.1}% {:>8.1} {:>9.1} {:>9.1} {:>7.0} MB {:>5.0} kB {:>8.2} {:>8.2} {:>7.2}",
-                format!("{w}x{h}"), theta, btf.images.len(), render_s, stage("meso-structure"), stage("texel fit"), 100.0 * accuracy, stage("material fit"), stage("error report"), total,
+                "{:>9} {:>6.0} {:>7} {:>9.2} {:>9} {:>9} {:>8.1} {:>8.1} {:>7.1}% {:>8.1} {:>9.1} {:>9.1} {:>7.0} MB {:>5.0} kB {:>8.2} {:>8.2} {:>7.2}",
+                format!("{w}x{h}"), theta, btf.images.len(), render_s, gpu_s, gpu_diff, stage("meso-structure"), stage("texel fit"), 100.0 * accuracy, stage("material fit"), stage("error report"), total,
                 rss as f64 / 1e6, bytes as f64 / 1e3, report.rms_jnd, 100.0 * depth_rms / RELIEF as f64, errs[errs.len() / 2]
             );
-            rows.push(json!({"width": w, "height": h, "max_theta": theta, "images": btf.images.len(), "render_seconds": render_s, "report": report, "seconds": total, "peak_rss_bytes": rss, "bundle_bytes": bytes, "cluster_accuracy": accuracy, "depth_rms_percent": 100.0 * depth_rms / RELIEF as f64, "median_normal_error_deg": errs[errs.len() / 2]}));
+            rows.push(json!({"width": w, "height": h, "max_theta": theta, "images": btf.images.len(), "render_seconds": render_s, "gpu_render": on_gpu.map(|(s, d)| json!({"seconds": s, "share_of_pixels_off": d})), "report": report, "seconds": total, "peak_rss_bytes": rss, "bundle_bytes": bytes, "cluster_accuracy": accuracy, "depth_rms_percent": 100.0 * depth_rms / RELIEF as f64, "median_normal_error_deg": errs[errs.len() / 2]}));
         }
     }
     println!();
+    println!("render s: the input BTF rendered by the CPU twin; GPU s: the same on the wgpu kernel; GPU diff: its pixels off the CPU twin's by more than 1e-4 of the image's largest value (the decomposition's error report renders on the CPU)");
     println!("cluster: share of texels in the right material (after matching); depth %: RMS of the depth below the top against the truth, in % of the relief; normal°: median error of the depth map's normals");
     Ok(json!({"rows": rows}))
 }

@@ -170,9 +170,9 @@ fn gen_kinds() -> clap::builder::PossibleValuesParser {
     clap::builder::PossibleValuesParser::new(kinds)
 }
 
-pub fn gen(a: &GenArgs) -> Result<Value> {
+pub fn gen(a: &GenArgs, cfg: &Config) -> Result<Value> {
     if a.kind == "btf" {
-        return crate::cmd_btf::gen_btf(&a.output, a.size, a.seed, a.max_theta);
+        return crate::cmd_btf::gen_btf(&a.output, a.size, a.seed, a.max_theta, cfg);
     }
     if a.kind == "reflectance-field" {
         return crate::cmd_lightfield::gen_reflectance_field(&a.output, a.lights, a.size, a.seed);
@@ -367,9 +367,11 @@ fn build_asset(input: &Path, stem: &str, reported: &Path, outbox: &Path, staging
         }
         crate::pipeline::Plan::Btf(folder) => {
             let name = format!("{stem}.gbrdf");
-            let (data, summary) = crate::cmd_btf::load_btf(&folder, budget)?;
+            let (data, summary) = crate::cmd_btf::load_btf(&folder, budget, cfg.btf.linear_ldr)?;
             let stage = task.counter();
-            let (g, report) = jnd_material::decompose::decompose(&data, &jnd_material::decompose::DecomposeSettings::default(), 3.0, &|what| stage(what, 0, 1));
+            let gpu = crate::cmd_btf::render_device(None, cfg)?;
+            let settings = crate::cmd_btf::decompose_settings(&cfg.btf);
+            let (g, report) = jnd_material::decompose::decompose(&data, &settings, cfg.btf.irradiance, gpu.as_ref(), &|what| stage(what, 0, 1))?;
             crate::cmd_btf::write_with_preview(&staging.path().join(&name), &g)?;
             json!({
                 "input": input, "plan": "gbrdf", "outputs": [dir.join(&name)],

@@ -13,7 +13,7 @@ use serde_json::{json, Value};
 use jnd_material::btf_data::BtfData;
 use jnd_material::decompose::{decompose, DecomposeSettings};
 use jnd_material::directions::{bonn_angles, direction};
-use jnd_material::render::Scene;
+use jnd_material::render_gpu::Renderer;
 use jnd_storage::btf_input::{bonn_name, scan_btf};
 use jnd_storage::gbrdf_bundle::{read_bundle, write_bundle, GBrdf};
 use jnd_storage::gbrdf_gltf::{gltf_files, MaterialLobe};
@@ -31,18 +31,22 @@ pub struct BtfArgs {
     /// Bundle folder to create (NAME.gbrdf; replaced atomically).
     #[arg(short, long)]
     pub output: PathBuf,
-    /// Deepest meso-structure hypothesis, texels below the top.
-    #[arg(long, default_value_t = 3.0)]
-    pub max_depth: f64,
-    /// Most basis materials to consider.
-    #[arg(long, default_value_t = 4)]
-    pub max_materials: usize,
+    /// Deepest meso-structure hypothesis, texels below the top [default:
+    /// btf.max_depth of the config].
+    #[arg(long)]
+    pub max_depth: Option<f64>,
+    /// Most basis materials to consider [default: btf.max_materials].
+    #[arg(long)]
+    pub max_materials: Option<usize>,
     /// L_i of the capture: the radiance a white diffuse texel lit head-on
-    /// reflects is L_i/π.
-    #[arg(long, default_value_t = 3.0)]
-    pub irradiance: f64,
+    /// reflects is L_i/π [default: btf.irradiance].
+    #[arg(long)]
+    pub irradiance: Option<f64>,
     #[arg(long)]
     pub memory_budget: Option<String>,
+    /// GPU use for the error report's renders [default: gpu of the config].
+    #[arg(long, value_parser = ["auto", "off", "require"])]
+    pub gpu: Option<String>,
     #[arg(long)]
     pub json: bool,
 }
@@ -70,6 +74,9 @@ pub struct RenderArgs {
     /// .png (tone-mapped) or .exr (radiance).
     #[arg(short, long)]
     pub output: PathBuf,
+    /// GPU use [default: gpu of the config].
+    #[arg(long, value_parser = ["auto", "off", "require"])]
+    pub gpu: Option<String>,
     #[arg(long)]
     pub json: bool,
 }
@@ -85,11 +92,19 @@ pub struct CheckArgs {
     pub json: bool,
 }
 
+/// The device g-BRDF renders run on: `flag` (else the config's `gpu`);
+/// `auto` leaves out software adapters, on which the CPU twin is faster
+/// (docs/gbrdf.md).
+pub fn render_device(flag: Option<&str>, cfg: &Config) -> Result<Option<jnd_gpu::GpuContext>> {
+    let mode = jnd_gpu::GpuMode::parse(flag.unwrap_or(&cfg.gpu)).unwrap_or(jnd_gpu::GpuMode::Auto);
+    Ok(jnd_gpu::GpuContext::for_mode_hardware(mode)?)
+}
+
 /// Linear HDR image of the bundle for (light, view), tone-mapped to sRGB 8 bits.
-fn preview(g: &GBrdf, light: (f64, f64), view: (f64, f64)) -> (Vec<f32>, Vec<u8>) {
-    let img = Scene::new(g).render(direction(light.0, light.1), direction(view.0, view.1));
+fn preview(r: &Renderer, light: (f64, f64), view: (f64, f64)) -> Result<(Vec<f32>, Vec<u8>)> {
+    let img = r.render(direction(light.0, light.1), direction(view.0, view.1))?;
     let png = tonemap::to_srgb8(&img, tonemap::exposure(&img));
-    (img, png)
+    Ok((img, png))
 }
 
 fn png_bytes(w: u32, h: u32, rgb: Vec<u8>) -> Result<Vec<u8>> {
@@ -102,7 +117,7 @@ fn png_bytes(w: u32, h: u32, rgb: Vec<u8>) -> Result<Vec<u8>> {
 /// Write `g` as the bundle `dir` with its `preview.png` and its glTF
 /// approximation (`material.gltf` and textures).
 pub fn write_with_preview(dir: &Path, g: &GBrdf) -> Result<()> {
-    let (_, png) = preview(g, (45.0, 0.0), (0.0, 0.0));
+    let (_, png) = preview(&Renderer::new(g, None)?, (45.0, 0.0), (0.0, 0.0))?;
     let mut extra = vec![("preview.png".to_string(), png_bytes(g.width, g.height, png)?)];
     let normals = jnd_material::render::sobel_normals(g.width as usize, g.height as usize, |k| g.height_at(k) as f64);
     let lobes: Vec<MaterialLobe> = g
@@ -119,8 +134,10 @@ pub fn write_with_preview(dir: &Path, g: &GBrdf) -> Result<()> {
     Ok(())
 }
 
-/// Load a scanned BTF folder, linearized, within `budget` bytes.
-pub fn load_btf(dir: &Path, budget: u64) -> Result<(BtfData, Value)> {
+/// Load a scanned BTF folder, linearized, within `budget` bytes; 8-bit
+/// images are taken as linear when `linear_ldr` and no sidecar says
+/// otherwise.
+pub fn load_btf(dir: &Path, budget: u64, linear_ldr: bool) -> Result<(BtfData, Value)> {
     let input = scan_btf(dir)?;
     let (w, h) = (input.width as usize, input.height as usize);
     let need = BtfData::bytes_for(w, h, input.images.len());
@@ -134,7 +151,7 @@ pub fn load_btf(dir: &Path, budget: u64) -> Result<(BtfData, Value)> {
         bail!("{}: no reciprocal pairs (an image whose light and view are another's view and light); the meso-structure needs them", dir.display());
     }
     let dirs: Vec<([f64; 3], [f64; 3])> = input.images.iter().map(|im| (direction(im.light.0, im.light.1), direction(im.view.0, im.view.1))).collect();
-    let linear = input.linear;
+    let linear = input.linear.unwrap_or(linear_ldr);
     let images: Vec<Vec<f32>> = {
         use rayon::prelude::*;
         input
@@ -170,17 +187,19 @@ pub fn btf(a: &BtfArgs, cfg: &Config) -> Result<Value> {
         Some(s) => parse_bytes(s)?,
         None => cfg.memory_budget_bytes()?,
     };
-    if !(a.max_depth > 0.0 && a.max_depth.is_finite()) || a.max_materials == 0 || !(a.irradiance > 0.0) {
-        bail!("--max-depth and --irradiance must be positive, --max-materials at least 1");
+    let mut b = cfg.btf.clone();
+    b.max_depth = a.max_depth.unwrap_or(b.max_depth);
+    b.max_materials = a.max_materials.unwrap_or(b.max_materials);
+    b.irradiance = a.irradiance.unwrap_or(b.irradiance);
+    if !(b.max_depth > 0.0 && b.max_depth <= 64.0) || !(1..=16).contains(&b.max_materials) || !(b.irradiance > 0.0 && b.irradiance.is_finite()) {
+        bail!("--max-depth must lie in (0, 64] texels, --max-materials in 1…16 and --irradiance be positive");
     }
-    let (data, summary) = load_btf(&a.input, budget)?;
+    let gpu = render_device(a.gpu.as_deref(), cfg)?;
+    let (data, summary) = load_btf(&a.input, budget, b.linear_ldr)?;
     let read_s = t.elapsed().as_secs_f64();
-    let mut s = DecomposeSettings::default();
-    s.meso.depth.max_depth = a.max_depth;
-    s.clusters.max_clusters = a.max_materials;
     let task = crate::progress::Task::new(&a.input.display().to_string());
     let stage = task.counter();
-    let (g, report) = decompose(&data, &s, a.irradiance, &|what| stage(what, 0, 1));
+    let (g, report) = decompose(&data, &decompose_settings(&b), b.irradiance, gpu.as_ref(), &|what| stage(what, 0, 1))?;
     drop(task);
     write_with_preview(&a.output, &g)?;
     eprintln!(
@@ -190,14 +209,24 @@ pub fn btf(a: &BtfArgs, cfg: &Config) -> Result<Value> {
     Ok(json!({"input": summary, "output": a.output, "read_seconds": read_s, "report": report, "seconds": t.elapsed().as_secs_f64(), "peak_rss_bytes": peak_rss_bytes()}))
 }
 
-pub fn render(a: &RenderArgs) -> Result<Value> {
+/// The decomposition's settings from `[btf]`.
+pub fn decompose_settings(b: &crate::config::BtfConfig) -> DecomposeSettings {
+    let mut s = DecomposeSettings::default();
+    s.meso.depth.max_depth = b.max_depth;
+    s.clusters.max_clusters = b.max_materials;
+    s
+}
+
+pub fn render(a: &RenderArgs, cfg: &Config) -> Result<Value> {
     let ext = a.output.extension().and_then(|e| e.to_str()).unwrap_or("").to_ascii_lowercase();
     if ext != "exr" && ext != "png" {
         bail!("{}: use .png (tone-mapped) or .exr (radiance)", a.output.display());
     }
     let t = Instant::now();
     let g = read_bundle(&a.bundle)?;
-    let (img, png) = preview(&g, a.light, a.view);
+    let gpu = render_device(a.gpu.as_deref(), cfg)?;
+    let r = Renderer::new(&g, gpu.as_ref())?;
+    let (img, png) = preview(&r, a.light, a.view)?;
     if let Some(dir) = a.output.parent().filter(|p| !p.as_os_str().is_empty()) {
         std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
     }
@@ -206,15 +235,15 @@ pub fn render(a: &RenderArgs) -> Result<Value> {
     } else {
         write_png_rgb8(&a.output, g.width, g.height, png)?;
     }
-    eprintln!("rendered {} for light {:?}, view {:?} in {:.3} s → {}", a.bundle.display(), a.light, a.view, t.elapsed().as_secs_f64(), a.output.display());
-    Ok(json!({"bundle": a.bundle, "light": a.light, "view": a.view, "output": a.output, "seconds": t.elapsed().as_secs_f64()}))
+    eprintln!("rendered {} for light {:?}, view {:?} on {} in {:.3} s → {}", a.bundle.display(), a.light, a.view, r.device(), t.elapsed().as_secs_f64(), a.output.display());
+    Ok(json!({"bundle": a.bundle, "light": a.light, "view": a.view, "output": a.output, "device": r.device(), "seconds": t.elapsed().as_secs_f64()}))
 }
 
 pub fn check(a: &CheckArgs) -> Result<Value> {
     let g = read_bundle(&a.bundle)?;
     let mut out = json!({"bundle": a.bundle, "valid": true, "width": g.width, "height": g.height, "materials": g.names, "depth_range": g.depth_range});
     if let Some(path) = &a.output {
-        let (_, png) = preview(&g, (45.0, 0.0), (0.0, 0.0));
+        let (_, png) = preview(&Renderer::new(&g, None)?, (45.0, 0.0), (0.0, 0.0))?;
         write_png_rgb8(path, g.width, g.height, png)?;
         out["preview"] = json!(path);
     }
@@ -225,7 +254,7 @@ pub fn check(a: &CheckArgs) -> Result<Value> {
 /// `jnd gen btf`: the Bonn-named half-float EXRs of a generated bundle for
 /// every pair of the Bonn directions up to `max_theta`, and the bundle
 /// itself as `truth.gbrdf/` beside them.
-pub fn gen_btf(output: &Path, size: (usize, usize), seed: u64, max_theta: f64) -> Result<Value> {
+pub fn gen_btf(output: &Path, size: (usize, usize), seed: u64, max_theta: f64, cfg: &Config) -> Result<Value> {
     let (w, h) = size;
     if w < 8 || h < 8 || w * h > 1 << 22 {
         bail!("--size must be at least 8×8 and at most 4 Mpixel");
@@ -233,14 +262,15 @@ pub fn gen_btf(output: &Path, size: (usize, usize), seed: u64, max_theta: f64) -
     let g = jnd_material::synthetic::synthetic_gbrdf(w as u32, h as u32, seed);
     let angles: Vec<(f64, f64)> = bonn_angles().into_iter().filter(|a| a.0 <= max_theta).collect();
     let staged = jnd_storage::store::StagedDir::new(output)?;
-    let scene = Scene::new(&g);
+    let gpu = render_device(None, cfg)?;
+    let scene = Renderer::new(&g, gpu.as_ref())?;
     let task = crate::progress::Task::new(&output.display().to_string());
     let count = task.counter();
     let total = angles.len() * angles.len();
     let mut done = 0;
     for &l in &angles {
         for &v in &angles {
-            let img = scene.render(direction(l.0, l.1), direction(v.0, v.1));
+            let img = scene.render(direction(l.0, l.1), direction(v.0, v.1))?;
             write_exr(&staged.path(&bonn_name(l, v, "exr")), w as u32, h as u32, &img, ExrPrecision::Half)?;
             done += 1;
             count("render", done, total);

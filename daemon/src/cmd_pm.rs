@@ -180,10 +180,7 @@ pub fn perceptual_model(store: &MeshStore, wedges: Option<&Wedges>, cfg: &Config
         _ => Vec::new(),
     };
     let mode = jnd_gpu::GpuMode::parse(&cfg.gpu).unwrap_or(jnd_gpu::GpuMode::Auto);
-    let gpu = match mode {
-        jnd_gpu::GpuMode::Auto => jnd_gpu::GpuContext::new().ok().filter(|c| !c.is_software()),
-        m => jnd_gpu::GpuContext::for_mode(m)?,
-    };
+    let gpu = jnd_gpu::GpuContext::for_mode_hardware(mode)?;
     let mut model = PerceptualModel::new(cfg.perceptual_settings(materials), vertex_material.clone(), gpu);
     if p.masking_views > 0 {
         let t = Instant::now();

@@ -19,6 +19,7 @@ pub struct Config {
     pub simplify: SimplifyConfig,
     pub perceptual: PerceptualConfig,
     pub lightfield: LightfieldConfig,
+    pub btf: BtfConfig,
     pub watch: WatchConfig,
     pub serve: ServeConfig,
 }
@@ -88,6 +89,20 @@ pub struct LightfieldConfig {
     pub delta: f64,
     pub cube_size: u32,
     pub error_lights: usize,
+}
+
+/// g-BRDF decomposition of BTFs (`jnd btf`, the pipeline).
+#[derive(Debug, Clone, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct BtfConfig {
+    /// Deepest meso-structure hypothesis, texels below the top.
+    pub max_depth: f64,
+    /// Most basis materials considered.
+    pub max_materials: usize,
+    /// L_i of the capture.
+    pub irradiance: f64,
+    /// 8-bit images hold linear values already (unless a sidecar says).
+    pub linear_ldr: bool,
 }
 
 #[derive(Debug, Clone, Deserialize, Serialize)]
@@ -161,7 +176,7 @@ impl Config {
     /// The sections an asset sidecar may set (`settings` of `*.jnd.json`):
     /// those that shape a stage's output. The rest (memory, GPU, folders)
     /// belong to the daemon.
-    pub const PER_ASSET_SECTIONS: [&'static str; 5] = ["import", "spectral", "simplify", "perceptual", "lightfield"];
+    pub const PER_ASSET_SECTIONS: [&'static str; 6] = ["import", "spectral", "simplify", "perceptual", "lightfield", "btf"];
 
     /// This configuration with an asset's `settings` (a JSON object of
     /// config sections) merged over it, checked like a config file.
@@ -218,6 +233,10 @@ impl Config {
         if !(cfg.lightfield.delta > 0.0 && cfg.lightfield.delta.is_finite()) || cfg.lightfield.terms == 0 || cfg.lightfield.cube_size == 0 || cfg.lightfield.cube_size > 4096 {
             bail!("lightfield: delta must be > 0, terms ≥ 1 and cube_size in 1..=4096");
         }
+        let b = &cfg.btf;
+        if !(b.max_depth > 0.0 && b.max_depth <= 64.0) || !(1..=16).contains(&b.max_materials) || !(b.irradiance > 0.0 && b.irradiance.is_finite()) {
+            bail!("btf: max_depth must lie in (0, 64] texels, max_materials in 1…16 and irradiance be > 0, got {}, {} and {}", b.max_depth, b.max_materials, b.irradiance);
+        }
         Ok(cfg)
     }
 
@@ -272,6 +291,19 @@ mod tests {
         let c = Config::load(None).unwrap();
         assert_eq!(c.memory_budget_bytes().unwrap(), 2 << 30);
         assert_eq!(c.import.order, "spectral");
+    }
+
+    #[test]
+    fn btf_section_is_read_checked_and_set_per_asset() {
+        let c = Config::load(None).unwrap();
+        assert_eq!((c.btf.max_depth, c.btf.max_materials, c.btf.irradiance, c.btf.linear_ldr), (3.0, 4, 3.0, false));
+        let set = |v: serde_json::Value| c.with_overrides(v.as_object().unwrap());
+        let own = set(serde_json::json!({"btf": {"linear_ldr": true, "max_materials": 2}})).unwrap();
+        assert_eq!((own.btf.linear_ldr, own.btf.max_materials, own.btf.max_depth), (true, 2, 3.0));
+        let bad = set(serde_json::json!({"btf": {"max_materials": 0}})).unwrap_err();
+        assert!(format!("{bad:#}").contains("max_materials in 1…16"), "{bad:#}");
+        let typo = set(serde_json::json!({"btf": {"max_depht": 2.0}})).unwrap_err();
+        assert!(format!("{typo:#}").contains("max_depht"), "{typo:#}");
     }
 
     #[test]

@@ -118,7 +118,7 @@ fn main() -> ExitCode {
     let (json, result) = match &cli.command {
         Command::Import(a) => (a.json, cmd::import(a, &cfg)),
         Command::Stats(a) => (a.json, cmd::stats(a, &cfg)),
-        Command::Gen(a) => (a.json, cmd::gen(a)),
+        Command::Gen(a) => (a.json, cmd::gen(a, &cfg)),
         Command::Process(a) => (a.json, cmd::process(a, &cfg)),
         Command::Watch(a) => (a.json, watch::watch(a, &cfg)),
         Command::Status(a) => (a.json, watch::status(a, &cfg)),
@@ -131,7 +131,7 @@ fn main() -> ExitCode {
         Command::Relight(a) => (a.json, cmd_lightfield::relight(a, &cfg)),
         Command::View(a) => (a.json, cmd_view::view(a, &cfg)),
         Command::Btf(a) => (a.json, cmd_btf::btf(a, &cfg)),
-        Command::Render(a) => (a.json, cmd_btf::render(a)),
+        Command::Render(a) => (a.json, cmd_btf::render(a, &cfg)),
         Command::GbrdfCheck(a) => (a.json, cmd_btf::check(a)),
         Command::Bench(a) => (a.json, bench::run(a, &cfg)),
     };

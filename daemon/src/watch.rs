@@ -221,7 +221,7 @@ pub fn watch(a: &WatchArgs, cfg: &Config) -> Result<Value> {
     // What shapes the outputs: the version and the stage settings (not the
     // folders, timings, memory budget or GPU choice, which change no byte).
     let settings_hash =
-        blake3::hash(format!("jnd {} {:?} {:?} {:?} {:?} {:?}", env!("CARGO_PKG_VERSION"), cfg.import, cfg.spectral, cfg.simplify, cfg.perceptual, cfg.lightfield).as_bytes()).to_hex().to_string();
+        blake3::hash(format!("jnd {} {:?} {:?} {:?} {:?} {:?} {:?}", env!("CARGO_PKG_VERSION"), cfg.import, cfg.spectral, cfg.simplify, cfg.perceptual, cfg.lightfield, cfg.btf).as_bytes()).to_hex().to_string();
     let gpu = resolve_gpu(&cfg.gpu)?;
     let stop = Arc::new(AtomicBool::new(false));
     for sig in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {

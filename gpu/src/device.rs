@@ -87,6 +87,16 @@ impl GpuContext {
         }
     }
 
+    /// As [`GpuContext::for_mode`], but `auto` leaves out software adapters
+    /// (for kernels whose CPU twin outruns llvmpipe); `require` still takes
+    /// any adapter.
+    pub fn for_mode_hardware(mode: GpuMode) -> Result<Option<GpuContext>, GpuError> {
+        match mode {
+            GpuMode::Auto => Ok(GpuContext::new().ok().filter(|c| !c.is_software())),
+            m => GpuContext::for_mode(m),
+        }
+    }
+
     /// A CPU rasterizer such as llvmpipe (slower than jnd's CPU twins for
     /// some kernels).
     pub fn is_software(&self) -> bool {

@@ -23,7 +23,8 @@ use crate::depth_graph_cut::sees;
 use crate::meso_structure::{meso_structure, Meso, MesoSettings};
 use crate::ndf_clustering::{cluster, ClusterSettings};
 use crate::parabolic_ndf::ParabolicNdf;
-use crate::render::{tangent_frame, Scene};
+use crate::render::tangent_frame;
+use crate::render_gpu::Renderer;
 
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct DecomposeSettings {
@@ -115,7 +116,9 @@ fn split_lobe(mut q: ParabolicNdf, cds: impl Iterator<Item = [f64; 3]>) -> (Para
     (q, cs)
 }
 
-pub fn decompose(btf: &BtfData, s: &DecomposeSettings, irradiance: f64, progress: &(dyn Fn(&str) + Sync)) -> (GBrdf, DecomposeReport) {
+/// Decompose `btf`, lit with irradiance L_i = `irradiance`; the error
+/// report renders on `gpu` when given, else on the CPU.
+pub fn decompose(btf: &BtfData, s: &DecomposeSettings, irradiance: f64, gpu: Option<&jnd_gpu::GpuContext>, progress: &(dyn Fn(&str) + Sync)) -> Result<(GBrdf, DecomposeReport), jnd_gpu::GpuError> {
     let (w, h) = (btf.width, btf.height);
     let n = w * h;
     let mut seconds = Vec::new();
@@ -209,7 +212,7 @@ pub fn decompose(btf: &BtfData, s: &DecomposeSettings, irradiance: f64, progress
 
     let t = Instant::now();
     progress("error report: rendering every input pair");
-    let rms_jnd = rms_delta_e(&g, btf);
+    let rms_jnd = rms_delta_e(&Renderer::new(&g, gpu)?, btf)?;
     seconds.push(("error report".to_string(), t.elapsed().as_secs_f64()));
     let mut logs: Vec<f64> = fits.iter().map(|f| f.rms_log).collect();
     logs.sort_by(f64::total_cmp);
@@ -222,28 +225,28 @@ pub fn decompose(btf: &BtfData, s: &DecomposeSettings, irradiance: f64, progress
         median_fit_log_rms: logs[logs.len() / 2],
     };
     g.report = serde_json::to_value(&report).unwrap_or(serde_json::Value::Null);
-    (g, report)
+    Ok((g, report))
 }
 
-/// RMS ΔE00 of `g` rendered for every image of `btf` against it.
-pub fn rms_delta_e(g: &GBrdf, btf: &BtfData) -> f64 {
-    let scene = Scene::new(g);
+/// RMS ΔE00 of the bundle `r` renders, for every image of `btf`, against it.
+pub fn rms_delta_e(r: &Renderer, btf: &BtfData) -> Result<f64, jnd_gpu::GpuError> {
+    let g = r.bundle();
     // White: a white diffuse surface lit along its normal reflects L_i/π.
     let white = g.irradiance as f64 / std::f64::consts::PI;
     let sums: Vec<(f64, usize)> = (0..btf.dirs.len())
         .into_par_iter()
         .map(|i| {
             let (k1, k2) = btf.dirs[i];
-            let img = scene.render(k1, k2);
+            let img = r.render(k1, k2)?;
             let mut s = 0.0;
             for (a, b) in img.chunks_exact(3).zip(btf.images[i].chunks_exact(3)) {
                 let la = lab([a[0] as f64 / white, a[1] as f64 / white, a[2] as f64 / white]);
                 let lb = lab([b[0] as f64 / white, b[1] as f64 / white, b[2] as f64 / white]);
                 s += delta_e00(la, lb).powi(2);
             }
-            (s, img.len() / 3)
+            Ok((s, img.len() / 3))
         })
-        .collect();
+        .collect::<Result<_, jnd_gpu::GpuError>>()?;
     let (s, n) = sums.iter().fold((0.0, 0usize), |a, b| (a.0 + b.0, a.1 + b.1));
-    (s / n.max(1) as f64).sqrt()
+    Ok((s / n.max(1) as f64).sqrt())
 }

@@ -4,7 +4,8 @@
 //! least-squares fits ([`als_fit`]), BTF decomposition ([`decompose`]:
 //! meso-structure by [`depth_graph_cut`] on the [`max_flow`],
 //! [`reciprocity_normals`] and [`depth_normal_fusion`]; materials by
-//! [`ndf_clustering`]), rendering ([`render`]), the error in JND
+//! [`ndf_clustering`]), rendering ([`render`] on the CPU, [`render_gpu`] on the device or
+//! the CPU), the error in JND
 //! ([`ciede2000`]), the glTF approximation ([`gltf_approximation`]) and
 //! generated bundles for tests ([`synthetic`]).
 //!
@@ -28,5 +29,6 @@ pub mod ndf_clustering;
 pub mod parabolic_ndf;
 pub mod reciprocity_normals;
 pub mod render;
+pub mod render_gpu;
 pub mod synthetic;
 pub mod wrap_bilinear;

@@ -25,7 +25,7 @@ use crate::parabolic_ndf::ParabolicNdf;
 pub struct Scene<'a> {
     pub g: &'a GBrdf,
     ndfs: Vec<ParabolicNdf>,
-    normals: Vec<[f64; 3]>,
+    pub(crate) normals: Vec<[f64; 3]>,
     top: f64,
 }
 
@@ -190,15 +190,4 @@ impl<'a> Scene<'a> {
         });
         out
     }
-}
-
-/// The BTF of a bundle: one image per (light, view) pair of `angles`
-/// ((θ, φ) in degrees), light-major.
-pub fn render_btf(g: &GBrdf, angles: &[(f64, f64)]) -> crate::btf_data::BtfData {
-    let scene = Scene::new(g);
-    let d: Vec<[f64; 3]> = angles.iter().map(|&(t, p)| crate::directions::direction(t, p)).collect();
-    let dirs: Vec<([f64; 3], [f64; 3])> = d.iter().flat_map(|&l| d.iter().map(move |&v| (l, v))).collect();
-    let images = dirs.iter().map(|&(l, v)| scene.render(l, v)).collect();
-    let reciprocal = crate::btf_data::BtfData::find_reciprocals(&dirs);
-    crate::btf_data::BtfData { width: g.width as usize, height: g.height as usize, dirs, images, reciprocal }
 }

@@ -4,7 +4,8 @@
 
 use jnd_material::directions::bonn_angles;
 use jnd_material::meso_structure::{meso_structure, MesoSettings};
-use jnd_material::render::{render_btf, sobel_normals};
+use jnd_material::render::sobel_normals;
+use jnd_material::render_gpu::Renderer;
 use jnd_material::synthetic::{synthetic_gbrdf, RELIEF};
 
 #[test]
@@ -12,7 +13,7 @@ fn meso_structure_depth_and_normals_match_the_generated_relief() {
     let sz = 64u32;
     let g = synthetic_gbrdf(sz, sz, 3);
     let angles: Vec<(f64, f64)> = bonn_angles().into_iter().filter(|a| a.0 <= 45.0).collect();
-    let btf = render_btf(&g, &angles);
+    let btf = Renderer::new(&g, None).unwrap().render_btf(&angles).unwrap();
     let m = meso_structure(&btf, &MesoSettings::default());
     let truth: Vec<f64> = (0..g.texels()).map(|k| (RELIEF - g.height_at(k)) as f64).collect();
     let rms = |d: &[f64]| (d.iter().zip(&truth).map(|(a, b)| (a - b).powi(2)).sum::<f64>() / truth.len() as f64).sqrt();
@@ -33,9 +34,9 @@ fn a_generated_btf_decomposes_into_its_materials() {
     use jnd_material::decompose::{decompose, DecomposeSettings};
     let g = synthetic_gbrdf(64, 64, 5);
     let angles: Vec<(f64, f64)> = bonn_angles().into_iter().filter(|a| a.0 <= 45.0).collect();
-    let btf = render_btf(&g, &angles);
+    let btf = Renderer::new(&g, None).unwrap().render_btf(&angles).unwrap();
     let t = std::time::Instant::now();
-    let (out, report) = decompose(&btf, &DecomposeSettings::default(), g.irradiance as f64, &|stage| eprintln!("{stage}"));
+    let (out, report) = decompose(&btf, &DecomposeSettings::default(), g.irradiance as f64, None, &|stage| eprintln!("{stage}")).unwrap();
     eprintln!("{:.1} s: {report:?}", t.elapsed().as_secs_f64());
     out.validate().unwrap();
     // Clusters: the best matching of found materials to the two true ones.

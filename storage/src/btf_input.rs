@@ -8,7 +8,8 @@
 //! …], "linear": false}` (degrees). θ is from the normal (+z), φ from +x
 //! toward +y (the texel rows). Images are `.exr`, `.hdr`, `.png` or
 //! `.jpg`; 8-bit ones are display-encoded and linearized (sRGB curve)
-//! unless the sidecar says `"linear": true`. Other files are ignored.
+//! unless the sidecar says `"linear": true` (or, without a sidecar
+//! saying either, the caller's configuration does). Other files are ignored.
 //!
 //! Errors name the file: no directions in its name, a listed file that is
 //! missing, angles outside θ ∈ [0°, 90°), two images of the same pair of
@@ -38,8 +39,9 @@ pub struct BtfInput {
     pub images: Vec<BtfImage>,
     pub width: u32,
     pub height: u32,
-    /// Whether 8-bit images hold linear values already (sidecar).
-    pub linear: bool,
+    /// Whether 8-bit images hold linear values already, as the sidecar
+    /// says; `None` when it does not (the caller's configuration decides).
+    pub linear: Option<bool>,
     /// True if any image is 8-bit (display-referred).
     pub ldr: bool,
     /// For each image, the index of its reciprocal, if present.
@@ -56,7 +58,7 @@ impl BtfInput {
 struct Sidecar {
     btf: Option<Vec<SidecarImage>>,
     #[serde(default)]
-    linear: bool,
+    linear: Option<bool>,
 }
 
 #[derive(Deserialize)]
@@ -103,7 +105,7 @@ pub fn scan_btf(dir: &Path) -> Result<BtfInput, ImportError> {
     let names = sorted_file_names(dir)?;
     let sidecars: Vec<&String> = names.iter().filter(|n| n.ends_with(".jnd.json")).collect();
     let (listed, linear) = match sidecars.as_slice() {
-        [] => (None, false),
+        [] => (None, None),
         [one] => {
             let p = dir.join(one);
             let text = std::fs::read(&p).map_err(|e| ImportError::new(&p, Location::File, ImportErrorKind::Io(e.to_string())))?;
@@ -205,6 +207,6 @@ mod tests {
         assert!(scan_btf(d).unwrap_err().to_string().contains("other.png"));
         std::fs::write(d.join("btf.jnd.json"), br#"{"btf": [{"file": "other.png", "light": [10, 0], "view": [20, 0]}], "linear": true}"#).unwrap();
         let b = scan_btf(d).unwrap();
-        assert_eq!((b.images.len(), b.linear, b.images[0].light), (1, true, (10.0, 0.0)));
+        assert_eq!((b.images.len(), b.linear, b.images[0].light), (1, Some(true), (10.0, 0.0)));
     }
 }
