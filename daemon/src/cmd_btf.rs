@@ -25,8 +25,8 @@ use crate::rss::peak_rss_bytes;
 
 #[derive(Args)]
 pub struct BtfArgs {
-    /// Folder of BTF images: Bonn names `tl<θ> pl<φ> tv<θ> pv<φ>.{jpg,png,exr}`
-    /// or any names listed in a *.jnd.json sidecar.
+    /// Folder (or .zip) of BTF images: Bonn names `tl<θ> pl<φ> tv<θ>
+    /// pv<φ>.{jpg,png,exr}` or any names listed in a *.jnd.json sidecar.
     pub input: PathBuf,
     /// Bundle folder to create (NAME.gbrdf; replaced atomically).
     #[arg(short, long)]
@@ -137,18 +137,33 @@ pub fn write_with_preview(dir: &Path, g: &GBrdf) -> Result<()> {
 /// Load a scanned BTF folder, linearized, within `budget` bytes; 8-bit
 /// images are taken as linear when `linear_ldr` and no sidecar says
 /// otherwise.
-pub fn load_btf(dir: &Path, budget: u64, linear_ldr: bool) -> Result<(BtfData, Value)> {
-    let input = scan_btf(dir)?;
+pub fn load_btf(path: &Path, budget: u64, linear_ldr: bool) -> Result<(BtfData, Value)> {
+    // A zip is unpacked (at most the budget's bytes: its images decode to
+    // more than they take packed) into a scratch folder read like any BTF
+    // folder; errors name the archive's entries.
+    let unpacked = if jnd_storage::btf_zip::is_zip(path) {
+        let t = tempfile::Builder::new().prefix("jnd-btf-").tempdir().context("a scratch folder for the zip's images")?;
+        jnd_storage::btf_zip::unpack_btf_zip(path, t.path(), budget)?;
+        Some(t)
+    } else {
+        None
+    };
+    let dir = unpacked.as_ref().map_or(path, |t| t.path());
+    let named = |e: jnd_storage::error::ImportError| match &unpacked {
+        Some(t) => jnd_storage::btf_zip::named_in_archive(path, t.path(), e),
+        None => e,
+    };
+    let input = scan_btf(dir).map_err(named)?;
     let (w, h) = (input.width as usize, input.height as usize);
     let need = BtfData::bytes_for(w, h, input.images.len());
     if need > budget {
         bail!(
             "{}: {} images of {w}×{h} take {} MiB decoded, over the memory budget of {} MiB (raise --memory-budget; streaming decomposition is not built yet)",
-            dir.display(), input.images.len(), need >> 20, budget >> 20
+            path.display(), input.images.len(), need >> 20, budget >> 20
         );
     }
     if input.reciprocal_pairs() == 0 {
-        bail!("{}: no reciprocal pairs (an image whose light and view are another's view and light); the meso-structure needs them", dir.display());
+        bail!("{}: no reciprocal pairs (an image whose light and view are another's view and light); the meso-structure needs them", path.display());
     }
     let dirs: Vec<([f64; 3], [f64; 3])> = input.images.iter().map(|im| (direction(im.light.0, im.light.1), direction(im.view.0, im.view.1))).collect();
     let linear = input.linear.unwrap_or(linear_ldr);
@@ -169,7 +184,8 @@ pub fn load_btf(dir: &Path, budget: u64, linear_ldr: bool) -> Result<(BtfData, V
                 }
                 Ok(out)
             })
-            .collect::<Result<_, jnd_storage::error::ImportError>>()?
+            .collect::<Result<_, jnd_storage::error::ImportError>>()
+            .map_err(named)?
     };
     let reciprocal = BtfData::find_reciprocals(&dirs);
     let summary = json!({"images": input.images.len(), "width": w, "height": h, "ldr": input.ldr, "linear": linear, "reciprocal_images": input.reciprocal_pairs()});

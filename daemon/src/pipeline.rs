@@ -58,6 +58,12 @@ pub fn plan(input: &Path) -> Result<Plan> {
     if !input.is_file() {
         bail!("no such file or folder");
     }
+    if jnd_storage::btf_zip::is_zip(input) {
+        if jnd_storage::btf_zip::bonn_images(input)? > 0 {
+            return Ok(Plan::Btf(input.to_path_buf()));
+        }
+        bail!("a zip archive is read as a BTF, and this one holds no images with Bonn names (tl<θ> pl<φ> tv<θ> pv<φ>)");
+    }
     Ok(Plan::Mesh(input.to_path_buf()))
 }
 

@@ -12,6 +12,7 @@
 //! checked against the bytes that can back it.
 
 pub mod btf_input;
+pub mod btf_zip;
 pub mod builder;
 pub mod collapse_queue;
 pub mod byte_stream;

@@ -1,7 +1,23 @@
 //! `jnd gen btf`, `jnd btf`, `jnd render` and `jnd gbrdf-check` end to end,
 //! and the BTF folder's bad input.
 
+use std::io::Write;
+use std::path::Path;
+
 use jnd_tests::{jnd, json_of};
+
+/// A zip of the files of `dir`, inside a folder `inner/` as archives of
+/// BTFs usually are.
+fn zip_folder(dir: &Path, zip: &Path, inner: &str) {
+    let mut w = zip::ZipWriter::new(std::fs::File::create(zip).unwrap());
+    let mut names: Vec<_> = std::fs::read_dir(dir).unwrap().map(|e| e.unwrap().path()).filter(|p| p.is_file()).collect();
+    names.sort();
+    for p in names {
+        w.start_file(format!("{inner}/{}", p.file_name().unwrap().to_str().unwrap()), zip::write::SimpleFileOptions::default()).unwrap();
+        w.write_all(&std::fs::read(&p).unwrap()).unwrap();
+    }
+    w.finish().unwrap();
+}
 
 #[test]
 fn a_generated_btf_becomes_a_bundle_that_renders_and_checks() {
@@ -26,13 +42,18 @@ fn a_generated_btf_becomes_a_bundle_that_renders_and_checks() {
     assert_eq!(gltf.textures().count(), 4);
     let quad = gltf.meshes().next().unwrap().primitives().next().unwrap();
     assert!(quad.get(&gltf::Semantic::Tangents).is_some() && quad.get(&gltf::Semantic::TexCoords(0)).is_some());
-    // The pipeline plans a BTF folder as a g-BRDF bundle.
-    let out = jnd(&["process", &d("btf"), "--outbox", &d("outbox"), "--json"], &[]);
+    // The pipeline plans a zipped BTF as a g-BRDF bundle, with the same
+    // result as the folder (same images, same settings).
+    zip_folder(&dir.path().join("btf"), &dir.path().join("fabric.zip"), "fabric");
+    let out = jnd(&["process", &d("fabric.zip"), "--outbox", &d("outbox"), "--json"], &[]);
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let j = json_of(&out);
     let entry = if j["assets"].is_array() { j["assets"][0].clone() } else { j.clone() };
     assert_eq!(entry["plan"], "gbrdf", "{j}");
-    assert!(dir.path().join("outbox").join("btf").join("btf.gbrdf").join("bundle.json").is_file(), "{j}");
+    assert_eq!(entry["btf"]["images"], 361, "{j}");
+    let bundle = dir.path().join("outbox").join("fabric").join("fabric.gbrdf");
+    assert!(bundle.join("bundle.json").is_file(), "{j}");
+    assert_eq!(std::fs::read(bundle.join("depth.exr")).unwrap(), std::fs::read(dir.path().join("s.gbrdf").join("depth.exr")).unwrap(), "the zip decomposes as the folder does");
     let out = jnd(&["render", &d("s.gbrdf"), "--light", "60,90", "--view", "15,0", "-o", &d("r.png"), "--json"], &[]);
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let png = image::open(dir.path().join("r.png")).unwrap();
@@ -69,6 +90,24 @@ fn bad_btf_folders_are_named_errors() {
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(err.contains("tl030 pl000 tv000 pv000.png") && err.contains("5×4"), "{err}");
     assert!(!d.join("x.gbrdf").exists(), "nothing written");
+    // The same, zipped: the error names the archive and the entry.
+    let zips = tempfile::tempdir().unwrap();
+    let z = zips.path().join("mixed.zip");
+    zip_folder(d, &z, "mixed");
+    let out = jnd(&["btf", z.to_str().unwrap(), "-o", d.join("x.gbrdf").to_str().unwrap()], &[]);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(1), "{err}");
+    assert!(err.contains("mixed.zip/tl030 pl000 tv000 pv000.png") && err.contains("5×4"), "{err}");
+    // A zip without Bonn-named images is refused by the pipeline's planner.
+    let z = zips.path().join("notes.zip");
+    let mut w = zip::ZipWriter::new(std::fs::File::create(&z).unwrap());
+    w.start_file("notes/readme.txt", zip::write::SimpleFileOptions::default()).unwrap();
+    w.write_all(b"nothing here").unwrap();
+    w.finish().unwrap();
+    let out = jnd(&["process", z.to_str().unwrap(), "--outbox", zips.path().join("outbox").to_str().unwrap()], &[]);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(1), "{err}");
+    assert!(err.contains("no images with Bonn names"), "{err}");
     // Over the memory budget: refused before decoding.
     std::fs::remove_file(d.join("tl030 pl000 tv000 pv000.png")).unwrap();
     png("tl030 pl000 tv000 pv000.png", 4);
