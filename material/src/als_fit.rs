@@ -151,27 +151,7 @@ pub fn fit_texel(samples: &[Sample], settings: &FitSettings) -> TexelFit {
 pub fn fit_with_lobe(samples: &[Sample], settings: &FitSettings, q: &(dyn Fn([f64; 3]) -> [f64; 3] + Sync)) -> ([f64; 3], f64) {
     let ps = prepare(samples, settings.irradiance);
     let lobes: Vec<[f64; 3]> = ps.iter().map(|p| q(p.h)).collect();
-    let solve = |r0: f64| -> ([f64; 3], f64) {
-        let inv_pi = 1.0 / std::f64::consts::PI;
-        let (mut num, mut den) = ([0.0; 3], 0.0);
-        for (p, l) in ps.iter().zip(&lobes) {
-            let spec = p.cos1 * schlick(r0, p.k1h) * p.inv_d;
-            let ld = p.cos1 * inv_pi;
-            for c in 0..3 {
-                num[c] += p.w * ld * (p.l[c] - spec * l[c]);
-            }
-            den += p.w * ld * ld;
-        }
-        let cd = if den > 0.0 { num.map(|n| (n / den).clamp(0.0, 1.0)) } else { [0.0; 3] };
-        let mut err = 0.0;
-        for (p, l) in ps.iter().zip(&lobes) {
-            let spec = p.cos1 * schlick(r0, p.k1h) * p.inv_d;
-            for c in 0..3 {
-                err += p.w * (p.cos1 * cd[c] * inv_pi + spec * l[c] - p.l[c]).powi(2);
-            }
-        }
-        (cd, err)
-    };
+    let solve = |r0: f64| diffuse_under_lobe(&ps, &lobes, r0);
     let phi = (5f64.sqrt() - 1.0) / 2.0;
     let (mut lo, mut hi) = (0.0f64, 1.0f64);
     let (mut x1, mut x2) = (hi - phi * (hi - lo), lo + phi * (hi - lo));
@@ -189,6 +169,39 @@ pub fn fit_with_lobe(samples: &[Sample], settings: &FitSettings, q: &(dyn Fn([f6
     }
     let r0 = if f1 <= f2 { x1 } else { x2 };
     (solve(r0).0, r0)
+}
+
+/// The weighted error left by a texel's samples under the lobe `q` (per
+/// channel, in the samples' frame) at reflectance `r0`, with c_d fitted
+/// in closed form (as [`fit_with_lobe`] does at each r0).
+pub fn error_under_lobe(samples: &[Sample], settings: &FitSettings, q: &(dyn Fn([f64; 3]) -> [f64; 3] + Sync), r0: f64) -> f64 {
+    let ps = prepare(samples, settings.irradiance);
+    let lobes: Vec<[f64; 3]> = ps.iter().map(|p| q(p.h)).collect();
+    diffuse_under_lobe(&ps, &lobes, r0).1
+}
+
+/// c_d by weighted least squares (clamped to [0, 1]) under the lobe values
+/// `lobes` at `r0`, and the weighted squared error left.
+fn diffuse_under_lobe(ps: &[Prepared], lobes: &[[f64; 3]], r0: f64) -> ([f64; 3], f64) {
+    let inv_pi = 1.0 / std::f64::consts::PI;
+    let (mut num, mut den) = ([0.0; 3], 0.0);
+    for (p, l) in ps.iter().zip(lobes) {
+        let spec = p.cos1 * schlick(r0, p.k1h) * p.inv_d;
+        let ld = p.cos1 * inv_pi;
+        for c in 0..3 {
+            num[c] += p.w * ld * (p.l[c] - spec * l[c]);
+        }
+        den += p.w * ld * ld;
+    }
+    let cd = if den > 0.0 { num.map(|n| (n / den).clamp(0.0, 1.0)) } else { [0.0; 3] };
+    let mut err = 0.0;
+    for (p, l) in ps.iter().zip(lobes) {
+        let spec = p.cos1 * schlick(r0, p.k1h) * p.inv_d;
+        for c in 0..3 {
+            err += p.w * (p.cos1 * cd[c] * inv_pi + spec * l[c] - p.l[c]).powi(2);
+        }
+    }
+    (cd, err)
 }
 
 /// The normal equations of q over the bilinear basis of a parabolic map:

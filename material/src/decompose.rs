@@ -17,6 +17,7 @@ use jnd_storage::gbrdf_bundle::GBrdf;
 use rayon::prelude::*;
 
 use crate::als_fit::{fit_material_lobe, fit_texel, fit_with_lobe, FitSettings, Sample};
+use crate::orientation_search::best_orientation;
 use crate::btf_data::BtfData;
 use crate::ciede2000::{delta_e00, lab};
 use crate::depth_graph_cut::sees;
@@ -34,11 +35,14 @@ pub struct DecomposeSettings {
     /// Rounds of (each material's lobe from its texels, then each texel's
     /// c_d and r0 under it).
     pub material_rounds: usize,
+    /// Of those rounds, how many first search each texel's orientation
+    /// under its material's lobe (`orientation_search`).
+    pub orientation_rounds: usize,
 }
 
 impl Default for DecomposeSettings {
     fn default() -> Self {
-        DecomposeSettings { meso: MesoSettings::default(), fit: FitSettings::default(), clusters: ClusterSettings::default(), material_rounds: 2 }
+        DecomposeSettings { meso: MesoSettings::default(), fit: FitSettings::default(), clusters: ClusterSettings::default(), material_rounds: 2, orientation_rounds: 2 }
     }
 }
 
@@ -104,7 +108,7 @@ fn turned(n: &ParabolicNdf, psi: f64) -> ParabolicNdf {
 fn split_lobe(mut q: ParabolicNdf, cds: impl Iterator<Item = [f64; 3]>) -> (ParabolicNdf, f64) {
     let mut cds: Vec<f64> = cds.map(|c| c.into_iter().fold(0.0, f64::max)).collect();
     cds.sort_by(f64::total_cmp);
-    let cd = cds.get(cds.len() / 2).copied().unwrap_or(0.0);
+    let cd = cds.get(cds.len() * 99 / 100).copied().unwrap_or(0.0);
     let total = q.integral().into_iter().fold(0.0, f64::max);
     let cs = total.min(1.0 - cd).max(0.0);
     if total > 0.0 {
@@ -119,19 +123,28 @@ fn split_lobe(mut q: ParabolicNdf, cds: impl Iterator<Item = [f64; 3]>) -> (Para
 /// Decompose `btf`, lit with irradiance L_i = `irradiance`; the error
 /// report renders on `gpu` when given, else on the CPU.
 pub fn decompose(btf: &BtfData, s: &DecomposeSettings, irradiance: f64, gpu: Option<&jnd_gpu::GpuContext>, progress: &(dyn Fn(&str) + Sync)) -> Result<(GBrdf, DecomposeReport), jnd_gpu::GpuError> {
-    let (w, h) = (btf.width, btf.height);
-    let n = w * h;
-    let mut seconds = Vec::new();
     let t = Instant::now();
     progress("meso-structure: depth layers, graph cut, reciprocity normals");
     let meso = meso_structure(btf, &s.meso);
-    seconds.push(("meso-structure".to_string(), t.elapsed().as_secs_f64()));
+    let meso_seconds = t.elapsed().as_secs_f64();
+    let (g, mut report) = decompose_over(btf, &meso, s, irradiance, gpu, progress)?;
+    report.seconds.insert(0, ("meso-structure".to_string(), meso_seconds));
+    Ok((g, report))
+}
+
+/// The micro-structure of `btf` over a given meso-structure (`decompose`
+/// after its first step; tests give it the true one to measure the rest).
+pub fn decompose_over(btf: &BtfData, meso: &Meso, s: &DecomposeSettings, irradiance: f64, gpu: Option<&jnd_gpu::GpuContext>, progress: &(dyn Fn(&str) + Sync)) -> Result<(GBrdf, DecomposeReport), jnd_gpu::GpuError> {
+    let (w, h) = (btf.width, btf.height);
+    let n = w * h;
+    let meso = meso;
+    let mut seconds = Vec::new();
 
     let t = Instant::now();
     progress("per-texel d-BRDF fit");
     let fit = FitSettings { irradiance, ..s.fit };
     let first = FitSettings { enforce_energy: false, rounds: fit.rounds.min(12), ..fit };
-    let fits: Vec<_> = (0..n).into_par_iter().map(|k| fit_texel(&samples_of(btf, &meso, k, 0.0), &first)).collect();
+    let fits: Vec<_> = (0..n).into_par_iter().map(|k| fit_texel(&samples_of(btf, meso, k, 0.0), &first)).collect();
     seconds.push(("texel fit".to_string(), t.elapsed().as_secs_f64()));
 
     let t = Instant::now();
@@ -163,27 +176,39 @@ pub fn decompose(btf: &BtfData, s: &DecomposeSettings, irradiance: f64, gpu: Opt
 
     let t = Instant::now();
     progress("per-texel c_d and r0 under the materials, and each material's lobe from all its texels");
-    let refit = |materials: &[(ParabolicNdf, f64)]| -> Vec<([f64; 3], f64)> {
+    let mut orientation = cl.orientation.clone();
+    let refit = |materials: &[(ParabolicNdf, f64)], orientation: &[f64]| -> Vec<([f64; 3], f64)> {
         (0..n)
             .into_par_iter()
             .map(|k| {
                 let (p, cs) = &materials[cl.labels[k]];
-                let samples = samples_of(btf, &meso, k, cl.orientation[k]);
+                let samples = samples_of(btf, meso, k, orientation[k]);
                 fit_with_lobe(&samples, &fit, &|hv| p.lookup(hv).map(|v| v * cs))
             })
             .collect()
     };
-    let mut refits = refit(&materials);
-    for _ in 0..s.material_rounds {
+    let mut refits = refit(&materials, &orientation);
+    for round in 0..s.material_rounds {
+        if round < s.orientation_rounds {
+            // Each texel's orientation by search under its material's lobe.
+            orientation = (0..n)
+                .into_par_iter()
+                .map(|k| {
+                    let (p, cs) = &materials[cl.labels[k]];
+                    best_orientation(&samples_of(btf, meso, k, 0.0), &fit, &|hv| p.lookup(hv).map(|v| v * cs), refits[k].1, orientation[k])
+                })
+                .collect();
+        }
+        let orientation = &orientation;
         materials = (0..m)
             .into_par_iter()
             .map(|j| {
                 let members: Vec<(usize, [f64; 3], f64)> = (0..n).filter(|&k| cl.labels[k] == j).map(|k| (k, refits[k].0, refits[k].1)).collect();
-                let q = fit_material_lobe(&members, &|k| samples_of(btf, &meso, k, cl.orientation[k]), &fit);
+                let q = fit_material_lobe(&members, &|k| samples_of(btf, meso, k, orientation[k]), &fit);
                 split_lobe(q, members.iter().map(|m| m.1))
             })
             .collect();
-        refits = refit(&materials);
+        refits = refit(&materials, orientation);
     }
     seconds.push(("material fit".to_string(), t.elapsed().as_secs_f64()));
 
@@ -193,7 +218,7 @@ pub fn decompose(btf: &BtfData, s: &DecomposeSettings, irradiance: f64, gpu: Opt
         height: h as u32,
         depth: meso.depth.iter().map(|&d| (1.0 - d / max_depth) as f32).collect(),
         depth_range: [0.0, max_depth as f32],
-        orientation: cl.orientation.iter().map(|&a| a as f32).collect(),
+        orientation: orientation.iter().map(|&a| a as f32).collect(),
         diffuse: vec![[0.0; 3]; n],
         fresnel: refits.iter().map(|r| r.1 as f32).collect(),
         weights: cl.labels.iter().flat_map(|&l| (0..m).map(move |j| if l == j { 1.0 } else { 0.0 })).collect(),

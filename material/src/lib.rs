@@ -26,6 +26,7 @@ pub mod gltf_approximation;
 pub mod max_flow;
 pub mod meso_structure;
 pub mod ndf_clustering;
+pub mod orientation_search;
 pub mod parabolic_ndf;
 pub mod reciprocity_normals;
 pub mod render;

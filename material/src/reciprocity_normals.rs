@@ -19,11 +19,19 @@ pub struct NormalSettings {
     pub iterations: usize,
     /// Largest |gradient| accepted (slope ≈ 80°).
     pub max_slope: f64,
+    /// Pairs whose light or view lies lower than this many degrees from
+    /// the sample's normal are left out: at grazing angles a texel's
+    /// neighbourhood is walls and shadow edges, and the ratio no longer
+    /// follows its normal. With all 81 Bonn directions (to 75°) on a
+    /// generated BTF, all pairs gave a median normal error of 2.7° (90th
+    /// percentile 18°) and a fused depth RMS of 28 % of the relief; pairs
+    /// to 45° gave 0.58° (2.5°) and 5.5 % (docs/gbrdf.md).
+    pub max_theta: f64,
 }
 
 impl Default for NormalSettings {
     fn default() -> Self {
-        NormalSettings { iterations: 30, max_slope: 6.0 }
+        NormalSettings { iterations: 30, max_slope: 6.0, max_theta: 50.0 }
     }
 }
 
@@ -32,7 +40,7 @@ fn luminance(c: [f32; 3]) -> f64 {
 }
 
 /// One texel's observations: (k1, k2, ln L_A − ln L_B).
-fn observations(btf: &BtfData, depth: &[f64], k: usize, means: &[f64]) -> Vec<([f64; 3], [f64; 3], f64)> {
+fn observations(btf: &BtfData, depth: &[f64], k: usize, means: &[f64], min_z: f64) -> Vec<([f64; 3], [f64; 3], f64)> {
     let (w, h) = (btf.width, btf.height);
     let (x, y) = ((k % w) as f64 + 0.5, (k / w) as f64 + 0.5);
     let d = depth[k];
@@ -43,6 +51,9 @@ fn observations(btf: &BtfData, depth: &[f64], k: usize, means: &[f64]) -> Vec<([
             continue;
         }
         let (k1, k2) = btf.dirs[a];
+        if k1[2] < min_z || k2[2] < min_z {
+            continue;
+        }
         if !crate::depth_graph_cut::sees(depth, w, h, x, y, d, k1) || !crate::depth_graph_cut::sees(depth, w, h, x, y, d, k2) {
             continue;
         }
@@ -139,7 +150,8 @@ pub fn fit_gradient(obs: &[([f64; 3], [f64; 3], f64)], start: [f64; 2], s: &Norm
 /// at the given depths (δ below the top plane), starting at `start`.
 pub fn reciprocity_gradients(btf: &BtfData, depth: &[f64], start: &[[f64; 2]], s: &NormalSettings) -> Vec<[f64; 2]> {
     let means: Vec<f64> = btf.images.iter().map(|img| img.chunks_exact(3).map(|c| luminance([c[0], c[1], c[2]])).sum::<f64>() / (img.len() / 3).max(1) as f64).collect();
-    (0..btf.width * btf.height).into_par_iter().map(|k| fit_gradient(&observations(btf, depth, k, &means), start[k], s)).collect()
+    let min_z = s.max_theta.to_radians().cos() - 1e-9;
+    (0..btf.width * btf.height).into_par_iter().map(|k| fit_gradient(&observations(btf, depth, k, &means, min_z), start[k], s)).collect()
 }
 
 /// Unit normal of a surface gradient.

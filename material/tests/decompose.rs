@@ -53,8 +53,28 @@ fn a_generated_btf_decomposes_into_its_materials() {
     let share = right as f64 / g.texels() as f64;
     eprintln!("{m} materials; {:.1} % of texels in the right cluster; RMS ΔE00 {:.2} JND", 100.0 * share, report.rms_jnd);
     assert!(share >= 0.95, "{share}");
-    // The goal is 3 JND; this build reaches 3.44 (docs/gbrdf.md):
+    // The goal is 3 JND; this build reaches 3.34 (docs/gbrdf.md):
     // the bound guards what it reaches.
-    assert!(report.rms_jnd <= 3.6, "{} JND", report.rms_jnd);
+    assert!(report.rms_jnd <= 3.45, "{} JND", report.rms_jnd);
+    // Orientations of the anisotropic material (true material 0, whose
+    // tiles alternate at ±0.5 rad): within each found material, against the
+    // truth up to that material's own constant turn (its frame is its own),
+    // modulo a half turn (the lobe is symmetric under it).
+    let half = std::f64::consts::PI;
+    let mut deviations = Vec::new();
+    for j in 0..m {
+        let members: Vec<usize> = (0..g.texels()).filter(|&k| label(&out, k) == j && label(&g, k) == 0).collect();
+        let (mut c, mut s) = (0.0, 0.0);
+        for &k in &members {
+            let d = 2.0 * (out.orientation[k] - g.orientation[k]) as f64;
+            (c, s) = (c + d.cos(), s + d.sin());
+        }
+        let offset = s.atan2(c) / 2.0;
+        deviations.extend(members.iter().map(|&k| ((out.orientation[k] - g.orientation[k]) as f64 - offset + half / 2.0).rem_euclid(half) - half / 2.0).map(|d| d.abs().to_degrees()));
+    }
+    deviations.sort_by(f64::total_cmp);
+    let median = deviations[deviations.len() / 2];
+    eprintln!("orientation of the anisotropic material: median error {median:.1}°, 90th percentile {:.1}°", deviations[deviations.len() * 9 / 10]);
+    assert!(median <= 15.0, "median orientation error {median}° (the tiles differ by 57°)");
 }
 

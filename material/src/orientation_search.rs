@@ -1,0 +1,96 @@
+//! A texel's orientation ψ (the turn of its tangent about the normal) by
+//! direct search: the ψ at which its samples fit its material's lobe best.
+//! The clustering's alignment (`ndf_clustering`, FFT phase correlation of
+//! the texels' own NDFs) starts it; on generated BTFs sampled to 45° those
+//! NDFs are too sparse for it alone (docs/gbrdf.md: median error 23° on the
+//! anisotropic material, which tiles at ±29°).
+//!
+//! Samples are taken once in the frame of ψ = 0 and turned: in the frame
+//! of ψ a direction (x, y, z) reads (x cos ψ + y sin ψ, −x sin ψ + y cos ψ,
+//! z), as `render::tangent_frame` turns the tangent. The error is the
+//! weighted log-radiance error left with c_d fitted in closed form at the
+//! texel's r0 (`als_fit::error_under_lobe`). Search: every `STEPS`-th of a
+//! turn and the start, then golden-section refinement within one step of
+//! the best. Radians throughout.
+
+use crate::als_fit::{error_under_lobe, FitSettings, Sample};
+
+/// Candidates per turn of the coarse search.
+pub const STEPS: usize = 36;
+/// Golden-section steps of the refinement (one coarse step to ~0.1°).
+const REFINE: usize = 10;
+
+fn turned(samples: &[Sample], psi: f64) -> Vec<Sample> {
+    let (s, c) = psi.sin_cos();
+    let turn = |v: [f64; 3]| [c * v[0] + s * v[1], -s * v[0] + c * v[1], v[2]];
+    samples.iter().map(|x| Sample { k1: turn(x.k1), k2: turn(x.k2), radiance: x.radiance }).collect()
+}
+
+/// The orientation in [0, 2π) at which `samples` (in the frame of ψ = 0)
+/// fit the lobe `q` best at reflectance `r0`, searched from `start`.
+pub fn best_orientation(samples: &[Sample], settings: &FitSettings, q: &(dyn Fn([f64; 3]) -> [f64; 3] + Sync), r0: f64, start: f64) -> f64 {
+    if samples.is_empty() {
+        return start.rem_euclid(std::f64::consts::TAU);
+    }
+    let err = |psi: f64| error_under_lobe(&turned(samples, psi), settings, q, r0);
+    let step = std::f64::consts::TAU / STEPS as f64;
+    let mut best = (start, err(start));
+    for i in 0..STEPS {
+        let psi = i as f64 * step;
+        let e = err(psi);
+        if e < best.1 {
+            best = (psi, e);
+        }
+    }
+    let phi = (5f64.sqrt() - 1.0) / 2.0;
+    let (mut lo, mut hi) = (best.0 - step, best.0 + step);
+    let (mut x1, mut x2) = (hi - phi * (hi - lo), lo + phi * (hi - lo));
+    let (mut f1, mut f2) = (err(x1), err(x2));
+    for _ in 0..REFINE {
+        if f1 <= f2 {
+            (hi, x2, f2) = (x2, x1, f1);
+            x1 = hi - phi * (hi - lo);
+            f1 = err(x1);
+        } else {
+            (lo, x1, f1) = (x1, x2, f2);
+            x2 = lo + phi * (hi - lo);
+            f2 = err(x2);
+        }
+    }
+    let (psi, e) = if f1 <= f2 { (x1, f1) } else { (x2, f2) };
+    let psi = if e < best.1 { psi } else { best.0 };
+    psi.rem_euclid(std::f64::consts::TAU)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::dbrdf::DBrdf;
+    use crate::synthetic::lobe;
+
+    #[test]
+    fn the_search_finds_a_known_turn_of_an_anisotropic_lobe() {
+        // A texel of an anisotropic material turned by 0.7 rad, sampled at
+        // the Bonn directions to 45°; its samples in the frame of ψ = 0.
+        let p = lobe(0.2, 0.08, [1.0, 0.9, 0.8]);
+        let b = DBrdf { c_d: [0.3, 0.2, 0.1], c_s: 0.4, r0: 0.1 };
+        let truth = 0.7f64;
+        let dirs: Vec<[f64; 3]> = crate::directions::bonn_angles().into_iter().filter(|a| a.0 <= 45.0).map(|(t, f)| crate::directions::direction(t, f)).collect();
+        let mut samples = Vec::new();
+        for &k1 in &dirs {
+            for &k2 in &dirs {
+                // The sample in the texel's own frame (turned by the truth).
+                let own = turned(&[Sample { k1, k2, radiance: [0.0; 3] }], truth)[0];
+                let h = crate::dbrdf::half_vector(own.k1, own.k2).unwrap();
+                let radiance = b.radiance(own.k1, own.k2, p.lookup(h), 3.0);
+                samples.push(Sample { k1, k2, radiance });
+            }
+        }
+        let q = |h: [f64; 3]| p.lookup(h).map(|v| v * b.c_s);
+        let found = best_orientation(&samples, &FitSettings::default(), &q, b.r0, 0.0);
+        // The lobe is symmetric under a half turn: either solution.
+        let d = (found - truth).rem_euclid(std::f64::consts::PI);
+        let d = d.min(std::f64::consts::PI - d);
+        assert!(d < 0.01, "found {found}, truth {truth}");
+    }
+}
