@@ -367,7 +367,7 @@ fn build_asset(input: &Path, stem: &str, reported: &Path, outbox: &Path, staging
         }
         crate::pipeline::Plan::Btf(folder) => {
             let name = format!("{stem}.gbrdf");
-            let (data, summary) = crate::cmd_btf::load_btf(&folder, budget, cfg.btf.linear_ldr)?;
+            let (data, summary) = crate::cmd_btf::load_btf(&folder, budget, cfg.btf.linear_ldr, staging_root)?;
             let stage = task.counter();
             let gpu = crate::cmd_btf::render_device(None, cfg)?;
             let settings = crate::cmd_btf::decompose_settings(&cfg.btf);

@@ -134,15 +134,16 @@ pub fn write_with_preview(dir: &Path, g: &GBrdf) -> Result<()> {
     Ok(())
 }
 
-/// Load a scanned BTF folder, linearized, within `budget` bytes; 8-bit
-/// images are taken as linear when `linear_ldr` and no sidecar says
-/// otherwise.
-pub fn load_btf(path: &Path, budget: u64, linear_ldr: bool) -> Result<(BtfData, Value)> {
-    // A zip is unpacked (at most the budget's bytes: its images decode to
-    // more than they take packed) into a scratch folder read like any BTF
-    // folder; errors name the archive's entries.
+/// Load a scanned BTF folder (or zip), linearized, within `budget` bytes;
+/// 8-bit images are taken as linear when `linear_ldr` and no sidecar says
+/// otherwise. A zip is unpacked into a scratch folder under `scratch`
+/// (beside the output, not a RAM-backed /tmp), removed afterwards.
+pub fn load_btf(path: &Path, budget: u64, linear_ldr: bool, scratch: &Path) -> Result<(BtfData, Value)> {
+    // At most the budget's bytes are unpacked: the images decode to more
+    // than they take packed. Errors name the archive's entries.
     let unpacked = if jnd_storage::btf_zip::is_zip(path) {
-        let t = tempfile::Builder::new().prefix("jnd-btf-").tempdir().context("a scratch folder for the zip's images")?;
+        std::fs::create_dir_all(scratch).with_context(|| format!("creating {}", scratch.display()))?;
+        let t = tempfile::Builder::new().prefix(".jnd-btf-").tempdir_in(scratch).with_context(|| format!("a scratch folder for the zip's images in {}", scratch.display()))?;
         jnd_storage::btf_zip::unpack_btf_zip(path, t.path(), budget)?;
         Some(t)
     } else {
@@ -211,7 +212,8 @@ pub fn btf(a: &BtfArgs, cfg: &Config) -> Result<Value> {
         bail!("--max-depth must lie in (0, 64] texels, --max-materials in 1…16 and --irradiance be positive");
     }
     let gpu = render_device(a.gpu.as_deref(), cfg)?;
-    let (data, summary) = load_btf(&a.input, budget, b.linear_ldr)?;
+    let scratch = a.output.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."));
+    let (data, summary) = load_btf(&a.input, budget, b.linear_ldr, scratch)?;
     let read_s = t.elapsed().as_secs_f64();
     let task = crate::progress::Task::new(&a.input.display().to_string());
     let stage = task.counter();

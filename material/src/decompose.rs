@@ -3,8 +3,10 @@
 //! local frame, the NDFs clustered into basis materials with an
 //! orientation per texel, each material's NDF and c_s from its aligned
 //! members, and every texel's c_d and r0 fitted again under its
-//! material's lobe. The error report renders the result for every input
-//! pair and compares it in CIEDE2000 (RMS, in JND).
+//! material's lobe; in each of the first rounds, each texel's orientation
+//! is searched again under that lobe (`orientation_search`). The error
+//! report renders the result for every input pair and compares it in
+//! CIEDE2000 (RMS, in JND), on the GPU when one is given.
 //!
 //! Samples of texel x (depth δ below the top): image (k1, k2) at x +
 //! δ·(k2_x, k2_y)/k2_z, kept when the point sees both k1 and k2 over the
@@ -17,12 +19,12 @@ use jnd_storage::gbrdf_bundle::GBrdf;
 use rayon::prelude::*;
 
 use crate::als_fit::{fit_material_lobe, fit_texel, fit_with_lobe, FitSettings, Sample};
-use crate::orientation_search::best_orientation;
 use crate::btf_data::BtfData;
 use crate::ciede2000::{delta_e00, lab};
 use crate::depth_graph_cut::sees;
 use crate::meso_structure::{meso_structure, Meso, MesoSettings};
 use crate::ndf_clustering::{cluster, ClusterSettings};
+use crate::orientation_search::best_orientation;
 use crate::parabolic_ndf::ParabolicNdf;
 use crate::render::tangent_frame;
 use crate::render_gpu::Renderer;
@@ -132,12 +134,12 @@ pub fn decompose(btf: &BtfData, s: &DecomposeSettings, irradiance: f64, gpu: Opt
     Ok((g, report))
 }
 
-/// The micro-structure of `btf` over a given meso-structure (`decompose`
-/// after its first step; tests give it the true one to measure the rest).
+/// The micro-structure of `btf` over a given meso-structure: `decompose`
+/// after its first step. Given a known meso-structure it measures the rest
+/// alone (docs/gbrdf.md's error attribution).
 pub fn decompose_over(btf: &BtfData, meso: &Meso, s: &DecomposeSettings, irradiance: f64, gpu: Option<&jnd_gpu::GpuContext>, progress: &(dyn Fn(&str) + Sync)) -> Result<(GBrdf, DecomposeReport), jnd_gpu::GpuError> {
     let (w, h) = (btf.width, btf.height);
     let n = w * h;
-    let meso = meso;
     let mut seconds = Vec::new();
 
     let t = Instant::now();
