@@ -100,6 +100,20 @@ pub fn render_device(flag: Option<&str>, cfg: &Config) -> Result<Option<jnd_gpu:
     Ok(jnd_gpu::GpuContext::for_mode_hardware(mode)?)
 }
 
+/// A renderer of `g` on `gpu`, falling back to the CPU twin (with a
+/// warning) when the bundle does not fit the device, unless the GPU is
+/// required.
+fn renderer<'a>(g: &'a GBrdf, gpu: Option<&'a jnd_gpu::GpuContext>, required: bool) -> Result<Renderer<'a>> {
+    if required {
+        return Ok(Renderer::new(g, gpu)?);
+    }
+    let (r, refused) = Renderer::new_or_cpu(g, gpu);
+    if let Some(e) = refused {
+        tracing::warn!("rendering on the CPU: {e}");
+    }
+    Ok(r)
+}
+
 /// Linear HDR image of the bundle for (light, view), tone-mapped to sRGB 8 bits.
 fn preview(r: &Renderer, light: (f64, f64), view: (f64, f64)) -> Result<(Vec<f32>, Vec<u8>)> {
     let img = r.render(direction(light.0, light.1), direction(view.0, view.1))?;
@@ -243,7 +257,7 @@ pub fn render(a: &RenderArgs, cfg: &Config) -> Result<Value> {
     let t = Instant::now();
     let g = read_bundle(&a.bundle)?;
     let gpu = render_device(a.gpu.as_deref(), cfg)?;
-    let r = Renderer::new(&g, gpu.as_ref())?;
+    let r = renderer(&g, gpu.as_ref(), a.gpu.as_deref().unwrap_or(&cfg.gpu) == "require")?;
     let (img, png) = preview(&r, a.light, a.view)?;
     if let Some(dir) = a.output.parent().filter(|p| !p.as_os_str().is_empty()) {
         std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
@@ -281,7 +295,7 @@ pub fn gen_btf(output: &Path, size: (usize, usize), seed: u64, max_theta: f64, c
     let angles: Vec<(f64, f64)> = bonn_angles().into_iter().filter(|a| a.0 <= max_theta).collect();
     let staged = jnd_storage::store::StagedDir::new(output)?;
     let gpu = render_device(None, cfg)?;
-    let scene = Renderer::new(&g, gpu.as_ref())?;
+    let scene = renderer(&g, gpu.as_ref(), cfg.gpu == "require")?;
     let task = crate::progress::Task::new(&output.display().to_string());
     let count = task.counter();
     let total = angles.len() * angles.len();

@@ -239,7 +239,11 @@ pub fn decompose_over(btf: &BtfData, meso: &Meso, s: &DecomposeSettings, irradia
 
     let t = Instant::now();
     progress("error report: rendering every input pair");
-    let rms_jnd = rms_delta_e(&Renderer::new(&g, gpu)?, btf)?;
+    let (renderer, refused) = Renderer::new_or_cpu(&g, gpu);
+    if let Some(e) = refused {
+        progress(&format!("error report on the CPU: {e}"));
+    }
+    let rms_jnd = rms_delta_e(&renderer, btf)?;
     seconds.push(("error report".to_string(), t.elapsed().as_secs_f64()));
     let mut logs: Vec<f64> = fits.iter().map(|f| f.rms_log).collect();
     logs.sort_by(f64::total_cmp);

@@ -48,6 +48,16 @@ impl<'a> Renderer<'a> {
         Ok(Renderer::Gpu { g, ctx, scene: PomScene::upload(ctx, &inputs)? })
     }
 
+    /// The GPU path when `gpu` is given and the bundle fits the device,
+    /// else the CPU twin; the second value says why the GPU was not used
+    /// when one was given (a buffer over the device's limit, say).
+    pub fn new_or_cpu(g: &'a GBrdf, gpu: Option<&'a GpuContext>) -> (Renderer<'a>, Option<GpuError>) {
+        match Renderer::new(g, gpu) {
+            Ok(r) => (r, None),
+            Err(e) => (Renderer::Cpu(Scene::new(g)), Some(e)),
+        }
+    }
+
     /// The image under light `k1` seen along `k2` (unit, world frame): RGB
     /// f32 per texel, rows from the top.
     pub fn render(&self, k1: [f64; 3], k2: [f64; 3]) -> Result<Vec<f32>, GpuError> {

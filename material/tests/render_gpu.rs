@@ -57,3 +57,21 @@ fn gpu_renderer_matches_the_cpu_twin() {
     assert!(lit > pixels / 2, "most pixels are lit ({lit} of {pixels})");
     assert!(far * 200 <= pixels, "{far} of {pixels} pixels differ by more than 1e-4 of the image's largest value (bound: 0.5 %)");
 }
+
+#[test]
+fn a_bundle_over_the_device_limit_renders_on_the_cpu_twin() {
+    let Ok(mut ctx) = GpuContext::new() else {
+        assert!(std::env::var_os("CI").is_none(), "GPU test required in CI");
+        eprintln!("SKIPPED: no GPU adapter");
+        return;
+    };
+    // jnd checks its buffers against these limits before it allocates.
+    ctx.limits.max_storage_buffer_binding_size = 1024;
+    let g = synthetic_gbrdf(64, 48, 3);
+    assert!(matches!(Renderer::new(&g, Some(&ctx)), Err(jnd_gpu::GpuError::TooLarge { limit: 1024, .. })));
+    let (r, refused) = Renderer::new_or_cpu(&g, Some(&ctx));
+    assert_eq!(r.device(), "cpu");
+    assert!(matches!(refused, Some(jnd_gpu::GpuError::TooLarge { .. })));
+    let k = direction(30.0, 0.0);
+    assert_eq!(r.render(k, k).unwrap(), Renderer::new(&g, None).unwrap().render(k, k).unwrap());
+}
