@@ -171,13 +171,26 @@ pub fn fit_with_lobe(samples: &[Sample], settings: &FitSettings, q: &(dyn Fn([f6
     (solve(r0).0, r0)
 }
 
+/// A texel's samples prepared once for [`error_under_turned_lobe`].
+pub struct PreparedSamples(Vec<Prepared>);
+
+impl PreparedSamples {
+    pub fn new(samples: &[Sample], settings: &FitSettings) -> PreparedSamples {
+        PreparedSamples(prepare(samples, settings.irradiance))
+    }
+}
+
 /// The weighted error left by a texel's samples under the lobe `q` (per
-/// channel, in the samples' frame) at reflectance `r0`, with c_d fitted
-/// in closed form (as [`fit_with_lobe`] does at each r0).
-pub fn error_under_lobe(samples: &[Sample], settings: &FitSettings, q: &(dyn Fn([f64; 3]) -> [f64; 3] + Sync), r0: f64) -> f64 {
-    let ps = prepare(samples, settings.irradiance);
-    let lobes: Vec<[f64; 3]> = ps.iter().map(|p| q(p.h)).collect();
-    diffuse_under_lobe(&ps, &lobes, r0).1
+/// channel, in the frame turned by `psi` about the normal) at reflectance
+/// `r0`, with c_d fitted in closed form (as [`fit_with_lobe`] does at each
+/// r0). A turn about the normal changes only the half vector's x and y
+/// (k1·n, k1·h, D and the weights stay), so the samples are prepared once:
+/// in the frame of ψ, h reads (h_x cos ψ + h_y sin ψ, −h_x sin ψ + h_y cos ψ,
+/// h_z), as `render::tangent_frame` turns the tangent.
+pub fn error_under_turned_lobe(ps: &PreparedSamples, q: &(dyn Fn([f64; 3]) -> [f64; 3] + Sync), r0: f64, psi: f64) -> f64 {
+    let (s, c) = psi.sin_cos();
+    let lobes: Vec<[f64; 3]> = ps.0.iter().map(|p| q([c * p.h[0] + s * p.h[1], -s * p.h[0] + c * p.h[1], p.h[2]])).collect();
+    diffuse_under_lobe(&ps.0, &lobes, r0).1
 }
 
 /// c_d by weighted least squares (clamped to [0, 1]) under the lobe values

@@ -5,26 +5,21 @@
 //! NDFs are too sparse for it alone (docs/gbrdf.md: median error 23° on the
 //! anisotropic material, which tiles at ±29°).
 //!
-//! Samples are taken once in the frame of ψ = 0 and turned: in the frame
-//! of ψ a direction (x, y, z) reads (x cos ψ + y sin ψ, −x sin ψ + y cos ψ,
-//! z), as `render::tangent_frame` turns the tangent. The error is the
-//! weighted log-radiance error left with c_d fitted in closed form at the
-//! texel's r0 (`als_fit::error_under_lobe`). Search: every `STEPS`-th of a
+//! Samples are taken and prepared once in the frame of ψ = 0; a turn
+//! about the normal moves only their half vectors (in the frame of ψ a
+//! direction (x, y, z) reads (x cos ψ + y sin ψ, −x sin ψ + y cos ψ, z), as
+//! `render::tangent_frame` turns the tangent). The error is the weighted
+//! log-radiance error left with c_d fitted in closed form at the texel's
+//! r0 (`als_fit::error_under_turned_lobe`). Search: every `STEPS`-th of a
 //! turn and the start, then golden-section refinement within one step of
 //! the best. Radians throughout.
 
-use crate::als_fit::{error_under_lobe, FitSettings, Sample};
+use crate::als_fit::{error_under_turned_lobe, FitSettings, PreparedSamples, Sample};
 
 /// Candidates per turn of the coarse search.
 pub const STEPS: usize = 36;
 /// Golden-section steps of the refinement (one coarse step to ~0.1°).
 const REFINE: usize = 10;
-
-fn turned(samples: &[Sample], psi: f64) -> Vec<Sample> {
-    let (s, c) = psi.sin_cos();
-    let turn = |v: [f64; 3]| [c * v[0] + s * v[1], -s * v[0] + c * v[1], v[2]];
-    samples.iter().map(|x| Sample { k1: turn(x.k1), k2: turn(x.k2), radiance: x.radiance }).collect()
-}
 
 /// The orientation in [0, 2π) at which `samples` (in the frame of ψ = 0)
 /// fit the lobe `q` best at reflectance `r0`, searched from `start`.
@@ -32,7 +27,8 @@ pub fn best_orientation(samples: &[Sample], settings: &FitSettings, q: &(dyn Fn(
     if samples.is_empty() {
         return start.rem_euclid(std::f64::consts::TAU);
     }
-    let err = |psi: f64| error_under_lobe(&turned(samples, psi), settings, q, r0);
+    let prepared = PreparedSamples::new(samples, settings);
+    let err = |psi: f64| error_under_turned_lobe(&prepared, q, r0, psi);
     let step = std::f64::consts::TAU / STEPS as f64;
     let mut best = (start, err(start));
     for i in 0..STEPS {
@@ -67,6 +63,12 @@ mod tests {
     use super::*;
     use crate::dbrdf::DBrdf;
     use crate::synthetic::lobe;
+
+    fn turned(samples: &[Sample], psi: f64) -> Vec<Sample> {
+        let (s, c) = psi.sin_cos();
+        let turn = |v: [f64; 3]| [c * v[0] + s * v[1], -s * v[0] + c * v[1], v[2]];
+        samples.iter().map(|x| Sample { k1: turn(x.k1), k2: turn(x.k2), radiance: x.radiance }).collect()
+    }
 
     #[test]
     fn the_search_finds_a_known_turn_of_an_anisotropic_lobe() {
