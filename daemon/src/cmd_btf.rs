@@ -96,8 +96,12 @@ pub struct CheckArgs {
 /// `auto` leaves out software adapters, on which the CPU twin is faster
 /// (docs/gbrdf.md).
 pub fn render_device(flag: Option<&str>, cfg: &Config) -> Result<Option<jnd_gpu::GpuContext>> {
-    let mode = jnd_gpu::GpuMode::parse(flag.unwrap_or(&cfg.gpu)).unwrap_or(jnd_gpu::GpuMode::Auto);
-    Ok(jnd_gpu::GpuContext::for_mode_hardware(mode)?)
+    Ok(jnd_gpu::GpuContext::for_mode_hardware(gpu_mode(flag, cfg))?)
+}
+
+/// The GPU mode `flag` names, else the config's.
+fn gpu_mode(flag: Option<&str>, cfg: &Config) -> jnd_gpu::GpuMode {
+    jnd_gpu::GpuMode::parse(flag.unwrap_or(&cfg.gpu)).unwrap_or(jnd_gpu::GpuMode::Auto)
 }
 
 /// A renderer of `g` on `gpu`, falling back to the CPU twin (with a
@@ -222,9 +226,7 @@ pub fn btf(a: &BtfArgs, cfg: &Config) -> Result<Value> {
     b.max_depth = a.max_depth.unwrap_or(b.max_depth);
     b.max_materials = a.max_materials.unwrap_or(b.max_materials);
     b.irradiance = a.irradiance.unwrap_or(b.irradiance);
-    if !(b.max_depth > 0.0 && b.max_depth <= 64.0) || !(1..=16).contains(&b.max_materials) || !(b.irradiance > 0.0 && b.irradiance.is_finite()) {
-        bail!("--max-depth must lie in (0, 64] texels, --max-materials in 1…16 and --irradiance be positive");
-    }
+    b.check().context("--max-depth, --max-materials, --irradiance")?;
     let gpu = render_device(a.gpu.as_deref(), cfg)?;
     let scratch = a.output.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."));
     let (data, summary) = load_btf(&a.input, budget, b.linear_ldr, scratch)?;
@@ -257,7 +259,7 @@ pub fn render(a: &RenderArgs, cfg: &Config) -> Result<Value> {
     let t = Instant::now();
     let g = read_bundle(&a.bundle)?;
     let gpu = render_device(a.gpu.as_deref(), cfg)?;
-    let r = renderer(&g, gpu.as_ref(), a.gpu.as_deref().unwrap_or(&cfg.gpu) == "require")?;
+    let r = renderer(&g, gpu.as_ref(), gpu_mode(a.gpu.as_deref(), cfg) == jnd_gpu::GpuMode::Require)?;
     let (img, png) = preview(&r, a.light, a.view)?;
     if let Some(dir) = a.output.parent().filter(|p| !p.as_os_str().is_empty()) {
         std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
@@ -295,7 +297,7 @@ pub fn gen_btf(output: &Path, size: (usize, usize), seed: u64, max_theta: f64, c
     let angles: Vec<(f64, f64)> = bonn_angles().into_iter().filter(|a| a.0 <= max_theta).collect();
     let staged = jnd_storage::store::StagedDir::new(output)?;
     let gpu = render_device(None, cfg)?;
-    let scene = renderer(&g, gpu.as_ref(), cfg.gpu == "require")?;
+    let scene = renderer(&g, gpu.as_ref(), gpu_mode(None, cfg) == jnd_gpu::GpuMode::Require)?;
     let task = crate::progress::Task::new(&output.display().to_string());
     let count = task.counter();
     let total = angles.len() * angles.len();

@@ -105,6 +105,16 @@ pub struct BtfConfig {
     pub linear_ldr: bool,
 }
 
+impl BtfConfig {
+    /// The ranges `[btf]` and `jnd btf`'s flags must keep.
+    pub fn check(&self) -> Result<()> {
+        if !(self.max_depth > 0.0 && self.max_depth <= 64.0) || !(1..=16).contains(&self.max_materials) || !(self.irradiance > 0.0 && self.irradiance.is_finite()) {
+            bail!("max_depth must lie in (0, 64] texels, max_materials in 1…16 and irradiance be > 0, got {}, {} and {}", self.max_depth, self.max_materials, self.irradiance);
+        }
+        Ok(())
+    }
+}
+
 #[derive(Debug, Clone, Deserialize, Serialize)]
 #[serde(deny_unknown_fields)]
 pub struct ImportConfig {
@@ -233,10 +243,7 @@ impl Config {
         if !(cfg.lightfield.delta > 0.0 && cfg.lightfield.delta.is_finite()) || cfg.lightfield.terms == 0 || cfg.lightfield.cube_size == 0 || cfg.lightfield.cube_size > 4096 {
             bail!("lightfield: delta must be > 0, terms ≥ 1 and cube_size in 1..=4096");
         }
-        let b = &cfg.btf;
-        if !(b.max_depth > 0.0 && b.max_depth <= 64.0) || !(1..=16).contains(&b.max_materials) || !(b.irradiance > 0.0 && b.irradiance.is_finite()) {
-            bail!("btf: max_depth must lie in (0, 64] texels, max_materials in 1…16 and irradiance be > 0, got {}, {} and {}", b.max_depth, b.max_materials, b.irradiance);
-        }
+        cfg.btf.check().context("btf")?;
         Ok(cfg)
     }
 

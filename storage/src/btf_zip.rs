@@ -25,6 +25,12 @@ fn error(zip: &Path, entry: Option<&str>, kind: ImportErrorKind) -> ImportError 
     ImportError::new(path, Location::File, kind)
 }
 
+/// The archive `zip`, its central directory read.
+fn open(zip: &Path) -> Result<zip::ZipArchive<std::io::BufReader<std::fs::File>>, ImportError> {
+    let file = std::fs::File::open(zip).map_err(|e| error(zip, None, ImportErrorKind::Io(e.to_string())))?;
+    zip::ZipArchive::new(std::io::BufReader::new(file)).map_err(|e| error(zip, None, ImportErrorKind::Syntax(format!("not a readable zip archive: {e}"))))
+}
+
 /// Whether `path` names a zip archive (by extension).
 pub fn is_zip(path: &Path) -> bool {
     path.is_file() && path.extension().and_then(|e| e.to_str()).is_some_and(|e| e.eq_ignore_ascii_case("zip"))
@@ -38,8 +44,7 @@ fn wanted(name: &str) -> bool {
 /// How many of the archive's images carry Bonn names (`tl… pl… tv… pv…`):
 /// whether a dropped zip is a BTF. Reads the central directory only.
 pub fn bonn_images(zip: &Path) -> Result<usize, ImportError> {
-    let file = std::fs::File::open(zip).map_err(|e| error(zip, None, ImportErrorKind::Io(e.to_string())))?;
-    let archive = zip::ZipArchive::new(std::io::BufReader::new(file)).map_err(|e| error(zip, None, ImportErrorKind::Syntax(format!("not a readable zip archive: {e}"))))?;
+    let archive = open(zip)?;
     let bonn = |n: &str| {
         let name = n.rsplit('/').next().unwrap_or("");
         let stem = Path::new(name).file_stem().and_then(|s| s.to_str()).unwrap_or("");
@@ -61,8 +66,7 @@ pub fn named_in_archive(zip: &Path, unpacked: &Path, mut e: ImportError) -> Impo
 /// (existing, empty), writing at most `max_bytes`; returns the files
 /// written.
 pub fn unpack_btf_zip(zip: &Path, into: &Path, max_bytes: u64) -> Result<usize, ImportError> {
-    let file = std::fs::File::open(zip).map_err(|e| error(zip, None, ImportErrorKind::Io(e.to_string())))?;
-    let mut archive = zip::ZipArchive::new(std::io::BufReader::new(file)).map_err(|e| error(zip, None, ImportErrorKind::Syntax(format!("not a readable zip archive: {e}"))))?;
+    let mut archive = open(zip)?;
     let mut written = 0u64;
     let mut names = std::collections::HashMap::<String, String>::new();
     for i in 0..archive.len() {
