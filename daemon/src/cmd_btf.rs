@@ -143,7 +143,7 @@ pub fn write_with_preview(dir: &Path, g: &GBrdf) -> Result<()> {
         .iter()
         .map(|v| {
             let ndf = jnd_material::parabolic_ndf::ParabolicNdf { size: g.ndf_size as usize, values: v.iter().map(|c| c.map(|x| x as f64)).collect() };
-            let l = jnd_material::gltf_approximation::approximate(&ndf);
+            let l = jnd_material::gltf_approximation::approximate(&ndf, g.ndf_measured_deg as f64);
             MaterialLobe { roughness: l.roughness as f32, anisotropy: l.anisotropy as f32, direction: l.direction as f32 }
         })
         .collect();

@@ -22,6 +22,22 @@ impl BtfData {
         (width * height * 3 * 4) as u64 * n as u64
     }
 
+    /// The largest angle (degrees) between the normal (+z) and the half
+    /// vector of an image's light and view directions: how far out the
+    /// capture measures an NDF.
+    pub fn half_vector_extent_deg(&self) -> f64 {
+        let widest = self
+            .dirs
+            .iter()
+            .filter_map(|(l, v)| {
+                let h = [l[0] + v[0], l[1] + v[1], l[2] + v[2]];
+                let len = (h[0] * h[0] + h[1] * h[1] + h[2] * h[2]).sqrt();
+                (len > 1e-9).then(|| (h[2] / len).clamp(-1.0, 1.0).acos())
+            })
+            .fold(0.0, f64::max);
+        widest.to_degrees().clamp(1.0, 90.0)
+    }
+
     /// Channel `c` of image `i` at (x, y) in texel units (pixel centres at
     /// +½), bilinear, wrapping.
     pub fn sample(&self, i: usize, x: f64, y: f64) -> [f32; 3] {

@@ -228,6 +228,7 @@ pub fn decompose_over(btf: &BtfData, meso: &Meso, s: &DecomposeSettings, irradia
         names: (0..m).map(|j| format!("material_{j}")).collect(),
         ndf_size: size as u32,
         ndfs: materials.iter().map(|(p, _)| p.values.iter().map(|v| v.map(|x| x as f32)).collect()).collect(),
+        ndf_measured_deg: btf.half_vector_extent_deg() as f32,
         irradiance: irradiance as f32,
         report: serde_json::Value::Null,
     };

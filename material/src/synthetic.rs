@@ -67,6 +67,8 @@ pub fn synthetic_gbrdf(width: u32, height: u32, seed: u64) -> GBrdf {
         names: vec!["lacquer".into(), "felt".into()],
         ndf_size: NDF_SIZE as u32,
         ndfs: [lacquer, felt].iter().map(|p| p.values.iter().map(|v| v.map(|x| x as f32)).collect()).collect(),
+        // Known everywhere: it is the ground truth.
+        ndf_measured_deg: 90.0,
         irradiance: 3.0,
         report: serde_json::json!({"generated": {"seed": seed}}),
     };

@@ -3,7 +3,7 @@
 //!
 //! | file | holds |
 //! |---|---|
-//! | `bundle.json` | version, size, depth range, irradiance, materials (name, c_s, NDF file), NDF size, cluster files, error report |
+//! | `bundle.json` | version, size, depth range, irradiance, materials (name, c_s, NDF file), NDF size, the measured part of the NDFs (`ndf_measured_deg`), cluster files, error report |
 //! | `depth.exr` | height above the base, 0…1 of the depth range (R = G = B, f32) |
 //! | `orientation.png` | tangent angle ψ as R = (sin ψ + 1)/2, G = (cos ψ + 1)/2 (8 bits) |
 //! | `diffuse_fresnel.png` | RGB c_d (sRGB-encoded 8 bits), A r0 (linear 8 bits) |
@@ -45,10 +45,20 @@ pub struct BundleMeta {
     /// L_i of the capture the parameters were fitted for.
     pub irradiance: f32,
     pub ndf_size: u32,
+    /// The largest angle (degrees) between a half vector the capture
+    /// measured and the normal: NDF texels further out were filled in,
+    /// not measured. 90 (the default, for bundles that predate it) when
+    /// the whole hemisphere was.
+    #[serde(default = "whole_hemisphere")]
+    pub ndf_measured_deg: f32,
     pub materials: Vec<BundleMaterial>,
     pub clusters: Vec<String>,
     #[serde(default)]
     pub report: serde_json::Value,
+}
+
+fn whole_hemisphere() -> f32 {
+    90.0
 }
 
 /// A g-BRDF in memory; per-texel arrays are row-major from the top row.
@@ -72,6 +82,9 @@ pub struct GBrdf {
     pub ndf_size: u32,
     /// Per material, ndf_size² RGB values (row-major, t then s).
     pub ndfs: Vec<Vec<[f32; 3]>>,
+    /// Half vectors up to this angle from the normal (degrees) were
+    /// measured; beyond it the NDFs are filled ([`BundleMeta::ndf_measured_deg`]).
+    pub ndf_measured_deg: f32,
     pub irradiance: f32,
     pub report: serde_json::Value,
 }
@@ -100,6 +113,9 @@ impl GBrdf {
         }
         if self.specular.len() != m || self.names.len() != m || self.ndfs.iter().any(|v| v.len() != (self.ndf_size * self.ndf_size) as usize) {
             return Err("material lists do not match".into());
+        }
+        if !(self.ndf_measured_deg > 0.0 && self.ndf_measured_deg <= 90.0) {
+            return Err(format!("ndf_measured_deg {} outside (0, 90]", self.ndf_measured_deg));
         }
         let texel = |k: usize| format!("texel ({}, {})", k % self.width as usize, k / self.width as usize);
         for k in 0..n {
@@ -180,7 +196,7 @@ pub fn write_bundle(dir: &Path, g: &GBrdf, extra: &[(String, Vec<u8>)]) -> Resul
         write_exr(&staged.path(&name), g.ndf_size, g.ndf_size, &flat, ExrPrecision::Float)?;
         materials.push(BundleMaterial { name: g.names[j].clone(), specular: g.specular[j], ndf: name });
     }
-    let meta = BundleMeta { version: BUNDLE_VERSION, width: w, height: h, depth_range: g.depth_range, irradiance: g.irradiance, ndf_size: g.ndf_size, materials, clusters, report: g.report.clone() };
+    let meta = BundleMeta { version: BUNDLE_VERSION, width: w, height: h, depth_range: g.depth_range, irradiance: g.irradiance, ndf_size: g.ndf_size, ndf_measured_deg: g.ndf_measured_deg, materials, clusters, report: g.report.clone() };
     let json = serde_json::to_vec_pretty(&meta).map_err(|e| StoreError::invalid(dir, e.to_string()))?;
     write_file_atomic(&staged.path("bundle.json"), &json)?;
     for (name, bytes) in extra {
@@ -265,6 +281,7 @@ pub fn read_bundle(dir: &Path) -> Result<GBrdf, StoreError> {
         names: meta.materials.iter().map(|m| m.name.clone()).collect(),
         ndf_size: meta.ndf_size,
         ndfs,
+        ndf_measured_deg: meta.ndf_measured_deg,
         irradiance: meta.irradiance,
         report: meta.report,
     };
@@ -292,6 +309,7 @@ mod tests {
             names: (0..m).map(|j| format!("m{j}")).collect(),
             ndf_size: size,
             ndfs: (0..m).map(|j| (0..size * size).map(|i| [i as f32 * 0.01, j as f32, 0.5]).collect()).collect(),
+            ndf_measured_deg: 45.0,
             irradiance: 3.0,
             report: serde_json::json!({"rms_jnd": 1.5}),
         }
@@ -306,7 +324,7 @@ mod tests {
         let back = read_bundle(&p).unwrap();
         assert_eq!((back.width, back.height, back.depth_range, back.ndf_size, back.irradiance), (9, 5, [0.0, 2.5], 8, 3.0));
         assert_eq!(back.depth, g.depth, "f32 EXR is exact");
-        assert_eq!(back.ndfs, g.ndfs);
+        assert_eq!((&back.ndfs, back.ndf_measured_deg), (&g.ndfs, 45.0));
         assert_eq!((back.specular.clone(), back.names.clone(), back.weights.clone()), (g.specular.clone(), g.names.clone(), g.weights.clone()));
         for k in 0..g.texels() {
             let d = (back.orientation[k] - g.orientation[k]).abs();

@@ -42,6 +42,8 @@ fn a_generated_btf_becomes_a_bundle_that_renders_and_checks() {
     assert_eq!(gltf.textures().count(), 4);
     let quad = gltf.meshes().next().unwrap().primitives().next().unwrap();
     assert!(quad.get(&gltf::Semantic::Tangents).is_some() && quad.get(&gltf::Semantic::TexCoords(0)).is_some());
+    // And it loads where its users open it: three.js, Blender, the validator.
+    jnd_tests::check_in_gltf_consumers(&dir.path().join("s.gbrdf").join("material.gltf"), &dir.path().join("blender.png"));
     // The pipeline plans a zipped BTF as a g-BRDF bundle, with the same
     // result as the folder (same images, same settings).
     zip_folder(&dir.path().join("btf"), &dir.path().join("fabric.zip"), "fabric");
