@@ -13,8 +13,9 @@
 //! an order that converges in a fixed number of steps: for a fixed r0 the
 //! model is linear in c_d and q together, so both come from one set of
 //! normal equations (q over the bilinear basis the model evaluates it
-//! with, by conjugate gradients); r0 is found by golden-section search
-//! over [0, 1] of the error left. Then c_d is clamped to [0, 1], q to ≥ 0,
+//! with, solved by a banded Cholesky factorization: the sums are
+//! polynomials in r0, gathered in one pass over the samples); r0 is found
+//! by golden-section search over [0, 1] of the error left. Then c_d is clamped to [0, 1], q to ≥ 0,
 //! texels without data are filled by push-pull, and q is split into c_s
 //! (the largest channel's ∫q dω, at most 1 − max(c_d)) and p under the
 //! NDF's energy constraints (thesis ch. 6 §4.2's three).
@@ -24,6 +25,7 @@
 //! prints δ_p and δ_s without the (k1·n) factor on c_d/π; since L_r/L_i =
 //! ρ·(k1·n), the factor belongs there and is kept.
 
+use crate::banded_cholesky::ArrowBand;
 use crate::conjugate_gradients::solve;
 use crate::dbrdf::{denominator, half_vector, schlick, DBrdf};
 use crate::parabolic_ndf::ParabolicNdf;
@@ -116,10 +118,8 @@ pub fn fit_texel(samples: &[Sample], settings: &FitSettings) -> TexelFit {
     let (mut lo, mut hi) = (0.0f64, 1.0f64);
     let mut x1 = hi - phi * (hi - lo);
     let mut x2 = lo + phi * (hi - lo);
-    let eval = |r0: f64| {
-        let (b, q) = solve_linear(&prepared, r0, settings.ndf_size);
-        (sse(&prepared, &b, &q), b, q)
-    };
+    let system = TexelSystem::new(&prepared, settings.ndf_size);
+    let eval = |r0: f64| system.solve(r0);
     let (mut f1, mut f2) = (eval(x1).0, eval(x2).0);
     for _ in 0..settings.rounds.max(1) {
         if f1 <= f2 {
@@ -150,8 +150,8 @@ pub fn fit_texel(samples: &[Sample], settings: &FitSettings) -> TexelFit {
 /// to [0, 1].
 pub fn fit_with_lobe(samples: &[Sample], settings: &FitSettings, q: &(dyn Fn([f64; 3]) -> [f64; 3] + Sync)) -> ([f64; 3], f64) {
     let ps = prepare(samples, settings.irradiance);
-    let lobes: Vec<[f64; 3]> = ps.iter().map(|p| q(p.h)).collect();
-    let solve = |r0: f64| diffuse_under_lobe(&ps, &lobes, r0);
+    let sums = LobeSums::new(ps.iter().map(|p| (p, q(p.h))));
+    let solve = |r0: f64| sums.at(r0);
     let phi = (5f64.sqrt() - 1.0) / 2.0;
     let (mut lo, mut hi) = (0.0f64, 1.0f64);
     let (mut x1, mut x2) = (hi - phi * (hi - lo), lo + phi * (hi - lo));
@@ -189,32 +189,64 @@ impl PreparedSamples {
 /// h_z), as `render::tangent_frame` turns the tangent.
 pub fn error_under_turned_lobe(ps: &PreparedSamples, q: &(dyn Fn([f64; 3]) -> [f64; 3] + Sync), r0: f64, psi: f64) -> f64 {
     let (s, c) = psi.sin_cos();
-    let lobes: Vec<[f64; 3]> = ps.0.iter().map(|p| q([c * p.h[0] + s * p.h[1], -s * p.h[0] + c * p.h[1], p.h[2]])).collect();
-    diffuse_under_lobe(&ps.0, &lobes, r0).1
+    LobeSums::new(ps.0.iter().map(|p| (p, q([c * p.h[0] + s * p.h[1], -s * p.h[0] + c * p.h[1], p.h[2]])))).at(r0).1
 }
 
-/// c_d by weighted least squares (clamped to [0, 1]) under the lobe values
-/// `lobes` at `r0`, and the weighted squared error left.
-fn diffuse_under_lobe(ps: &[Prepared], lobes: &[[f64; 3]], r0: f64) -> ([f64; 3], f64) {
-    let inv_pi = 1.0 / std::f64::consts::PI;
-    let (mut num, mut den) = ([0.0; 3], 0.0);
-    for (p, l) in ps.iter().zip(lobes) {
-        let spec = p.cos1 * schlick(r0, p.k1h) * p.inv_d;
-        let ld = p.cos1 * inv_pi;
-        for c in 0..3 {
-            num[c] += p.w * ld * (p.l[c] - spec * l[c]);
+/// The sums over a texel's samples that give c_d (weighted least squares,
+/// clamped to [0, 1]) and the weighted squared error left under a fixed
+/// lobe, for any r0, in closed form. With λ_d = (k1·n)/π and the lobe's
+/// term λ_q·L_c = (a + r0·b)·L_c (Schlick is linear in r0: a =
+/// (k1·n)·f/D, b = (k1·n)·(1 − f)/D, f = (1 − k1·h)^5), the error of
+/// channel c is Σ w (λ_d·c_d + (a + r0·b)·L_c − l_c)², expanded into the
+/// sums below: one pass over the samples, then O(1) per r0.
+struct LobeSums {
+    /// Σ w·λ_d².
+    dd: f64,
+    /// Per channel: Σ w·λ_d·l, Σ w·λ_d·a·L, Σ w·λ_d·b·L, Σ w·l², Σ w·a²·L²,
+    /// Σ w·a·b·L², Σ w·b²·L², Σ w·a·L·l, Σ w·b·L·l.
+    c: [[f64; 9]; 3],
+}
+
+impl LobeSums {
+    fn new<'a>(samples: impl Iterator<Item = (&'a Prepared, [f64; 3])>) -> LobeSums {
+        let inv_pi = 1.0 / std::f64::consts::PI;
+        let mut t = LobeSums { dd: 0.0, c: [[0.0; 9]; 3] };
+        for (p, lobe) in samples {
+            let ld = p.cos1 * inv_pi;
+            let f = (1.0 - p.k1h.clamp(0.0, 1.0)).powi(5);
+            let (a, b) = (p.cos1 * f * p.inv_d, p.cos1 * (1.0 - f) * p.inv_d);
+            t.dd += p.w * ld * ld;
+            for c in 0..3 {
+                let (l, lo) = (p.l[c], lobe[c]);
+                let (wa, wb) = (p.w * a * lo, p.w * b * lo);
+                let s = &mut t.c[c];
+                s[0] += p.w * ld * l;
+                s[1] += wa * ld;
+                s[2] += wb * ld;
+                s[3] += p.w * l * l;
+                s[4] += wa * a * lo;
+                s[5] += wa * b * lo;
+                s[6] += wb * b * lo;
+                s[7] += wa * l;
+                s[8] += wb * l;
+            }
         }
-        den += p.w * ld * ld;
+        t
     }
-    let cd = if den > 0.0 { num.map(|n| (n / den).clamp(0.0, 1.0)) } else { [0.0; 3] };
-    let mut err = 0.0;
-    for (p, l) in ps.iter().zip(lobes) {
-        let spec = p.cos1 * schlick(r0, p.k1h) * p.inv_d;
+
+    /// c_d and the error left at `r0`.
+    fn at(&self, r0: f64) -> ([f64; 3], f64) {
+        let mut cd = [0.0; 3];
+        let mut err = 0.0;
         for c in 0..3 {
-            err += p.w * (p.cos1 * cd[c] * inv_pi + spec * l[c] - p.l[c]).powi(2);
+            let s = &self.c[c];
+            let spec_d = s[1] + r0 * s[2];
+            cd[c] = if self.dd > 0.0 { ((s[0] - spec_d) / self.dd).clamp(0.0, 1.0) } else { 0.0 };
+            let x = cd[c];
+            err += x * x * self.dd + s[4] + r0 * (2.0 * s[5] + r0 * s[6]) + s[3] + 2.0 * x * spec_d - 2.0 * x * s[0] - 2.0 * (s[7] + r0 * s[8]);
         }
+        (cd, err.max(0.0))
     }
-    (cd, err)
 }
 
 /// The normal equations of q over the bilinear basis of a parabolic map:
@@ -358,58 +390,136 @@ pub fn fit_material_lobe(texels: &[(usize, [f64; 3], f64)], samples_of: &dyn Fn(
     q
 }
 
-/// For a fixed r0 the model is linear in c_d and q = c_s·p: solve the
-/// weighted normal equations for both (per channel, the same matrix),
-/// then clamp c_d to [0, 1] and q to ≥ 0, fill texels without data by
-/// push-pull and cut it beyond the half vectors seen. Returns c_s = 1 with
-/// q as the NDF.
-fn solve_linear(ps: &[Prepared], r0: f64, size: usize) -> (DBrdf, ParabolicNdf) {
-    let grid = ParabolicNdf::zeros(size);
-    let n = size * size;
-    // Unknown 0 is c_d; 1 + k is q at texel k.
-    let mut a_dd = 0.0;
-    let mut a_dq = vec![0.0; n];
-    let mut band = Band::new(size);
-    let (mut r_d, mut r_q) = ([0.0; 3], vec![[0.0; 3]; n]);
-    let inv_pi = 1.0 / std::f64::consts::PI;
-    for p in ps {
-        let (k, wt) = grid.bilinear(p.h);
-        let ld = p.cos1 * inv_pi;
-        let lq = p.cos1 * schlick(r0, p.k1h) * p.inv_d;
-        a_dd += p.w * ld * ld;
-        for c in 0..3 {
-            r_d[c] += p.w * ld * p.l[c];
-        }
-        band.add(&k, &wt, p.w * lq * lq);
-        for x in 0..4 {
-            a_dq[k[x]] += p.w * ld * lq * wt[x];
-            for c in 0..3 {
-                r_q[k[x]][c] += p.w * lq * wt[x] * p.l[c];
-            }
-        }
-    }
-    let ridge = band.ridge().max(1e-9 * a_dd).max(1e-300);
-    let mul = |x: &[f64], out: &mut [f64]| {
-        out[0] = (a_dd + ridge) * x[0] + (0..n).map(|k| a_dq[k] * x[1 + k]).sum::<f64>();
-        for k in 0..n {
-            out[1 + k] = ridge * x[1 + k] + a_dq[k] * x[0];
-        }
-        band.mul_add(&x[1..], &mut out[1..]);
-    };
-    let mut b = DBrdf { c_d: [0.0; 3], c_s: 1.0, r0 };
-    let mut q = grid;
-    for c in 0..3 {
-        let rhs: Vec<f64> = std::iter::once(r_d[c]).chain(r_q.iter().map(|r| r[c])).collect();
-        let x = solve(&mul, &rhs, None, 300, 1e-14);
-        b.c_d[c] = x[0].clamp(0.0, 1.0);
-        for k in 0..n {
-            q.values[k][c] = x[1 + k];
-        }
-    }
-    band.finish(&mut q, reach_of(ps.iter(), size));
-    (b, q)
+/// A texel's normal equations for every r0 at once. For a fixed r0 the
+/// model is linear in c_d and q = c_s·p (per channel, the same matrix);
+/// with F = r0 + (1 − r0)·f, f = (1 − k1·h)^5, q's basis value
+/// λ_q = (k1·n)·F/D is a + r0·b, so every sum of the normal equations is a
+/// polynomial of degree ≤ 2 in r0. One pass over the samples gathers the
+/// coefficients; each r0 the search tries then costs a banded Cholesky
+/// solve of the map's texels and c_d (`banded_cholesky`), and its error
+/// the quadratic form of those sums, not passes over the samples.
+struct TexelSystem {
+    size: usize,
+    /// Σ w·λ_d², Σ w·λ_d·l, Σ w·l² (λ_d = (k1·n)/π).
+    dd: f64,
+    rd: [f64; 3],
+    ll: [f64; 3],
+    /// Σ w·λ_q²·φφᵀ as a² + r0·2ab + r0²·b².
+    band: [Band; 3],
+    /// Σ w·λ_d·λ_q·φ and Σ w·λ_q·φ·l as a + r0·b.
+    dq: [Vec<f64>; 2],
+    rq: [Vec<[f64; 3]>; 2],
+    reach: f64,
 }
 
+impl TexelSystem {
+    fn new(ps: &[Prepared], size: usize) -> TexelSystem {
+        let grid = ParabolicNdf::zeros(size);
+        let n = size * size;
+        let inv_pi = 1.0 / std::f64::consts::PI;
+        let mut t = TexelSystem {
+            size,
+            dd: 0.0,
+            rd: [0.0; 3],
+            ll: [0.0; 3],
+            band: [Band::new(size), Band::new(size), Band::new(size)],
+            dq: [vec![0.0; n], vec![0.0; n]],
+            rq: [vec![[0.0; 3]; n], vec![[0.0; 3]; n]],
+            reach: reach_of(ps.iter(), size),
+        };
+        for p in ps {
+            let (k, wt) = grid.bilinear(p.h);
+            let ld = p.cos1 * inv_pi;
+            let f = (1.0 - p.k1h.clamp(0.0, 1.0)).powi(5);
+            let (a, b) = (p.cos1 * f * p.inv_d, p.cos1 * (1.0 - f) * p.inv_d);
+            t.dd += p.w * ld * ld;
+            for c in 0..3 {
+                t.rd[c] += p.w * ld * p.l[c];
+                t.ll[c] += p.w * p.l[c] * p.l[c];
+            }
+            t.band[0].add(&k, &wt, p.w * a * a);
+            t.band[1].add(&k, &wt, 2.0 * p.w * a * b);
+            t.band[2].add(&k, &wt, p.w * b * b);
+            for x in 0..4 {
+                t.dq[0][k[x]] += p.w * ld * a * wt[x];
+                t.dq[1][k[x]] += p.w * ld * b * wt[x];
+                for c in 0..3 {
+                    t.rq[0][k[x]][c] += p.w * a * wt[x] * p.l[c];
+                    t.rq[1][k[x]][c] += p.w * b * wt[x] * p.l[c];
+                }
+            }
+        }
+        t
+    }
+
+    /// c_d and q for `r0`, then c_d clamped to [0, 1] and q to ≥ 0, texels
+    /// without data filled by push-pull and q cut beyond the half vectors
+    /// seen (c_s = 1, q as the NDF); and the weighted squared error of that
+    /// clamped model.
+    fn solve(&self, r0: f64) -> (f64, DBrdf, ParabolicNdf) {
+        let (size, n) = (self.size, self.size * self.size);
+        let mut band = Band::new(size);
+        band.seen.clone_from(&self.band[0].seen);
+        for k in 0..n {
+            for e in 0..9 {
+                band.band[k][e] = self.band[0].band[k][e] + r0 * (self.band[1].band[k][e] + r0 * self.band[2].band[k][e]);
+            }
+        }
+        let dq: Vec<f64> = (0..n).map(|k| self.dq[0][k] + r0 * self.dq[1][k]).collect();
+        let rq: Vec<[f64; 3]> = (0..n).map(|k| [0, 1, 2].map(|c| self.rq[0][k][c] + r0 * self.rq[1][k][c])).collect();
+        let mut ridge = band.ridge().max(1e-9 * self.dd).max(1e-300);
+        // The ridge keeps it definite; should rounding still leave a pivot
+        // at zero, a larger one does.
+        let factor = loop {
+            let mut m = ArrowBand::zeros(n, size + 1);
+            for k in 0..n {
+                let (i, j) = (k % size, k / size);
+                for (e, v) in band.band[k].iter().enumerate() {
+                    let (di, dj) = (e % 3, e / 3);
+                    if j + dj < 1 || j + dj > size || i + di < 1 || i + di > size {
+                        continue;
+                    }
+                    let col = (j + dj - 1) * size + i + di - 1;
+                    if col < k {
+                        m.set(k, col, *v);
+                    } else if col == k {
+                        m.set(k, k, v + ridge);
+                    }
+                }
+                m.set_last(k, dq[k]);
+            }
+            m.set_last(n, self.dd + ridge);
+            match m.factor() {
+                Some(f) => break f,
+                None => ridge *= 1e3,
+            }
+        };
+        let mut b = DBrdf { c_d: [0.0; 3], c_s: 1.0, r0 };
+        let mut q = ParabolicNdf::zeros(size);
+        for c in 0..3 {
+            let rhs: Vec<f64> = rq.iter().map(|r| r[c]).chain(std::iter::once(self.rd[c])).collect();
+            let x = factor.solve(&rhs);
+            b.c_d[c] = x[n].clamp(0.0, 1.0);
+            for k in 0..n {
+                q.values[k][c] = x[k];
+            }
+        }
+        band.finish(&mut q, self.reach);
+        // Σ w (λ_d·c_d + λ_q·q(h) − l)² = Σ w l² − 2 xᵀr + xᵀA x.
+        let mut error = 0.0;
+        let mut aq = vec![0.0; n];
+        for c in 0..3 {
+            let xq: Vec<f64> = q.values.iter().map(|v| v[c]).collect();
+            aq.iter_mut().for_each(|v| *v = 0.0);
+            band.mul_add(&xq, &mut aq);
+            let cd = b.c_d[c];
+            let quad = (0..n).map(|k| xq[k] * (aq[k] + 2.0 * cd * dq[k])).sum::<f64>() + self.dd * cd * cd;
+            let lin = cd * self.rd[c] + (0..n).map(|k| xq[k] * rq[k][c]).sum::<f64>();
+            error += self.ll[c] - 2.0 * lin + quad;
+        }
+        (error.max(0.0), b, q)
+    }
+}
 
 /// Split q into c_s and p: c_s is the largest channel's ∫q dω and p =
 /// q/c_s. Under the energy constraints c_s is at most 1 − max(c_d) and p
@@ -429,16 +539,6 @@ fn split_specular(b: &mut DBrdf, mut q: ParabolicNdf, energy: bool) -> Parabolic
         q.conserve_energy();
     }
     q
-}
-
-/// Weighted squared error of the model with c_s = 1 and `q` as its NDF.
-fn sse(ps: &[Prepared], b: &DBrdf, q: &ParabolicNdf) -> f64 {
-    ps.iter()
-        .map(|p| {
-            let m = model(p, b, q);
-            (0..3).map(|c| p.w * (m[c] - p.l[c]).powi(2)).sum::<f64>()
-        })
-        .sum()
 }
 
 fn rms_log(ps: &[Prepared], b: &DBrdf, ndf: &ParabolicNdf) -> f64 {

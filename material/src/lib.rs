@@ -14,6 +14,7 @@
 //! viewer; radiances are linear, in the units of the input.
 
 pub mod als_fit;
+pub mod banded_cholesky;
 pub mod btf_data;
 pub mod ciede2000;
 pub mod conjugate_gradients;

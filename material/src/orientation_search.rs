@@ -10,9 +10,17 @@
 //! direction (x, y, z) reads (x cos ψ + y sin ψ, −x sin ψ + y cos ψ, z), as
 //! `render::tangent_frame` turns the tangent). The error is the weighted
 //! log-radiance error left with c_d fitted in closed form at the texel's
-//! r0 (`als_fit::error_under_turned_lobe`). Search: every `STEPS`-th of a
-//! turn and the start, then golden-section refinement within one step of
-//! the best. Radians throughout.
+//! r0 (`als_fit::error_under_turned_lobe`). Search: every `STEPS`-th of
+//! a turn and the start, scored on every `SCAN_STRIDE`-th sample (the scan
+//! only picks a basin; a texel sampled at the Bonn directions has hundreds
+//! to thousands), then golden-section refinement on all samples within
+//! one step of the best. Measured on the 64 × 64 generated BTF to 45°
+//! (`material/tests/decompose.rs`): the scan on every 4th sample took the
+//! material fit from 16.4 s to 10.2 s, the anisotropic material's median
+//! orientation error from 10.3° to 10.9° (90th percentile 37.5° to 35.3°),
+//! 3.33 JND either way; searching only near the first round's orientation
+//! in the second round saved 0.8 s more but left 13.0° (54.6°) and 3.35
+//! JND, so each round searches the whole turn. Radians throughout.
 
 use crate::als_fit::{error_under_turned_lobe, FitSettings, PreparedSamples, Sample};
 
@@ -20,6 +28,9 @@ use crate::als_fit::{error_under_turned_lobe, FitSettings, PreparedSamples, Samp
 pub const STEPS: usize = 36;
 /// Golden-section steps of the refinement (one coarse step to ~0.1°).
 const REFINE: usize = 10;
+
+/// Samples scored by the coarse scan: every this many.
+pub const SCAN_STRIDE: usize = 4;
 
 /// The orientation in [0, 2π) at which `samples` (in the frame of ψ = 0)
 /// fit the lobe `q` best at reflectance `r0`, searched from `start`.
@@ -30,14 +41,18 @@ pub fn best_orientation(samples: &[Sample], settings: &FitSettings, q: &(dyn Fn(
     let prepared = PreparedSamples::new(samples, settings);
     let err = |psi: f64| error_under_turned_lobe(&prepared, q, r0, psi);
     let step = std::f64::consts::TAU / STEPS as f64;
-    let mut best = (start, err(start));
+    let few: Vec<Sample> = samples.iter().step_by(SCAN_STRIDE).copied().collect();
+    let scan = PreparedSamples::new(&few, settings);
+    let scored = |psi: f64| error_under_turned_lobe(&scan, q, r0, psi);
+    let mut centre = (start, scored(start));
     for i in 0..STEPS {
         let psi = i as f64 * step;
-        let e = err(psi);
-        if e < best.1 {
-            best = (psi, e);
+        let e = scored(psi);
+        if e < centre.1 {
+            centre = (psi, e);
         }
     }
+    let best = (centre.0, err(centre.0));
     let phi = (5f64.sqrt() - 1.0) / 2.0;
     let (mut lo, mut hi) = (best.0 - step, best.0 + step);
     let (mut x1, mut x2) = (hi - phi * (hi - lo), lo + phi * (hi - lo));

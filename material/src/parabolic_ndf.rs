@@ -88,7 +88,8 @@ impl ParabolicNdf {
         let (s, t) = to_parabolic(h);
         let n = self.size as f64;
         let (x, y) = (((s + 1.0) / 2.0 * n - 0.5).clamp(0.0, n - 1.0), ((t + 1.0) / 2.0 * n - 0.5).clamp(0.0, n - 1.0));
-        let (i0, j0) = (x.floor() as usize, y.floor() as usize);
+        // x, y ≥ 0: truncation is the floor (and no libm call).
+        let (i0, j0) = (x as usize, y as usize);
         let (i1, j1) = ((i0 + 1).min(self.size - 1), (j0 + 1).min(self.size - 1));
         let (fx, fy) = (x - i0 as f64, y - j0 as f64);
         let corners = [(i0, j0, (1.0 - fx) * (1.0 - fy)), (i1, j0, fx * (1.0 - fy)), (i0, j1, (1.0 - fx) * fy), (i1, j1, fx * fy)];
@@ -202,7 +203,8 @@ impl ParabolicNdf {
                     // Bilinear in the coarser level (filled already) at this
                     // texel's centre, over its texels that hold something.
                     let (x, y) = (((i as f64 + 0.5) / 2.0 - 0.5).clamp(0.0, (m - 1) as f64), ((j as f64 + 0.5) / 2.0 - 0.5).clamp(0.0, (m - 1) as f64));
-                    let (i0, j0) = (x.floor() as usize, y.floor() as usize);
+                    // x, y ≥ 0: truncation is the floor (and no libm call).
+        let (i0, j0) = (x as usize, y as usize);
                     let (i1, j1) = ((i0 + 1).min(m - 1), (j0 + 1).min(m - 1));
                     let (fx, fy) = (x - i0 as f64, y - j0 as f64);
                     let (mut acc, mut sum) = ([0.0; 3], 0.0);

@@ -8,8 +8,13 @@
 pub fn corners(width: usize, height: usize, x: f64, y: f64) -> ([usize; 4], f64, f64) {
     let (w, h) = (width as i64, height as i64);
     let (fx, fy) = (x - 0.5, y - 0.5);
-    let (x0, y0) = (fx.floor(), fy.floor());
-    let (c, r) = (x0 as i64, y0 as i64);
+    // The floor by truncation, one less below zero (no libm call).
+    let floor = |v: f64| {
+        let t = v as i64;
+        if (t as f64) > v { t - 1 } else { t }
+    };
+    let (c, r) = (floor(fx), floor(fy));
+    let (x0, y0) = (c as f64, r as f64);
     let at = |c: i64, r: i64| (r.rem_euclid(h) * w + c.rem_euclid(w)) as usize;
     ([at(c, r), at(c + 1, r), at(c, r + 1), at(c + 1, r + 1)], fx - x0, fy - y0)
 }
