@@ -159,7 +159,8 @@ pub fn run(a: &BenchArgs, cfg: &Config) -> Result<Value> {
         return crate::bench_client::run(a, &inputs, work.path(), cfg.memory_budget_bytes()?);
     }
     if a.stage == "btf" {
-        return crate::bench_btf::run(&a.texels, &a.max_theta);
+        let gpu = jnd_gpu::GpuMode::parse(&cfg.gpu).unwrap_or(jnd_gpu::GpuMode::Auto);
+        return crate::bench_btf::run(&a.texels, &a.max_theta, gpu);
     }
     if a.stage == "perceptual" {
         return crate::bench_perceptual::run(a, cfg, &inputs, work.path(), cfg.memory_budget_bytes()?);

@@ -51,12 +51,14 @@ fn timed_render(r: &Renderer, angles: &[(f64, f64)], reference: &[Vec<f32>]) -> 
     Ok((s, off as f64 / pixels.max(1) as f64))
 }
 
-pub fn run(sizes: &[(usize, usize)], max_thetas: &[f64]) -> Result<Value> {
+pub fn run(sizes: &[(usize, usize)], max_thetas: &[f64], gpu_mode: jnd_gpu::GpuMode) -> Result<Value> {
     let work = tempfile::Builder::new().prefix("jnd-bench-btf-").tempdir()?;
     let mut rows = Vec::new();
-    let gpu = jnd_gpu::GpuContext::new().ok();
+    // As `jnd btf --gpu`: `auto` leaves out a software adapter (llvmpipe
+    // renders slower than the CPU twin); `require` times whatever there is.
+    let gpu = jnd_gpu::GpuContext::for_mode_hardware(gpu_mode)?;
     println!("jnd bench btf — {} — generated two-material BTF (2 texels of relief), all pairs of the Bonn directions up to θmax", machine());
-    println!("rendering: CPU twin, and {}", gpu.as_ref().map_or("no GPU adapter".to_string(), |c| format!("the wgpu kernel on {}", c.describe())));
+    println!("rendering: CPU twin, and {}", gpu.as_ref().map_or("no hardware GPU adapter (gpu = \"require\" in the config times a software one too)".to_string(), |c| format!("the wgpu kernel on {}", c.describe())));
     println!();
     println!("{:>9} {:>6} {:>7} {:>9} {:>9} {:>9} {:>8} {:>8} {:>8} {:>8} {:>9} {:>9} {:>10} {:>8} {:>8} {:>9} {:>9} {:>8} {:>7}", "texels", "θmax", "images", "render s", "GPU s", "GPU diff", "meso s", "fit s", "cluster", "mat s", "error s", "total s", "peak RSS", "bundle", "JND", "meso JND", "c_d JND", "depth %", "normal°");
     for &(w, h) in sizes {
