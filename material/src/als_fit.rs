@@ -15,8 +15,9 @@
 //! normal equations (q over the bilinear basis the model evaluates it
 //! with, solved by a banded Cholesky factorization: the sums are
 //! polynomials in r0, gathered in one pass over the samples); r0 is found
-//! by golden-section search over [0, 1] of the error left. Then c_d is clamped to [0, 1], q to ≥ 0,
-//! texels without data are filled by push-pull, and q is split into c_s
+//! by golden-section search over [0, 1] of the error left. Then c_d is
+//! clamped to [0, 1], q to ≥ 0, texels without data are filled by
+//! push-pull, and q is split into c_s
 //! (the largest channel's ∫q dω, at most 1 − max(c_d)) and p under the
 //! NDF's energy constraints (thesis ch. 6 §4.2's three).
 //!

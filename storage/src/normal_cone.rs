@@ -55,12 +55,9 @@ impl NormalCone {
             return NormalCone::ALL;
         }
         let a = s.map(|c| c / len);
-        let mut widest = 0f64;
-        for n in normals {
-            let c = (a[0] * n[0] + a[1] * n[1] + a[2] * n[2]).clamp(-1.0, 1.0);
-            widest = widest.max(c.acos());
-        }
-        NormalCone::snapped(a, widest)
+        // acos falls monotonically: the widest angle is that of the least cosine.
+        let least = normals.iter().map(|n| (a[0] * n[0] + a[1] * n[1] + a[2] * n[2]).clamp(-1.0, 1.0)).fold(1.0f64, f64::min);
+        NormalCone::snapped(a, least.acos())
     }
 
     /// The storable cone around `axis` (unit) of half-angle `angle`: the axis
