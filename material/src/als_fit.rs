@@ -348,47 +348,80 @@ fn reach_of<'a>(hs: impl Iterator<Item = &'a Prepared>, size: usize) -> f64 {
 }
 
 /// One basis material's lobe q = c_s·p (per channel, in the material's
-/// frame) from all its texels' samples, each texel's c_d and r0 held:
-/// the weighted least squares over the bilinear basis, by conjugate
-/// gradients; clamped, filled and cut as a texel's.
-pub fn fit_material_lobe(texels: &[(usize, [f64; 3], f64)], samples_of: &dyn Fn(usize) -> Vec<Sample>, settings: &FitSettings) -> ParabolicNdf {
-    let size = settings.ndf_size;
-    let n = size * size;
-    let mut band = Band::new(size);
-    let mut rhs = vec![[0.0; 3]; n];
-    let grid = ParabolicNdf::zeros(size);
-    let mut lowest = 1.0f64;
-    for &(texel, ref cd, r0) in texels {
-        let ps = prepare(&samples_of(texel), settings.irradiance);
+/// frame) from all its texels' samples, each texel's c_d and r0 held: the
+/// weighted least squares over the bilinear basis, gathered texel by
+/// texel ([`MaterialLobe::add`]; partial sums of disjoint texel sets are
+/// added with [`MaterialLobe::merge`]), solved by conjugate gradients,
+/// then clamped, filled and cut as a texel's.
+pub struct MaterialLobe {
+    band: Band,
+    rhs: Vec<[f64; 3]>,
+    lowest: f64,
+    irradiance: f64,
+}
+
+impl MaterialLobe {
+    pub fn new(settings: &FitSettings) -> MaterialLobe {
+        let size = settings.ndf_size;
+        MaterialLobe { band: Band::new(size), rhs: vec![[0.0; 3]; size * size], lowest: 1.0, irradiance: settings.irradiance }
+    }
+
+    /// A member texel's samples (in the material's frame) with its c_d and r0.
+    pub fn add(&mut self, samples: &[Sample], cd: [f64; 3], r0: f64) {
+        let grid = ParabolicNdf::zeros(self.band.size);
+        let ps = prepare(samples, self.irradiance);
         for p in &ps {
             let (k, wt) = grid.bilinear(p.h);
             let lq = p.cos1 * schlick(r0, p.k1h) * p.inv_d;
-            band.add(&k, &wt, p.w * lq * lq);
+            self.band.add(&k, &wt, p.w * lq * lq);
             for x in 0..4 {
                 for c in 0..3 {
-                    rhs[k[x]][c] += p.w * lq * wt[x] * (p.l[c] - p.cos1 * cd[c] / std::f64::consts::PI);
+                    self.rhs[k[x]][c] += p.w * lq * wt[x] * (p.l[c] - p.cos1 * cd[c] / std::f64::consts::PI);
                 }
             }
         }
-        lowest = ps.iter().map(|p| p.h[2]).fold(lowest, f64::min);
+        self.lowest = ps.iter().map(|p| p.h[2]).fold(self.lowest, f64::min);
     }
-    let ridge = band.ridge();
-    let mul = |x: &[f64], out: &mut [f64]| {
-        for k in 0..n {
-            out[k] = ridge * x[k];
+
+    /// Add the sums of other texels.
+    pub fn merge(&mut self, o: &MaterialLobe) {
+        for (a, b) in self.band.band.iter_mut().zip(&o.band.band) {
+            for e in 0..9 {
+                a[e] += b[e];
+            }
         }
-        band.mul_add(x, out);
-    };
-    let mut q = grid;
-    for c in 0..3 {
-        let r: Vec<f64> = rhs.iter().map(|v| v[c]).collect();
-        let x = solve(&mul, &r, None, 400, 1e-14);
-        for k in 0..n {
-            q.values[k][c] = x[k];
+        for (a, b) in self.band.seen.iter_mut().zip(&o.band.seen) {
+            *a |= *b;
         }
+        for (a, b) in self.rhs.iter_mut().zip(&o.rhs) {
+            for c in 0..3 {
+                a[c] += b[c];
+            }
+        }
+        self.lowest = self.lowest.min(o.lowest);
     }
-    band.finish(&mut q, lowest.acos() + 4.0 / size as f64);
-    q
+
+    pub fn solve(&self) -> ParabolicNdf {
+        let size = self.band.size;
+        let n = size * size;
+        let ridge = self.band.ridge();
+        let mul = |x: &[f64], out: &mut [f64]| {
+            for k in 0..n {
+                out[k] = ridge * x[k];
+            }
+            self.band.mul_add(x, out);
+        };
+        let mut q = ParabolicNdf::zeros(size);
+        for c in 0..3 {
+            let r: Vec<f64> = self.rhs.iter().map(|v| v[c]).collect();
+            let x = solve(&mul, &r, None, 400, 1e-14);
+            for k in 0..n {
+                q.values[k][c] = x[k];
+            }
+        }
+        self.band.finish(&mut q, self.lowest.acos() + 4.0 / size as f64);
+        q
+    }
 }
 
 /// A texel's normal equations for every r0 at once. For a fixed r0 the

@@ -18,7 +18,7 @@ use std::time::Instant;
 use jnd_storage::gbrdf_bundle::GBrdf;
 use rayon::prelude::*;
 
-use crate::als_fit::{fit_material_lobe, fit_texel, fit_with_lobe, FitSettings, Sample};
+use crate::als_fit::{fit_texel, fit_with_lobe, FitSettings, MaterialLobe, Sample};
 use crate::btf_data::BtfData;
 use crate::ciede2000::{delta_e00, lab};
 use crate::depth_graph_cut::sees;
@@ -93,6 +93,18 @@ fn samples_of(btf: &BtfData, meso: &Meso, k: usize, psi: f64) -> Vec<Sample> {
     out.retain(|s| lum(s) >= DARK * median);
     out
 }
+
+/// `samples` (in a texel's frame of ψ = 0) in its frame turned by `psi`
+/// about the normal: what `samples_of` gives for `psi` (see
+/// `render::tangent_frame`: t = cos ψ·t0 + sin ψ·b0, b = n × t).
+fn turned_samples(samples: &[Sample], psi: f64) -> Vec<Sample> {
+    let (s, c) = psi.sin_cos();
+    let turn = |v: [f64; 3]| [c * v[0] + s * v[1], -s * v[0] + c * v[1], v[2]];
+    samples.iter().map(|x| Sample { k1: turn(x.k1), k2: turn(x.k2), radiance: x.radiance }).collect()
+}
+
+/// Texels per chunk of the material-lobe pass (a fixed order of sums).
+const LOBE_CHUNK: usize = 256;
 
 /// A sample below this fraction of its texel's median luminance is left out
 /// as an unmodelled shadow.
@@ -191,26 +203,37 @@ pub fn decompose_over(btf: &BtfData, meso: &Meso, s: &DecomposeSettings, irradia
     };
     let mut refits = refit(&materials, &orientation);
     for round in 0..s.material_rounds {
-        if round < s.orientation_rounds {
-            // Each texel's orientation by search under its material's lobe.
-            orientation = (0..n)
-                .into_par_iter()
-                .map(|k| {
-                    let (p, cs) = &materials[cl.labels[k]];
-                    best_orientation(&samples_of(btf, meso, k, 0.0), &fit, &|hv| p.lookup(hv).map(|v| v * cs), refits[k].1, orientation[k])
-                })
-                .collect();
-        }
-        let orientation = &orientation;
-        materials = (0..m)
+        // One pass over each texel's samples: its orientation, searched
+        // under its material's lobe in the first rounds, then its samples
+        // in that frame added to its material's next lobe. Texels go in
+        // fixed chunks whose sums are added in chunk order, so the lobes
+        // do not depend on how the threads split the work.
+        let search = round < s.orientation_rounds;
+        let parts: Vec<(Vec<f64>, Vec<MaterialLobe>)> = (0..n.div_ceil(LOBE_CHUNK))
             .into_par_iter()
-            .map(|j| {
-                let members: Vec<(usize, [f64; 3], f64)> = (0..n).filter(|&k| cl.labels[k] == j).map(|k| (k, refits[k].0, refits[k].1)).collect();
-                let q = fit_material_lobe(&members, &|k| samples_of(btf, meso, k, orientation[k]), &fit);
-                split_lobe(q, members.iter().map(|m| m.1))
+            .map(|chunk| {
+                let mut lobes: Vec<MaterialLobe> = (0..m).map(|_| MaterialLobe::new(&fit)).collect();
+                let mut turns = Vec::new();
+                for k in chunk * LOBE_CHUNK..((chunk + 1) * LOBE_CHUNK).min(n) {
+                    let j = cl.labels[k];
+                    let (p, cs) = &materials[j];
+                    let unturned = samples_of(btf, meso, k, 0.0);
+                    let psi = if search { best_orientation(&unturned, &fit, &|hv| p.lookup(hv).map(|v| v * cs), refits[k].1, orientation[k]) } else { orientation[k] };
+                    lobes[j].add(&turned_samples(&unturned, psi), refits[k].0, refits[k].1);
+                    turns.push(psi);
+                }
+                (turns, lobes)
             })
             .collect();
-        refits = refit(&materials, orientation);
+        orientation = parts.iter().flat_map(|p| p.0.iter().copied()).collect();
+        let mut lobes: Vec<MaterialLobe> = (0..m).map(|_| MaterialLobe::new(&fit)).collect();
+        for (_, part) in &parts {
+            for (all, some) in lobes.iter_mut().zip(part) {
+                all.merge(some);
+            }
+        }
+        materials = lobes.iter().enumerate().map(|(j, l)| split_lobe(l.solve(), (0..n).filter(|&k| cl.labels[k] == j).map(|k| refits[k].0))).collect();
+        refits = refit(&materials, &orientation);
     }
     seconds.push(("material fit".to_string(), t.elapsed().as_secs_f64()));
 
