@@ -503,8 +503,10 @@ impl TexelSystem {
         let rq: Vec<[f64; 3]> = (0..n).map(|k| [0, 1, 2].map(|c| self.rq[0][k][c] + r0 * self.rq[1][k][c])).collect();
         let mut ridge = band.ridge().max(1e-9 * self.dd).max(1e-300);
         // The ridge keeps it definite; should rounding still leave a pivot
-        // at zero, a larger one does.
-        let factor = loop {
+        // at zero, a larger one does. Values that no ridge mends (not
+        // finite) leave c_d and q at zero.
+        let mut factor = None;
+        for _ in 0..8 {
             let mut m = ArrowBand::zeros(n, size + 1);
             for k in 0..n {
                 let (i, j) = (k % size, k / size);
@@ -523,16 +525,17 @@ impl TexelSystem {
                 m.set_last(k, dq[k]);
             }
             m.set_last(n, self.dd + ridge);
-            match m.factor() {
-                Some(f) => break f,
-                None => ridge *= 1e3,
+            factor = m.factor();
+            if factor.is_some() {
+                break;
             }
-        };
+            ridge *= 1e3;
+        }
         let mut b = DBrdf { c_d: [0.0; 3], c_s: 1.0, r0 };
         let mut q = ParabolicNdf::zeros(size);
         for c in 0..3 {
             let rhs: Vec<f64> = rq.iter().map(|r| r[c]).chain(std::iter::once(self.rd[c])).collect();
-            let x = factor.solve(&rhs);
+            let x = factor.as_ref().map_or_else(|| vec![0.0; n + 1], |f| f.solve(&rhs));
             b.c_d[c] = x[n].clamp(0.0, 1.0);
             for k in 0..n {
                 q.values[k][c] = x[k];
@@ -679,5 +682,18 @@ mod tests {
             assert!(fit.rms_log < 1e-4, "log RMS {}", fit.rms_log);
             eprintln!("truth {truth:?}: fitted {b:?}, worst NDF texel {worst:.4} of the peak, log RMS {:.2e}", fit.rms_log);
         }
+    }
+
+    #[test]
+    fn a_sample_that_is_not_a_number_ends_the_fit_instead_of_hanging_it() {
+        // Loaders reject NaN; should one reach the fit, no ridge makes its
+        // normal equations definite, and the fit still returns.
+        let settings = FitSettings::default();
+        let mut ndf = ParabolicNdf::from_fn(settings.ndf_size, lobe);
+        ndf.conserve_energy();
+        let mut samples = bonn_samples(&DBrdf { c_d: [0.5; 3], c_s: 0.3, r0: 0.1 }, &ndf, settings.irradiance);
+        samples[7].radiance[1] = f64::NAN;
+        let fit = fit_texel(&samples, &settings);
+        assert!((0.0..=1.0).contains(&fit.brdf.r0));
     }
 }
