@@ -191,41 +191,34 @@ pub fn decompose_over(btf: &BtfData, meso: &Meso, s: &DecomposeSettings, irradia
     let t = Instant::now();
     progress("per-texel c_d and r0 under the materials, and each material's lobe from all its texels");
     let mut orientation = cl.orientation.clone();
-    let refit = |materials: &[(ParabolicNdf, f64)], orientation: &[f64]| -> Vec<([f64; 3], f64)> {
-        (0..n)
-            .into_par_iter()
-            .map(|k| {
-                let (p, cs) = &materials[cl.labels[k]];
-                let samples = samples_of(btf, meso, k, orientation[k]);
-                fit_with_lobe(&samples, &fit, &|hv| p.lookup(hv).map(|v| v * cs))
-            })
-            .collect()
-    };
-    let mut refits = refit(&materials, &orientation);
     for round in 0..s.material_rounds {
-        // One pass over each texel's samples: its orientation, searched
-        // under its material's lobe in the first rounds, then its samples
-        // in that frame added to its material's next lobe. Texels go in
-        // fixed chunks whose sums are added in chunk order, so the lobes
-        // do not depend on how the threads split the work.
+        // One pass over each texel's samples: its c_d and r0 under its
+        // material's lobe, its orientation searched under that lobe in the
+        // first rounds, then its samples in that frame added to its
+        // material's next lobe. Texels go in fixed chunks whose sums are
+        // added in chunk order, so the lobes do not depend on how the
+        // threads split the work.
         let search = round < s.orientation_rounds;
-        let parts: Vec<(Vec<f64>, Vec<MaterialLobe>)> = (0..n.div_ceil(LOBE_CHUNK))
+        let parts: Vec<(Vec<(f64, ([f64; 3], f64))>, Vec<MaterialLobe>)> = (0..n.div_ceil(LOBE_CHUNK))
             .into_par_iter()
             .map(|chunk| {
                 let mut lobes: Vec<MaterialLobe> = (0..m).map(|_| MaterialLobe::new(&fit)).collect();
-                let mut turns = Vec::new();
+                let mut texels = Vec::new();
                 for k in chunk * LOBE_CHUNK..((chunk + 1) * LOBE_CHUNK).min(n) {
                     let j = cl.labels[k];
                     let (p, cs) = &materials[j];
+                    let lobe = |hv: [f64; 3]| p.lookup(hv).map(|v| v * cs);
                     let unturned = samples_of(btf, meso, k, 0.0);
-                    let psi = if search { best_orientation(&unturned, &fit, &|hv| p.lookup(hv).map(|v| v * cs), refits[k].1, orientation[k]) } else { orientation[k] };
-                    lobes[j].add(&turned_samples(&unturned, psi), refits[k].0, refits[k].1);
-                    turns.push(psi);
+                    let (cd, r0) = fit_with_lobe(&turned_samples(&unturned, orientation[k]), &fit, &lobe);
+                    let psi = if search { best_orientation(&unturned, &fit, &lobe, r0, orientation[k]) } else { orientation[k] };
+                    lobes[j].add(&turned_samples(&unturned, psi), cd, r0);
+                    texels.push((psi, (cd, r0)));
                 }
-                (turns, lobes)
+                (texels, lobes)
             })
             .collect();
-        orientation = parts.iter().flat_map(|p| p.0.iter().copied()).collect();
+        orientation = parts.iter().flat_map(|p| p.0.iter().map(|t| t.0)).collect();
+        let refits: Vec<([f64; 3], f64)> = parts.iter().flat_map(|p| p.0.iter().map(|t| t.1)).collect();
         let mut lobes: Vec<MaterialLobe> = (0..m).map(|_| MaterialLobe::new(&fit)).collect();
         for (_, part) in &parts {
             for (all, some) in lobes.iter_mut().zip(part) {
@@ -233,8 +226,15 @@ pub fn decompose_over(btf: &BtfData, meso: &Meso, s: &DecomposeSettings, irradia
             }
         }
         materials = lobes.iter().enumerate().map(|(j, l)| split_lobe(l.solve(), (0..n).filter(|&k| cl.labels[k] == j).map(|k| refits[k].0))).collect();
-        refits = refit(&materials, &orientation);
     }
+    // c_d and r0 under the final lobes and orientations.
+    let refits: Vec<([f64; 3], f64)> = (0..n)
+        .into_par_iter()
+        .map(|k| {
+            let (p, cs) = &materials[cl.labels[k]];
+            fit_with_lobe(&samples_of(btf, meso, k, orientation[k]), &fit, &|hv| p.lookup(hv).map(|v| v * cs))
+        })
+        .collect();
     seconds.push(("material fit".to_string(), t.elapsed().as_secs_f64()));
 
     let max_depth = meso.depth.iter().copied().fold(0.0, f64::max).max(1e-6);
