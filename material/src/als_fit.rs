@@ -42,6 +42,16 @@ pub struct Sample {
     pub radiance: [f64; 3],
 }
 
+/// `samples` (in a texel's frame of ψ = 0) in its frame turned by `psi`
+/// about the normal, as `render::tangent_frame` turns the tangent (t =
+/// cos ψ·t0 + sin ψ·b0, b = n × t): (x, y, z) reads (x cos ψ + y sin ψ,
+/// −x sin ψ + y cos ψ, z).
+pub fn turned_samples(samples: &[Sample], psi: f64) -> Vec<Sample> {
+    let (s, c) = psi.sin_cos();
+    let turn = |v: [f64; 3]| [c * v[0] + s * v[1], -s * v[0] + c * v[1], v[2]];
+    samples.iter().map(|x| Sample { k1: turn(x.k1), k2: turn(x.k2), radiance: x.radiance }).collect()
+}
+
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct FitSettings {
     /// L_i, the irradiance of the capture (thesis: 3).

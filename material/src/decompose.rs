@@ -18,7 +18,7 @@ use std::time::Instant;
 use jnd_storage::gbrdf_bundle::GBrdf;
 use rayon::prelude::*;
 
-use crate::als_fit::{fit_texel, fit_with_lobe, FitSettings, MaterialLobe, Sample};
+use crate::als_fit::{fit_texel, fit_with_lobe, turned_samples, FitSettings, MaterialLobe, Sample};
 use crate::btf_data::BtfData;
 use crate::ciede2000::{delta_e00, lab};
 use crate::depth_graph_cut::sees;
@@ -92,15 +92,6 @@ fn samples_of(btf: &BtfData, meso: &Meso, k: usize, psi: f64) -> Vec<Sample> {
     let median = l.get(l.len() / 2).copied().unwrap_or(0.0);
     out.retain(|s| lum(s) >= DARK * median);
     out
-}
-
-/// `samples` (in a texel's frame of ψ = 0) in its frame turned by `psi`
-/// about the normal: what `samples_of` gives for `psi` (see
-/// `render::tangent_frame`: t = cos ψ·t0 + sin ψ·b0, b = n × t).
-fn turned_samples(samples: &[Sample], psi: f64) -> Vec<Sample> {
-    let (s, c) = psi.sin_cos();
-    let turn = |v: [f64; 3]| [c * v[0] + s * v[1], -s * v[0] + c * v[1], v[2]];
-    samples.iter().map(|x| Sample { k1: turn(x.k1), k2: turn(x.k2), radiance: x.radiance }).collect()
 }
 
 /// Texels per chunk of the material-lobe pass (a fixed order of sums).

@@ -79,12 +79,6 @@ mod tests {
     use crate::dbrdf::DBrdf;
     use crate::synthetic::lobe;
 
-    fn turned(samples: &[Sample], psi: f64) -> Vec<Sample> {
-        let (s, c) = psi.sin_cos();
-        let turn = |v: [f64; 3]| [c * v[0] + s * v[1], -s * v[0] + c * v[1], v[2]];
-        samples.iter().map(|x| Sample { k1: turn(x.k1), k2: turn(x.k2), radiance: x.radiance }).collect()
-    }
-
     #[test]
     fn the_search_finds_a_known_turn_of_an_anisotropic_lobe() {
         // A texel of an anisotropic material turned by 0.7 rad, sampled at
@@ -97,7 +91,7 @@ mod tests {
         for &k1 in &dirs {
             for &k2 in &dirs {
                 // The sample in the texel's own frame (turned by the truth).
-                let own = turned(&[Sample { k1, k2, radiance: [0.0; 3] }], truth)[0];
+                let own = crate::als_fit::turned_samples(&[Sample { k1, k2, radiance: [0.0; 3] }], truth)[0];
                 let h = crate::dbrdf::half_vector(own.k1, own.k2).unwrap();
                 let radiance = b.radiance(own.k1, own.k2, p.lookup(h), 3.0);
                 samples.push(Sample { k1, k2, radiance });

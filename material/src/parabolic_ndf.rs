@@ -204,7 +204,7 @@ impl ParabolicNdf {
                     // texel's centre, over its texels that hold something.
                     let (x, y) = (((i as f64 + 0.5) / 2.0 - 0.5).clamp(0.0, (m - 1) as f64), ((j as f64 + 0.5) / 2.0 - 0.5).clamp(0.0, (m - 1) as f64));
                     // x, y ≥ 0: truncation is the floor (and no libm call).
-        let (i0, j0) = (x as usize, y as usize);
+                    let (i0, j0) = (x as usize, y as usize);
                     let (i1, j1) = ((i0 + 1).min(m - 1), (j0 + 1).min(m - 1));
                     let (fx, fy) = (x - i0 as f64, y - j0 as f64);
                     let (mut acc, mut sum) = ([0.0; 3], 0.0);
