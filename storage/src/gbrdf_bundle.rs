@@ -357,5 +357,16 @@ mod tests {
         assert!(err.contains("orientation.png") && err.contains("3×4"), "{err}");
         std::fs::write(p.join("bundle.json"), b"{\"version\": 1}").unwrap();
         assert!(read_bundle(&p).unwrap_err().to_string().contains("bundle.json"));
+        // An edited measured extent outside (0, 90] is named.
+        let q = dir.path().join("b.gbrdf");
+        write_bundle(&q, &sample(4, 4, 2), &[]).unwrap();
+        let json = std::fs::read_to_string(q.join("bundle.json")).unwrap().replace("\"ndf_measured_deg\": 45.0", "\"ndf_measured_deg\": 120.0");
+        std::fs::write(q.join("bundle.json"), json).unwrap();
+        let err = read_bundle(&q).unwrap_err().to_string();
+        assert!(err.contains("ndf_measured_deg 120"), "{err}");
+        // A bundle written before the field reads as measured everywhere.
+        let json = std::fs::read_to_string(q.join("bundle.json")).unwrap().replace("\"ndf_measured_deg\": 120.0,", "");
+        std::fs::write(q.join("bundle.json"), json).unwrap();
+        assert_eq!(read_bundle(&q).unwrap().ndf_measured_deg, 90.0);
     }
 }
