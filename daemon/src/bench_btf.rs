@@ -9,6 +9,7 @@ use std::time::Instant;
 use anyhow::Result;
 use serde_json::{json, Value};
 
+use jnd_material::btf_data::BtfData;
 use jnd_material::decompose::{decompose, rms_delta_e, DecomposeSettings};
 use jnd_material::directions::bonn_angles;
 use jnd_material::render::sobel_normals;
@@ -38,12 +39,13 @@ fn cluster_accuracy(found: &GBrdf, truth: &GBrdf) -> f64 {
 /// Seconds to render the BTF for `angles` on `r`, and the share of pixels
 /// differing from `reference` by more than 1e-4 of their image's largest
 /// value (as `material/tests/render_gpu.rs` counts them).
-fn timed_render(r: &Renderer, angles: &[(f64, f64)], reference: &[Vec<f32>]) -> Result<(f64, f64)> {
+fn timed_render(r: &Renderer, angles: &[(f64, f64)], reference: &BtfData) -> Result<(f64, f64)> {
     let t = Instant::now();
     let btf = r.render_btf(angles)?;
     let s = t.elapsed().as_secs_f64();
     let (mut off, mut pixels) = (0usize, 0usize);
-    for (a, b) in btf.images.iter().zip(reference) {
+    for i in 0..reference.images() {
+        let (a, b) = (btf.image(i), reference.image(i));
         let max = b.iter().copied().fold(0f32, f32::max);
         off += a.chunks(3).zip(b.chunks(3)).filter(|(p, q)| (0..3).any(|c| (p[c] - q[c]).abs() > 1e-4 * max)).count();
         pixels += b.len() / 3;
@@ -76,7 +78,7 @@ pub fn run(sizes: &[(usize, usize)], max_thetas: &[f64], gpu_mode: jnd_gpu::GpuM
             // After the decomposition, so that its images do not count in
             // the decomposition's peak RSS.
             let on_gpu = match &gpu {
-                Some(ctx) => Some(timed_render(&Renderer::new(&truth, Some(ctx))?, &angles, &btf.images)?),
+                Some(ctx) => Some(timed_render(&Renderer::new(&truth, Some(ctx))?, &angles, &btf)?),
                 None => None,
             };
             let (gpu_s, gpu_diff) = on_gpu.map_or(("-".to_string(), "-".to_string()), |(s, d)| (format!("{s:.2}"), format!("{:.3}%", 100.0 * d)));
@@ -101,10 +103,10 @@ pub fn run(sizes: &[(usize, usize)], max_thetas: &[f64], gpu_mode: jnd_gpu::GpuM
             let accuracy = cluster_accuracy(&g, &truth);
             println!(
                 "{:>9} {:>6.0} {:>7} {:>9.2} {:>9} {:>9} {:>8.1} {:>8.1} {:>7.1}% {:>8.1} {:>9.1} {:>9.1} {:>7.0} MB {:>5.0} kB {:>8.2} {:>9.2} {:>9.2} {:>8.2} {:>7.2}",
-                format!("{w}x{h}"), theta, btf.images.len(), render_s, gpu_s, gpu_diff, stage("meso-structure"), stage("texel fit"), 100.0 * accuracy, stage("material fit"), stage("error report"), total,
+                format!("{w}x{h}"), theta, btf.images(), render_s, gpu_s, gpu_diff, stage("meso-structure"), stage("texel fit"), 100.0 * accuracy, stage("material fit"), stage("error report"), total,
                 rss as f64 / 1e6, bytes as f64 / 1e3, report.rms_jnd, meso_jnd, true_cd_jnd, 100.0 * depth_rms / RELIEF as f64, errs[errs.len() / 2]
             );
-            rows.push(json!({"width": w, "height": h, "max_theta": theta, "images": btf.images.len(), "render_seconds": render_s, "gpu_render": on_gpu.map(|(s, d)| json!({"seconds": s, "share_of_pixels_off": d})), "report": report, "meso_only_jnd": meso_jnd, "with_true_diffuse_jnd": true_cd_jnd, "seconds": total, "peak_rss_bytes": rss, "bundle_bytes": bytes, "cluster_accuracy": accuracy, "depth_rms_percent": 100.0 * depth_rms / RELIEF as f64, "median_normal_error_deg": errs[errs.len() / 2]}));
+            rows.push(json!({"width": w, "height": h, "max_theta": theta, "images": btf.images(), "render_seconds": render_s, "gpu_render": on_gpu.map(|(s, d)| json!({"seconds": s, "share_of_pixels_off": d})), "report": report, "meso_only_jnd": meso_jnd, "with_true_diffuse_jnd": true_cd_jnd, "seconds": total, "peak_rss_bytes": rss, "bundle_bytes": bytes, "cluster_accuracy": accuracy, "depth_rms_percent": 100.0 * depth_rms / RELIEF as f64, "median_normal_error_deg": errs[errs.len() / 2]}));
         }
     }
     println!();

@@ -186,29 +186,27 @@ pub fn load_btf(path: &Path, budget: u64, linear_ldr: bool, scratch: &Path) -> R
     }
     let dirs: Vec<([f64; 3], [f64; 3])> = input.images.iter().map(|im| (direction(im.light.0, im.light.1), direction(im.view.0, im.view.1))).collect();
     let linear = input.linear.unwrap_or(linear_ldr);
-    let images: Vec<Vec<f32>> = {
-        use rayon::prelude::*;
-        input
-            .images
-            .par_iter()
-            .map(|im| {
-                let info = jnd_storage::hdr_image::probe_image(&im.path)?;
-                let mut out = vec![0f32; info.samples()];
-                // 8-bit images are linearized by the reader; "linear": true
-                // in the sidecar undoes that (the values are linear already).
-                if !info.hdr && linear {
-                    read_rgb_mapped(&im.path, &info, &mut out, linear_again)?;
-                } else {
-                    read_rgb_mapped(&im.path, &info, &mut out, |v| v)?;
-                }
-                Ok(out)
-            })
-            .collect::<Result<_, jnd_storage::error::ImportError>>()
-            .map_err(named)?
-    };
-    let reciprocal = BtfData::find_reciprocals(&dirs);
+    // Decoded in batches straight into the texel-major BTF.
+    let btf = BtfData::from_images(w, h, dirs, |i| {
+        let im = &input.images[i];
+        let info = jnd_storage::hdr_image::probe_image(&im.path)?;
+        if info.samples() != w * h * 3 {
+            use jnd_storage::error::{ImportError, ImportErrorKind, Location};
+            return Err(ImportError::new(&im.path, Location::File, ImportErrorKind::Syntax(format!("{}×{} pixels, the others {w}×{h}", info.width, info.height))));
+        }
+        let mut out = vec![0f32; info.samples()];
+        // 8-bit images are linearized by the reader; "linear": true in the
+        // sidecar undoes that (the values are linear already).
+        if !info.hdr && linear {
+            read_rgb_mapped(&im.path, &info, &mut out, linear_again)?;
+        } else {
+            read_rgb_mapped(&im.path, &info, &mut out, |v| v)?;
+        }
+        Ok(out)
+    })
+    .map_err(named)?;
     let summary = json!({"images": input.images.len(), "width": w, "height": h, "ldr": input.ldr, "linear": linear, "reciprocal_images": input.reciprocal_pairs()});
-    Ok((BtfData { width: w, height: h, dirs, images, reciprocal }, summary))
+    Ok((btf, summary))
 }
 
 /// The sRGB encoding again (for 8-bit images declared linear).
@@ -238,7 +236,7 @@ pub fn btf(a: &BtfArgs, cfg: &Config) -> Result<Value> {
     write_with_preview(&a.output, &g)?;
     eprintln!(
         "{}: {} images {}×{} → {} ({} materials, RMS ΔE00 {:.2} JND) in {:.1} s",
-        a.input.display(), data.images.len(), g.width, g.height, a.output.display(), report.materials, report.rms_jnd, t.elapsed().as_secs_f64()
+        a.input.display(), data.images(), g.width, g.height, a.output.display(), report.materials, report.rms_jnd, t.elapsed().as_secs_f64()
     );
     Ok(json!({"input": summary, "output": a.output, "read_seconds": read_s, "report": report, "seconds": t.elapsed().as_secs_f64(), "peak_rss_bytes": peak_rss_bytes()}))
 }

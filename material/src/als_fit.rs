@@ -182,25 +182,74 @@ pub fn fit_with_lobe(samples: &[Sample], settings: &FitSettings, q: &(dyn Fn([f6
     (solve(r0).0, r0)
 }
 
-/// A texel's samples prepared once for [`error_under_turned_lobe`].
-pub struct PreparedSamples(Vec<Prepared>);
-
-impl PreparedSamples {
-    pub fn new(samples: &[Sample], settings: &FitSettings) -> PreparedSamples {
-        PreparedSamples(prepare(samples, settings.irradiance))
-    }
+/// A texel's samples at a fixed r0, prepared once for the error under a
+/// material's lobe turned by any ψ about the normal ([`TurnSums::error`]).
+/// A turn changes only the half vector's x and y (k1·n, k1·h, D and the
+/// weights stay), and so only its parabolic coordinates (s, t) = (h_x,
+/// h_y) / (1 + h_z), which turn by the same angle: in the frame of ψ, h
+/// reads (h_x cos ψ + h_y sin ψ, −h_x sin ψ + h_y cos ψ, h_z), as
+/// `render::tangent_frame` turns the tangent. With the lobe L_c = c_s·p_c
+/// and μ = (k1·n)·(f + r0·(1 − f))/D the lobe's factor at r0, the error
+/// left with c_d in closed form ([`LobeSums`] at r0) needs per channel
+/// only Σ w·λ_d·μ·L_c, Σ w·μ²·L_c² and Σ w·μ·l_c·L_c: three products per
+/// sample and channel after the lookup.
+pub struct TurnSums {
+    /// Per sample: (s, t) at ψ = 0, w·λ_d·μ, w·μ², w·μ·l_c.
+    st: Vec<[f64; 2]>,
+    dm: Vec<f64>,
+    mm: Vec<f64>,
+    ml: Vec<[f64; 3]>,
+    /// Σ w·λ_d², and per channel Σ w·λ_d·l_c and Σ w·l_c².
+    dd: f64,
+    dl: [f64; 3],
+    ll: [f64; 3],
 }
 
-/// The weighted error left by a texel's samples under the lobe `q` (per
-/// channel, in the frame turned by `psi` about the normal) at reflectance
-/// `r0`, with c_d fitted in closed form (as [`fit_with_lobe`] does at each
-/// r0). A turn about the normal changes only the half vector's x and y
-/// (k1·n, k1·h, D and the weights stay), so the samples are prepared once:
-/// in the frame of ψ, h reads (h_x cos ψ + h_y sin ψ, −h_x sin ψ + h_y cos ψ,
-/// h_z), as `render::tangent_frame` turns the tangent.
-pub fn error_under_turned_lobe(ps: &PreparedSamples, q: &(dyn Fn([f64; 3]) -> [f64; 3] + Sync), r0: f64, psi: f64) -> f64 {
-    let (s, c) = psi.sin_cos();
-    LobeSums::new(ps.0.iter().map(|p| (p, q([c * p.h[0] + s * p.h[1], -s * p.h[0] + c * p.h[1], p.h[2]])))).at(r0).1
+impl TurnSums {
+    pub fn new(samples: &[Sample], settings: &FitSettings, r0: f64) -> TurnSums {
+        let inv_pi = 1.0 / std::f64::consts::PI;
+        let ps = prepare(samples, settings.irradiance);
+        let mut t = TurnSums { st: Vec::with_capacity(ps.len()), dm: Vec::with_capacity(ps.len()), mm: Vec::with_capacity(ps.len()), ml: Vec::with_capacity(ps.len()), dd: 0.0, dl: [0.0; 3], ll: [0.0; 3] };
+        for p in &ps {
+            let ld = p.cos1 * inv_pi;
+            let f = (1.0 - p.k1h.clamp(0.0, 1.0)).powi(5);
+            let mu = p.cos1 * (f + r0 * (1.0 - f)) * p.inv_d;
+            let (s, tt) = crate::parabolic_ndf::to_parabolic(p.h);
+            t.st.push([s, tt]);
+            t.dm.push(p.w * ld * mu);
+            t.mm.push(p.w * mu * mu);
+            t.ml.push(p.l.map(|l| p.w * mu * l));
+            t.dd += p.w * ld * ld;
+            for c in 0..3 {
+                t.dl[c] += p.w * ld * p.l[c];
+                t.ll[c] += p.w * p.l[c] * p.l[c];
+            }
+        }
+        t
+    }
+
+    /// The weighted error left under the lobe c_s·`ndf` turned by `psi`,
+    /// with c_d fitted in closed form and clamped to [0, 1].
+    pub fn error(&self, ndf: &ParabolicNdf, cs: f64, psi: f64) -> f64 {
+        let (sn, c) = psi.sin_cos();
+        let (mut a, mut b, mut g) = ([0.0; 3], [0.0; 3], [0.0; 3]);
+        for i in 0..self.st.len() {
+            let [s, t] = self.st[i];
+            let lobe = ndf.lookup_at(c * s + sn * t, -sn * s + c * t);
+            for ch in 0..3 {
+                let lo = cs * lobe[ch];
+                a[ch] += self.dm[i] * lo;
+                b[ch] += self.mm[i] * lo * lo;
+                g[ch] += self.ml[i][ch] * lo;
+            }
+        }
+        let mut err = 0.0;
+        for ch in 0..3 {
+            let x = if self.dd > 0.0 { ((self.dl[ch] - a[ch]) / self.dd).clamp(0.0, 1.0) } else { 0.0 };
+            err += x * x * self.dd + b[ch] + self.ll[ch] + 2.0 * x * a[ch] - 2.0 * x * self.dl[ch] - 2.0 * g[ch];
+        }
+        err.max(0.0)
+    }
 }
 
 /// The sums over a texel's samples that give c_d (weighted least squares,
@@ -276,6 +325,8 @@ impl Band {
     /// Add coef·φφᵀ for a sample with bilinear texels `k` and weights `wt`.
     fn add(&mut self, k: &[usize; 4], wt: &[f64; 4], coef: f64) {
         let size = self.size;
+        // Each texel's column and row once (integer divisions are slow).
+        let at = k.map(|k| ((k % size) as i64, (k / size) as i64));
         for x in 0..4 {
             if wt[x] == 0.0 {
                 continue;
@@ -283,7 +334,7 @@ impl Band {
             self.seen[k[x]] = true;
             for y in 0..4 {
                 if wt[y] != 0.0 {
-                    let (di, dj) = ((k[y] % size) as i64 - (k[x] % size) as i64, (k[y] / size) as i64 - (k[x] / size) as i64);
+                    let (di, dj) = (at[y].0 - at[x].0, at[y].1 - at[x].1);
                     self.band[k[x]][((dj + 1) * 3 + (di + 1)) as usize] += coef * wt[x] * wt[y];
                 }
             }

@@ -1,8 +1,24 @@
-//! A BTF in memory: one linear RGB image per (light, view) pair, all of one
-//! size, with the directions as unit vectors (z = the sample's normal,
-//! φ from +x toward +y, the texel rows). Sampling is bilinear and wraps
-//! (BTF samples tile). Images are held as f32; the caller checks the size
-//! against its memory budget before loading ([`BtfData::bytes_for`]).
+//! A BTF in memory: one linear RGB value per (texel, light and view pair),
+//! all images of one size, with the directions as unit vectors (z = the
+//! sample's normal, φ from +x toward +y, the texel rows). Sampling is
+//! bilinear and wraps (BTF samples tile). Values are f32; the caller checks
+//! the size against its memory budget before loading
+//! ([`BtfData::bytes_for`]).
+//!
+//! Layout: texel-major. Texel p's values for all images lie together
+//! (image i of texel p at `(p · images + i) · 3`), so gathering one texel's
+//! samples over every image (the decomposition's inner loop) reads a few
+//! runs of memory in order instead of one cache line per image. Images
+//! arrive in batches ([`BtfData::from_images`]) and are scattered in.
+//!
+//! Directions: each image's light and view are also numbered among the
+//! BTF's distinct directions (`direction_index`; the Bonn sampling has 81
+//! for 6 561 images), so per-direction work (visibility over the height
+//! field) is done once per direction, not once per image.
+
+use std::collections::HashMap;
+
+use rayon::prelude::*;
 
 #[derive(Debug, Clone)]
 pub struct BtfData {
@@ -10,16 +26,63 @@ pub struct BtfData {
     pub height: usize,
     /// (toward the light, toward the viewer) per image.
     pub dirs: Vec<([f64; 3], [f64; 3])>,
-    /// Per image, width × height × RGB, rows from the top.
-    pub images: Vec<Vec<f32>>,
     /// For each image, its reciprocal (light and view swapped), if any.
     pub reciprocal: Vec<Option<usize>>,
+    /// The distinct directions among all lights and views.
+    pub directions: Vec<[f64; 3]>,
+    /// Per image, the indices into `directions` of its light and its view.
+    pub direction_index: Vec<[u32; 2]>,
+    /// Texel-major RGB: image i of texel p at (p · images + i) · 3.
+    values: Vec<f32>,
 }
+
+/// Images decoded (and scattered in) together: enough for both cores and
+/// for runs of 64 values per texel, little memory beside the BTF.
+const BATCH: usize = 64;
 
 impl BtfData {
     /// Memory the images of a `width`×`height` BTF of `n` images take.
     pub fn bytes_for(width: usize, height: usize, n: usize) -> u64 {
         (width * height * 3 * 4) as u64 * n as u64
+    }
+
+    /// The BTF of the images `decode(i)` (width × height × RGB each, rows
+    /// from the top) under `dirs`, decoded in parallel batches; the first
+    /// error stops it. An image of the wrong length is the caller's bug.
+    pub fn from_images<E: Send>(width: usize, height: usize, dirs: Vec<([f64; 3], [f64; 3])>, decode: impl Fn(usize) -> Result<Vec<f32>, E> + Sync) -> Result<BtfData, E> {
+        let n = dirs.len();
+        let texels = width * height;
+        let mut values = vec![0f32; texels * n * 3];
+        for first in (0..n).step_by(BATCH) {
+            let batch: Vec<Vec<f32>> = (first..(first + BATCH).min(n)).into_par_iter().map(&decode).collect::<Result<_, E>>()?;
+            for img in &batch {
+                assert_eq!(img.len(), texels * 3, "an image of the wrong size");
+            }
+            values.par_chunks_mut(n * 3).enumerate().for_each(|(p, texel)| {
+                for (b, img) in batch.iter().enumerate() {
+                    texel[3 * (first + b)..3 * (first + b) + 3].copy_from_slice(&img[3 * p..3 * p + 3]);
+                }
+            });
+        }
+        let reciprocal = Self::find_reciprocals(&dirs);
+        let (directions, direction_index) = distinct_directions(&dirs);
+        Ok(BtfData { width, height, dirs, reciprocal, directions, direction_index, values })
+    }
+
+    /// Number of images ((light, view) pairs).
+    pub fn images(&self) -> usize {
+        self.dirs.len()
+    }
+
+    /// Image `i` at texel `p` (row-major texel index).
+    pub fn at(&self, i: usize, p: usize) -> [f32; 3] {
+        let o = (p * self.dirs.len() + i) * 3;
+        [self.values[o], self.values[o + 1], self.values[o + 2]]
+    }
+
+    /// Image `i` whole: width × height × RGB, rows from the top.
+    pub fn image(&self, i: usize) -> Vec<f32> {
+        (0..self.width * self.height).flat_map(|p| self.at(i, p)).collect()
     }
 
     /// The largest angle (degrees) between the normal (+z) and the half
@@ -38,14 +101,44 @@ impl BtfData {
         widest.to_degrees().clamp(1.0, 90.0)
     }
 
-    /// Channel `c` of image `i` at (x, y) in texel units (pixel centres at
-    /// +½), bilinear, wrapping.
+    /// Per image, the mean over its texels of (R + G + B) / 3 (sums in
+    /// fixed chunks of texels, added in order: the same on any thread count).
+    pub fn mean_luminances(&self) -> Vec<f64> {
+        let n = self.dirs.len();
+        let texels = self.width * self.height;
+        let parts: Vec<Vec<f64>> = self
+            .values
+            .par_chunks(n * 3 * 256)
+            .map(|chunk| {
+                let mut sums = vec![0.0; n];
+                for texel in chunk.chunks_exact(n * 3) {
+                    for (s, c) in sums.iter_mut().zip(texel.chunks_exact(3)) {
+                        *s += (c[0] as f64 + c[1] as f64 + c[2] as f64) / 3.0;
+                    }
+                }
+                sums
+            })
+            .collect();
+        let mut means = vec![0.0; n];
+        for part in &parts {
+            for (m, s) in means.iter_mut().zip(part) {
+                *m += s;
+            }
+        }
+        means.iter().map(|s| s / texels.max(1) as f64).collect()
+    }
+
+    /// Image `i` at (x, y) in texel units (pixel centres at +½), bilinear,
+    /// wrapping.
     pub fn sample(&self, i: usize, x: f64, y: f64) -> [f32; 3] {
-        let (k, ax, ay) = crate::wrap_bilinear::corners(self.width, self.height, x, y);
+        self.blend(i, crate::wrap_bilinear::corners(self.width, self.height, x, y))
+    }
+
+    /// Image `i` blended over the texels and fractions of
+    /// [`crate::wrap_bilinear::corners`] (computed once for many images).
+    pub fn blend(&self, i: usize, (k, ax, ay): ([usize; 4], f64, f64)) -> [f32; 3] {
         let (ax, ay) = (ax as f32, ay as f32);
-        let img = &self.images[i];
-        let at = |k: usize| [img[3 * k], img[3 * k + 1], img[3 * k + 2]];
-        let (p, q, s, t) = (at(k[0]), at(k[1]), at(k[2]), at(k[3]));
+        let (p, q, s, t) = (self.at(i, k[0]), self.at(i, k[1]), self.at(i, k[2]), self.at(i, k[3]));
         [0, 1, 2].map(|k| (1.0 - ay) * ((1.0 - ax) * p[k] + ax * q[k]) + ay * ((1.0 - ax) * s[k] + ax * t[k]))
     }
 
@@ -53,5 +146,49 @@ impl BtfData {
     pub fn find_reciprocals(dirs: &[([f64; 3], [f64; 3])]) -> Vec<Option<usize>> {
         let close = |a: [f64; 3], b: [f64; 3]| a[0] * b[0] + a[1] * b[1] + a[2] * b[2] > (0.01f64).to_radians().cos();
         (0..dirs.len()).map(|i| (0..dirs.len()).find(|&j| j != i && close(dirs[i].0, dirs[j].1) && close(dirs[i].1, dirs[j].0))).collect()
+    }
+}
+
+/// The distinct directions of `dirs` (bit-identical vectors are one) and
+/// each image's (light, view) indices among them.
+fn distinct_directions(dirs: &[([f64; 3], [f64; 3])]) -> (Vec<[f64; 3]>, Vec<[u32; 2]>) {
+    let mut seen: HashMap<[u64; 3], u32> = HashMap::new();
+    let mut directions = Vec::new();
+    let mut id = |v: [f64; 3]| {
+        *seen.entry(v.map(f64::to_bits)).or_insert_with(|| {
+            directions.push(v);
+            (directions.len() - 1) as u32
+        })
+    };
+    let index = dirs.iter().map(|&(l, v)| [id(l), id(v)]).collect();
+    (directions, index)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn images_come_back_as_they_went_in_and_directions_are_numbered_once() {
+        let (w, h) = (5, 3);
+        let a = [0.0, 0.0, 1.0];
+        let b = [0.6, 0.0, 0.8];
+        let dirs: Vec<_> = (0..150).map(|i| if i % 3 == 0 { (a, b) } else if i % 3 == 1 { (b, a) } else { (a, a) }).collect();
+        let img = |i: usize| -> Vec<f32> { (0..w * h * 3).map(|j| (i * 1000 + j) as f32).collect() };
+        let btf = BtfData::from_images(w, h, dirs, |i| Ok::<_, ()>(img(i))).unwrap();
+        for i in [0, 63, 64, 65, 149] {
+            assert_eq!(btf.image(i), img(i));
+        }
+        assert_eq!(btf.at(70, 7), [70_021.0, 70_022.0, 70_023.0]);
+        assert_eq!(btf.directions.len(), 2);
+        assert_eq!(btf.direction_index[1], [1, 0]);
+        assert_eq!(btf.reciprocal[0], Some(1));
+    }
+
+    #[test]
+    fn a_failing_image_stops_the_load() {
+        let dirs = vec![([0.0, 0.0, 1.0], [0.0, 0.0, 1.0]); 100];
+        let r = BtfData::from_images(2, 2, dirs, |i| if i == 70 { Err(i) } else { Ok(vec![0.0; 12]) });
+        assert_eq!(r.err(), Some(70));
     }
 }

@@ -22,6 +22,7 @@ use crate::als_fit::{fit_texel, fit_with_lobe, turned_samples, FitSettings, Mate
 use crate::btf_data::BtfData;
 use crate::ciede2000::{delta_e00, lab};
 use crate::depth_graph_cut::sees;
+use crate::wrap_bilinear::corners;
 use crate::meso_structure::{meso_structure, Meso, MesoSettings};
 use crate::ndf_clustering::{cluster, ClusterSettings};
 use crate::orientation_search::best_orientation;
@@ -72,15 +73,17 @@ fn samples_of(btf: &BtfData, meso: &Meso, k: usize, psi: f64) -> Vec<Sample> {
     let d = meso.depth[k];
     let f = tangent_frame(meso.normals[k], psi);
     let local = |v: [f64; 3]| [dot(v, f[0]), dot(v, f[1]), dot(v, f[2])];
+    // Per distinct direction (81 for the Bonn sampling), not per image:
+    // whether the point sees it, the direction in the local frame, and the
+    // bilinear corners of where the point appears viewed from it.
+    let per_direction: Vec<(bool, [f64; 3], ([usize; 4], f64, f64))> =
+        btf.directions.iter().map(|&v| (sees(&meso.depth, w, h, x, y, d, v), local(v), corners(w, h, x + d * v[0] / v[2], y + d * v[1] / v[2]))).collect();
     let mut out = Vec::with_capacity(btf.dirs.len());
-    for (i, &(k1, k2)) in btf.dirs.iter().enumerate() {
-        if !sees(&meso.depth, w, h, x, y, d, k1) || !sees(&meso.depth, w, h, x, y, d, k2) {
-            continue;
-        }
-        let c = btf.sample(i, x + d * k2[0] / k2[2], y + d * k2[1] / k2[2]);
-        let (l1, l2) = (local(k1), local(k2));
-        if l1[2] > 0.0 && l2[2] > 0.0 {
-            out.push(Sample { k1: l1, k2: l2, radiance: c.map(|v| v as f64) });
+    for i in 0..btf.images() {
+        let [a, b] = btf.direction_index[i];
+        let ((lit, l1, _), (visible, l2, at)) = (&per_direction[a as usize], &per_direction[b as usize]);
+        if *lit && *visible && l1[2] > 0.0 && l2[2] > 0.0 {
+            out.push(Sample { k1: *l1, k2: *l2, radiance: btf.blend(i, *at).map(|v| v as f64) });
         }
     }
     // Samples far darker than the texel's median are shadows or occlusions
@@ -201,7 +204,7 @@ pub fn decompose_over(btf: &BtfData, meso: &Meso, s: &DecomposeSettings, irradia
                     let lobe = |hv: [f64; 3]| p.lookup(hv).map(|v| v * cs);
                     let unturned = samples_of(btf, meso, k, 0.0);
                     let (cd, r0) = fit_with_lobe(&turned_samples(&unturned, orientation[k]), &fit, &lobe);
-                    let psi = if search { best_orientation(&unturned, &fit, &lobe, r0, orientation[k]) } else { orientation[k] };
+                    let psi = if search { best_orientation(&unturned, &fit, p, *cs, r0, orientation[k]) } else { orientation[k] };
                     lobes[j].add(&turned_samples(&unturned, psi), cd, r0);
                     texels.push((psi, (cd, r0)));
                 }
@@ -275,24 +278,36 @@ pub fn decompose_over(btf: &BtfData, meso: &Meso, s: &DecomposeSettings, irradia
 }
 
 /// RMS ΔE00 of the bundle `r` renders, for every image of `btf`, against it.
+/// Images are rendered in batches and compared texel by texel (each
+/// texel's values for a batch lie together in the BTF); the sums go in
+/// fixed chunks of texels, added in order.
 pub fn rms_delta_e(r: &Renderer, btf: &BtfData) -> Result<f64, jnd_gpu::GpuError> {
+    const BATCH: usize = 32;
+    const CHUNK: usize = 1024;
     let g = r.bundle();
     // White: a white diffuse surface lit along its normal reflects L_i/π.
     let white = g.irradiance as f64 / std::f64::consts::PI;
-    let sums: Vec<(f64, usize)> = (0..btf.dirs.len())
-        .into_par_iter()
-        .map(|i| {
-            let (k1, k2) = btf.dirs[i];
-            let img = r.render(k1, k2)?;
-            let mut s = 0.0;
-            for (a, b) in img.chunks_exact(3).zip(btf.images[i].chunks_exact(3)) {
-                let la = lab([a[0] as f64 / white, a[1] as f64 / white, a[2] as f64 / white]);
-                let lb = lab([b[0] as f64 / white, b[1] as f64 / white, b[2] as f64 / white]);
-                s += delta_e00(la, lb).powi(2);
-            }
-            Ok((s, img.len() / 3))
-        })
-        .collect::<Result<_, jnd_gpu::GpuError>>()?;
-    let (s, n) = sums.iter().fold((0.0, 0usize), |a, b| (a.0 + b.0, a.1 + b.1));
-    Ok((s / n.max(1) as f64).sqrt())
+    let texels = btf.width * btf.height;
+    let mut sum = 0.0;
+    for first in (0..btf.images()).step_by(BATCH) {
+        let batch = first..(first + BATCH).min(btf.images());
+        let renders: Vec<Vec<f32>> = batch.clone().into_par_iter().map(|i| r.render(btf.dirs[i].0, btf.dirs[i].1)).collect::<Result<_, _>>()?;
+        let parts: Vec<f64> = (0..texels.div_ceil(CHUNK))
+            .into_par_iter()
+            .map(|chunk| {
+                let mut s = 0.0;
+                for p in chunk * CHUNK..((chunk + 1) * CHUNK).min(texels) {
+                    for (img, i) in renders.iter().zip(batch.clone()) {
+                        let (a, b) = (&img[3 * p..3 * p + 3], btf.at(i, p));
+                        let la = lab([a[0] as f64 / white, a[1] as f64 / white, a[2] as f64 / white]);
+                        let lb = lab([b[0] as f64 / white, b[1] as f64 / white, b[2] as f64 / white]);
+                        s += delta_e00(la, lb).powi(2);
+                    }
+                }
+                s
+            })
+            .collect();
+        sum += parts.iter().sum::<f64>();
+    }
+    Ok((sum / (texels * btf.images()).max(1) as f64).sqrt())
 }

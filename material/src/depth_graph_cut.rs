@@ -131,11 +131,19 @@ pub fn sees(surface: &[f64], w: usize, h: usize, x: f64, y: f64, delta: f64, k: 
 pub fn cost_volume(btf: &BtfData, s: &DepthSettings, surface: Option<&[f64]>) -> (Vec<f32>, usize) {
     let pairs = choose_pairs(btf, s.pairs, s.max_pair_theta);
     let (w, h, l) = (btf.width, btf.height, s.layers.max(2));
-    // Log luminance, with a floor so black (shadowed) pixels stay finite.
-    let logs: Vec<Vec<f32>> = btf
-        .images
+    // Log luminance of the pairs' images, with a floor so black (shadowed)
+    // pixels stay finite; `slot` numbers those images.
+    let mut used: Vec<usize> = pairs.iter().flat_map(|&(a, b)| [a, b]).collect();
+    used.sort_unstable();
+    used.dedup();
+    let mut slot = vec![usize::MAX; btf.images()];
+    for (j, &i) in used.iter().enumerate() {
+        slot[i] = j;
+    }
+    let logs: Vec<Vec<f32>> = used
         .par_iter()
-        .map(|img| {
+        .map(|&i| {
+            let img = btf.image(i);
             let mean = img.iter().sum::<f32>() / img.len().max(1) as f32;
             let floor = (1e-3 * mean).max(1e-8);
             img.chunks_exact(3).map(|c| ((c[0] + c[1] + c[2]) / 3.0 + floor).ln()).collect()
@@ -144,7 +152,7 @@ pub fn cost_volume(btf: &BtfData, s: &DepthSettings, surface: Option<&[f64]>) ->
     let sample = |i: usize, x: f64, y: f64| -> f32 {
         let (k, ax, ay) = corners(w, h, x, y);
         let (ax, ay) = (ax as f32, ay as f32);
-        let at = |j: usize| logs[i][k[j]];
+        let at = |j: usize| logs[slot[i]][k[j]];
         (1.0 - ay) * ((1.0 - ax) * at(0) + ax * at(1)) + ay * ((1.0 - ax) * at(2) + ax * at(3))
     };
     let half = (s.window / 2) as i64;

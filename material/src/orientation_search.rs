@@ -10,7 +10,7 @@
 //! direction (x, y, z) reads (x cos ψ + y sin ψ, −x sin ψ + y cos ψ, z), as
 //! `render::tangent_frame` turns the tangent). The error is the weighted
 //! log-radiance error left with c_d fitted in closed form at the texel's
-//! r0 (`als_fit::error_under_turned_lobe`). Search: every `STEPS`-th of
+//! r0 (`als_fit::TurnSums`). Search: every `STEPS`-th of
 //! a turn and the start, scored on every `SCAN_STRIDE`-th sample (the scan
 //! only picks a basin; a texel sampled at the Bonn directions has hundreds
 //! to thousands), then golden-section refinement on all samples within
@@ -22,7 +22,8 @@
 //! in the second round saved 0.8 s more but left 13.0° (54.6°) and 3.35
 //! JND, so each round searches the whole turn. Radians throughout.
 
-use crate::als_fit::{error_under_turned_lobe, FitSettings, PreparedSamples, Sample};
+use crate::als_fit::{FitSettings, Sample, TurnSums};
+use crate::parabolic_ndf::ParabolicNdf;
 
 /// Candidates per turn of the coarse search.
 pub const STEPS: usize = 36;
@@ -33,17 +34,17 @@ const REFINE: usize = 10;
 pub const SCAN_STRIDE: usize = 4;
 
 /// The orientation in [0, 2π) at which `samples` (in the frame of ψ = 0)
-/// fit the lobe `q` best at reflectance `r0`, searched from `start`.
-pub fn best_orientation(samples: &[Sample], settings: &FitSettings, q: &(dyn Fn([f64; 3]) -> [f64; 3] + Sync), r0: f64, start: f64) -> f64 {
+/// fit the lobe c_s·`ndf` best at reflectance `r0`, searched from `start`.
+pub fn best_orientation(samples: &[Sample], settings: &FitSettings, ndf: &ParabolicNdf, cs: f64, r0: f64, start: f64) -> f64 {
     if samples.is_empty() {
         return start.rem_euclid(std::f64::consts::TAU);
     }
-    let prepared = PreparedSamples::new(samples, settings);
-    let err = |psi: f64| error_under_turned_lobe(&prepared, q, r0, psi);
+    let all = TurnSums::new(samples, settings, r0);
+    let err = |psi: f64| all.error(ndf, cs, psi);
     let step = std::f64::consts::TAU / STEPS as f64;
     let few: Vec<Sample> = samples.iter().step_by(SCAN_STRIDE).copied().collect();
-    let scan = PreparedSamples::new(&few, settings);
-    let scored = |psi: f64| error_under_turned_lobe(&scan, q, r0, psi);
+    let scan = TurnSums::new(&few, settings, r0);
+    let scored = |psi: f64| scan.error(ndf, cs, psi);
     let mut centre = (start, scored(start));
     for i in 0..STEPS {
         let psi = i as f64 * step;
@@ -97,8 +98,7 @@ mod tests {
                 samples.push(Sample { k1, k2, radiance });
             }
         }
-        let q = |h: [f64; 3]| p.lookup(h).map(|v| v * b.c_s);
-        let found = best_orientation(&samples, &FitSettings::default(), &q, b.r0, 0.0);
+        let found = best_orientation(&samples, &FitSettings::default(), &p, b.c_s, b.r0, 0.0);
         // The lobe is symmetric under a half turn: either solution.
         let d = (found - truth).rem_euclid(std::f64::consts::PI);
         let d = d.min(std::f64::consts::PI - d);

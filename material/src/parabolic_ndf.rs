@@ -72,9 +72,26 @@ impl ParabolicNdf {
         4.0 / (1.0 + r2).powi(2) * step * step
     }
 
+    /// Whether texel (i, j)'s centre lies inside the disk (the texel holds
+    /// a direction).
+    /// In integers: the centre is ((2i + 1 − n)/n, (2j + 1 − n)/n), so
+    /// inside is (2i + 1 − n)² + (2j + 1 − n)² ≤ n² (never equal: a sum of
+    /// two odd squares is 2 mod 4, of two even ones 0 mod 4 against an odd
+    /// n², so the test is exact).
+    fn inside(&self, i: usize, j: usize) -> bool {
+        let n = self.size as i64;
+        let (a, b) = (2 * i as i64 + 1 - n, 2 * j as i64 + 1 - n);
+        a * a + b * b <= n * n
+    }
+
     /// The texel holding `h`.
     pub fn texel_of(&self, h: [f64; 3]) -> (usize, usize) {
         let (s, t) = to_parabolic(h);
+        self.texel_at(s, t)
+    }
+
+    /// The texel holding parabolic coordinates (s, t).
+    fn texel_at(&self, s: f64, t: f64) -> (usize, usize) {
         let n = self.size as f64;
         let c = |x: f64| (((x + 1.0) / 2.0 * n).floor().max(0.0) as usize).min(self.size - 1);
         (c(s), c(t))
@@ -86,6 +103,11 @@ impl ParabolicNdf {
     /// when all four lie outside.
     pub fn bilinear(&self, h: [f64; 3]) -> ([usize; 4], [f64; 4]) {
         let (s, t) = to_parabolic(h);
+        self.bilinear_at(s, t)
+    }
+
+    /// [`ParabolicNdf::bilinear`] at parabolic coordinates (s, t).
+    fn bilinear_at(&self, s: f64, t: f64) -> ([usize; 4], [f64; 4]) {
         let n = self.size as f64;
         let (x, y) = (((s + 1.0) / 2.0 * n - 0.5).clamp(0.0, n - 1.0), ((t + 1.0) / 2.0 * n - 0.5).clamp(0.0, n - 1.0));
         // x, y ≥ 0: truncation is the floor (and no libm call).
@@ -93,12 +115,16 @@ impl ParabolicNdf {
         let (i1, j1) = ((i0 + 1).min(self.size - 1), (j0 + 1).min(self.size - 1));
         let (fx, fy) = (x - i0 as f64, y - j0 as f64);
         let corners = [(i0, j0, (1.0 - fx) * (1.0 - fy)), (i1, j0, fx * (1.0 - fy)), (i0, j1, (1.0 - fx) * fy), (i1, j1, fx * fy)];
+        if corners.iter().all(|&(i, j, _)| self.inside(i, j)) {
+            // The usual case: plain bilinear weights (their sum is 1).
+            return (corners.map(|(i, j, _)| j * self.size + i), corners.map(|c| c.2));
+        }
         let mut k = [0usize; 4];
         let mut w = [0.0; 4];
         let mut sum = 0.0;
         for (m, &(i, j, wt)) in corners.iter().enumerate() {
             k[m] = j * self.size + i;
-            if self.texel_direction(i, j).is_some() {
+            if self.inside(i, j) {
                 w[m] = wt;
                 sum += wt;
             }
@@ -106,14 +132,15 @@ impl ParabolicNdf {
         if sum > 0.0 {
             (k, w.map(|x| x / sum))
         } else {
-            let (i, j) = self.texel_of(h);
+            let (i, j) = self.texel_at(s, t);
             ([j * self.size + i; 4], [1.0, 0.0, 0.0, 0.0])
         }
     }
 
-    /// p(h), blended as [`ParabolicNdf::bilinear`] says.
-    pub fn lookup(&self, h: [f64; 3]) -> [f64; 3] {
-        let (k, w) = self.bilinear(h);
+    /// p at parabolic coordinates (s, t) (of a half vector h: (h_x, h_y) /
+    /// (1 + h_z)), blended as [`ParabolicNdf::lookup`] blends.
+    pub fn lookup_at(&self, s: f64, t: f64) -> [f64; 3] {
+        let (k, w) = self.bilinear_at(s, t);
         let mut out = [0.0; 3];
         for m in 0..4 {
             for c in 0..3 {
@@ -121,6 +148,12 @@ impl ParabolicNdf {
             }
         }
         out
+    }
+
+    /// p(h), blended as [`ParabolicNdf::bilinear`] says.
+    pub fn lookup(&self, h: [f64; 3]) -> [f64; 3] {
+        let (s, t) = to_parabolic(h);
+        self.lookup_at(s, t)
     }
 
     /// Σ p·dω per channel.

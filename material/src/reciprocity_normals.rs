@@ -149,7 +149,7 @@ pub fn fit_gradient(obs: &[([f64; 3], [f64; 3], f64)], start: [f64; 2], s: &Norm
 /// Surface gradients per texel (texel units), from the reciprocal pairs
 /// at the given depths (δ below the top plane), starting at `start`.
 pub fn reciprocity_gradients(btf: &BtfData, depth: &[f64], start: &[[f64; 2]], s: &NormalSettings) -> Vec<[f64; 2]> {
-    let means: Vec<f64> = btf.images.iter().map(|img| img.chunks_exact(3).map(|c| luminance([c[0], c[1], c[2]])).sum::<f64>() / (img.len() / 3).max(1) as f64).collect();
+    let means = btf.mean_luminances();
     let min_z = s.max_theta.to_radians().cos() - 1e-9;
     (0..btf.width * btf.height).into_par_iter().map(|k| fit_gradient(&observations(btf, depth, k, &means, min_z), start[k], s)).collect()
 }

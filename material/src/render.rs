@@ -26,6 +26,8 @@ pub struct Scene<'a> {
     pub g: &'a GBrdf,
     ndfs: Vec<ParabolicNdf>,
     pub(crate) normals: Vec<[f64; 3]>,
+    /// `g.height_at` per texel, as f64 (the ray march reads it often).
+    heights: Vec<f64>,
     top: f64,
 }
 
@@ -69,15 +71,16 @@ pub fn tangent_frame(n: [f64; 3], psi: f64) -> [[f64; 3]; 3] {
 impl<'a> Scene<'a> {
     pub fn new(g: &'a GBrdf) -> Scene<'a> {
         let ndfs = g.ndfs.iter().map(|v| ParabolicNdf { size: g.ndf_size as usize, values: v.iter().map(|c| c.map(|x| x as f64)).collect() }).collect();
-        let normals = sobel_normals(g.width as usize, g.height as usize, |k| g.height_at(k) as f64);
-        let top = (0..g.texels()).map(|k| g.height_at(k) as f64).fold(f64::MIN, f64::max);
-        Scene { g, ndfs, normals, top }
+        let heights: Vec<f64> = (0..g.texels()).map(|k| g.height_at(k) as f64).collect();
+        let normals = sobel_normals(g.width as usize, g.height as usize, |k| heights[k]);
+        let top = heights.iter().copied().fold(f64::MIN, f64::max);
+        Scene { g, ndfs, normals, heights, top }
     }
 
     /// Height at a surface point (bilinear, wrapping).
     pub fn height(&self, x: f64, y: f64) -> f64 {
         let (k, ax, ay) = crate::wrap_bilinear::corners(self.g.width as usize, self.g.height as usize, x, y);
-        let at = |i: usize| self.g.height_at(k[i]) as f64;
+        let at = |i: usize| self.heights[k[i]];
         (1.0 - ay) * ((1.0 - ax) * at(0) + ax * at(1)) + ay * ((1.0 - ax) * at(2) + ax * at(3))
     }
 

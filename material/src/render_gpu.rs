@@ -10,7 +10,6 @@
 use jnd_gpu::pom_render::{PomInputs, PomScene};
 use jnd_gpu::{GpuContext, GpuError};
 use jnd_storage::gbrdf_bundle::GBrdf;
-use rayon::prelude::*;
 
 use crate::btf_data::BtfData;
 use crate::render::Scene;
@@ -90,8 +89,7 @@ impl<'a> Renderer<'a> {
         let (width, height) = (g.width as usize, g.height as usize);
         let d: Vec<[f64; 3]> = angles.iter().map(|&(t, p)| crate::directions::direction(t, p)).collect();
         let dirs: Vec<([f64; 3], [f64; 3])> = d.iter().flat_map(|&l| d.iter().map(move |&v| (l, v))).collect();
-        let images = dirs.par_iter().map(|&(l, v)| self.render(l, v)).collect::<Result<Vec<_>, _>>()?;
-        let reciprocal = BtfData::find_reciprocals(&dirs);
-        Ok(BtfData { width, height, dirs, images, reciprocal })
+        let pairs = dirs.clone();
+        BtfData::from_images(width, height, dirs, |i| self.render(pairs[i].0, pairs[i].1))
     }
 }

@@ -15,6 +15,11 @@ pub fn corners(width: usize, height: usize, x: f64, y: f64) -> ([usize; 4], f64,
     };
     let (c, r) = (floor(fx), floor(fy));
     let (x0, y0) = (c as f64, r as f64);
+    if c >= 0 && r >= 0 && c + 1 < w && r + 1 < h {
+        // Inside: no wrapping (and no integer divisions).
+        let i = (r * w + c) as usize;
+        return ([i, i + 1, i + width, i + width + 1], fx - x0, fy - y0);
+    }
     let at = |c: i64, r: i64| (r.rem_euclid(h) * w + c.rem_euclid(w)) as usize;
     ([at(c, r), at(c + 1, r), at(c, r + 1), at(c + 1, r + 1)], fx - x0, fy - y0)
 }
