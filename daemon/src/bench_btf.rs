@@ -62,7 +62,7 @@ pub fn run(sizes: &[(usize, usize)], max_thetas: &[f64], gpu_mode: jnd_gpu::GpuM
     println!("jnd bench btf — {} — generated two-material BTF (2 texels of relief), all pairs of the Bonn directions up to θmax", machine());
     println!("rendering: CPU twin, and {}", gpu.as_ref().map_or("no hardware GPU adapter (gpu = \"require\" in the config times a software one too)".to_string(), |c| format!("the wgpu kernel on {}", c.describe())));
     println!();
-    println!("{:>9} {:>6} {:>7} {:>9} {:>9} {:>9} {:>8} {:>8} {:>8} {:>8} {:>9} {:>9} {:>10} {:>8} {:>8} {:>9} {:>9} {:>8} {:>7}", "texels", "θmax", "images", "render s", "GPU s", "GPU diff", "meso s", "fit s", "cluster", "mat s", "error s", "total s", "peak RSS", "bundle", "JND", "meso JND", "c_d JND", "depth %", "normal°");
+    println!("{:>9} {:>6} {:>7} {:>9} {:>9} {:>9} {:>8} {:>8} {:>8} {:>8} {:>9} {:>9} {:>9} {:>10} {:>8} {:>8} {:>9} {:>9} {:>8} {:>7}", "texels", "θmax", "images", "render s", "GPU s", "GPU diff", "meso s", "fit s", "cluster", "mat s", "decomp s", "error s", "total s", "peak RSS", "bundle", "JND", "meso JND", "c_d JND", "depth %", "normal°");
     for &(w, h) in sizes {
         for &theta in max_thetas {
             let truth = synthetic_gbrdf(w as u32, h as u32, 11);
@@ -102,11 +102,11 @@ pub fn run(sizes: &[(usize, usize)], max_thetas: &[f64], gpu_mode: jnd_gpu::GpuM
             let stage = |name: &str| report.seconds.iter().find(|s| s.0 == name).map_or(0.0, |s| s.1);
             let accuracy = cluster_accuracy(&g, &truth);
             println!(
-                "{:>9} {:>6.0} {:>7} {:>9.2} {:>9} {:>9} {:>8.1} {:>8.1} {:>7.1}% {:>8.1} {:>9.1} {:>9.1} {:>7.0} MB {:>5.0} kB {:>8.2} {:>9.2} {:>9.2} {:>8.2} {:>7.2}",
-                format!("{w}x{h}"), theta, btf.images(), render_s, gpu_s, gpu_diff, stage("meso-structure"), stage("texel fit"), 100.0 * accuracy, stage("material fit"), stage("error report"), total,
+                "{:>9} {:>6.0} {:>7} {:>9.2} {:>9} {:>9} {:>8.1} {:>8.1} {:>7.1}% {:>8.1} {:>9.1} {:>9.1} {:>9.1} {:>7.0} MB {:>5.0} kB {:>8.2} {:>9.2} {:>9.2} {:>8.2} {:>7.2}",
+                format!("{w}x{h}"), theta, btf.images(), render_s, gpu_s, gpu_diff, stage("meso-structure"), stage("texel fit"), 100.0 * accuracy, stage("material fit"), total - stage("error report"), stage("error report"), total,
                 rss as f64 / 1e6, bytes as f64 / 1e3, report.rms_jnd, meso_jnd, true_cd_jnd, 100.0 * depth_rms / RELIEF as f64, errs[errs.len() / 2]
             );
-            rows.push(json!({"width": w, "height": h, "max_theta": theta, "images": btf.images(), "render_seconds": render_s, "gpu_render": on_gpu.map(|(s, d)| json!({"seconds": s, "share_of_pixels_off": d})), "report": report, "meso_only_jnd": meso_jnd, "with_true_diffuse_jnd": true_cd_jnd, "seconds": total, "peak_rss_bytes": rss, "bundle_bytes": bytes, "cluster_accuracy": accuracy, "depth_rms_percent": 100.0 * depth_rms / RELIEF as f64, "median_normal_error_deg": errs[errs.len() / 2]}));
+            rows.push(json!({"width": w, "height": h, "max_theta": theta, "images": btf.images(), "render_seconds": render_s, "gpu_render": on_gpu.map(|(s, d)| json!({"seconds": s, "share_of_pixels_off": d})), "report": report, "meso_only_jnd": meso_jnd, "with_true_diffuse_jnd": true_cd_jnd, "seconds": total, "decomposition_seconds": total - stage("error report"), "peak_rss_bytes": rss, "bundle_bytes": bytes, "cluster_accuracy": accuracy, "depth_rms_percent": 100.0 * depth_rms / RELIEF as f64, "median_normal_error_deg": errs[errs.len() / 2]}));
         }
     }
     println!();

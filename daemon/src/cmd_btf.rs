@@ -175,19 +175,16 @@ pub fn load_btf(path: &Path, budget: u64, linear_ldr: bool, scratch: &Path) -> R
     let input = scan_btf(dir).map_err(named)?;
     let (w, h) = (input.width as usize, input.height as usize);
     let need = BtfData::bytes_for(w, h, input.images.len());
-    if need > budget {
-        bail!(
-            "{}: {} images of {w}×{h} take {} MiB decoded, over the memory budget of {} MiB (raise --memory-budget; streaming decomposition is not built yet)",
-            path.display(), input.images.len(), need >> 20, budget >> 20
-        );
-    }
     if input.reciprocal_pairs() == 0 {
         bail!("{}: no reciprocal pairs (an image whose light and view are another's view and light); the meso-structure needs them", path.display());
     }
     let dirs: Vec<([f64; 3], [f64; 3])> = input.images.iter().map(|im| (direction(im.light.0, im.light.1), direction(im.view.0, im.view.1))).collect();
     let linear = input.linear.unwrap_or(linear_ldr);
-    // Decoded in batches straight into the texel-major BTF.
-    let btf = BtfData::from_images(w, h, dirs, |i| {
+    // Decoded in batches straight into the texel-major BTF: in memory when
+    // it takes at most half the budget (the rest is the decomposition's),
+    // else in a mapped scratch file beside the output, its pages released
+    // as the resident set nears the budget.
+    let decode = |i: usize| -> Result<Vec<f32>, jnd_storage::error::ImportError> {
         let im = &input.images[i];
         let info = jnd_storage::hdr_image::probe_image(&im.path)?;
         if info.samples() != w * h * 3 {
@@ -203,8 +200,14 @@ pub fn load_btf(path: &Path, budget: u64, linear_ldr: bool, scratch: &Path) -> R
             read_rgb_mapped(&im.path, &info, &mut out, |v| v)?;
         }
         Ok(out)
-    })
-    .map_err(named)?;
+    };
+    let btf = if need <= budget / 2 {
+        BtfData::from_images(w, h, dirs, decode).map_err(named)?
+    } else {
+        std::fs::create_dir_all(scratch).with_context(|| format!("creating {}", scratch.display()))?;
+        tracing::info!("{}: {} MiB decoded, over half the memory budget of {} MiB: decomposing out of core from a mapped file in {}", path.display(), need >> 20, budget >> 20, scratch.display());
+        BtfData::from_images_mapped(w, h, dirs, scratch, budget, |i| decode(i).map_err(|e| anyhow::Error::from(named(e))))?
+    };
     let summary = json!({"images": input.images.len(), "width": w, "height": h, "ldr": input.ldr, "linear": linear, "reciprocal_images": input.reciprocal_pairs()});
     Ok((btf, summary))
 }

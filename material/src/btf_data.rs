@@ -11,16 +11,67 @@
 //! runs of memory in order instead of one cache line per image. Images
 //! arrive in batches ([`BtfData::from_images`]) and are scattered in.
 //!
+//! Out of core: a BTF larger than the memory budget keeps its values in
+//! a memory-mapped scratch file ([`BtfData::from_images_mapped`]); its
+//! pages leave the resident set whenever the process passes
+//! `scratch::RELEASE_AT` of the budget ([`BtfData::trim`], called as the
+//! decomposition finishes each texel or batch). The decomposition walks
+//! texels in raster order, so what it touches between trims is the texel
+//! rows in flight and their parallax neighbourhood.
+//!
+//! Images are held view-major (sorted by view, then light; `source` maps
+//! back to the order they were given), so the images that share a
+//! parallax shift, and so the texels they blend, are adjacent in memory.
+//!
 //! Directions: each image's light and view are also numbered among the
 //! BTF's distinct directions (`direction_index`; the Bonn sampling has 81
 //! for 6 561 images), so per-direction work (visibility over the height
 //! field) is done once per direction, not once per image.
 
 use std::collections::HashMap;
+use std::ops::{Deref, DerefMut};
+use std::path::Path;
 
+use jnd_storage::error::StoreError;
+use jnd_storage::scratch::{over_budget, ScratchVec};
 use rayon::prelude::*;
 
-#[derive(Debug, Clone)]
+/// Where a BTF's values live: in memory, or in a mapped scratch file whose
+/// pages are released past a budget (bytes).
+enum Values {
+    Memory(Vec<f32>),
+    Mapped { values: ScratchVec<f32>, budget: u64 },
+}
+
+impl Deref for Values {
+    type Target = [f32];
+    fn deref(&self) -> &[f32] {
+        match self {
+            Values::Memory(v) => v,
+            Values::Mapped { values, .. } => values,
+        }
+    }
+}
+
+impl DerefMut for Values {
+    fn deref_mut(&mut self) -> &mut [f32] {
+        match self {
+            Values::Memory(v) => v,
+            Values::Mapped { values, .. } => values,
+        }
+    }
+}
+
+impl std::fmt::Debug for Values {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Values::Memory(v) => write!(f, "{} values in memory", v.len()),
+            Values::Mapped { values, budget } => write!(f, "{} values mapped, budget {budget} bytes", values.len()),
+        }
+    }
+}
+
+#[derive(Debug)]
 pub struct BtfData {
     pub width: usize,
     pub height: usize,
@@ -32,8 +83,11 @@ pub struct BtfData {
     pub directions: Vec<[f64; 3]>,
     /// Per image, the indices into `directions` of its light and its view.
     pub direction_index: Vec<[u32; 2]>,
+    /// Per image, its index in the order the images were given (they are
+    /// held view-major).
+    pub source: Vec<usize>,
     /// Texel-major RGB: image i of texel p at (p · images + i) · 3.
-    values: Vec<f32>,
+    values: Values,
 }
 
 /// Images decoded (and scattered in) together: enough for both cores and
@@ -47,26 +101,76 @@ impl BtfData {
     }
 
     /// The BTF of the images `decode(i)` (width × height × RGB each, rows
-    /// from the top) under `dirs`, decoded in parallel batches; the first
-    /// error stops it. An image of the wrong length is the caller's bug.
+    /// from the top) under `dirs`, in memory, decoded in parallel batches;
+    /// the first error stops it. An image of the wrong length is the
+    /// caller's bug.
     pub fn from_images<E: Send>(width: usize, height: usize, dirs: Vec<([f64; 3], [f64; 3])>, decode: impl Fn(usize) -> Result<Vec<f32>, E> + Sync) -> Result<BtfData, E> {
-        let n = dirs.len();
+        let values = Values::Memory(vec![0f32; width * height * dirs.len() * 3]);
+        Self::scatter(width, height, dirs, values, BATCH, decode)
+    }
+
+    /// As [`BtfData::from_images`], the values in a memory-mapped file in
+    /// `scratch` (removed when the BTF is dropped), with the resident set
+    /// kept near `budget` bytes while loading and decomposing.
+    pub fn from_images_mapped<E: Send + From<StoreError>>(width: usize, height: usize, dirs: Vec<([f64; 3], [f64; 3])>, scratch: &Path, budget: u64, decode: impl Fn(usize) -> Result<Vec<f32>, E> + Sync) -> Result<BtfData, E> {
+        let values = ScratchVec::filled(scratch, &format!(".jnd-btf-{}.f32", std::process::id()), width * height * dirs.len() * 3, 0f32)?;
+        // The batch's decoded images take at most an eighth of the budget.
+        let image_bytes = Self::bytes_for(width, height, 1).max(1);
+        let batch = ((budget / 8 / image_bytes) as usize).clamp(2, 1024);
+        Self::scatter(width, height, dirs, Values::Mapped { values, budget }, batch, decode)
+    }
+
+    fn scatter<E: Send>(width: usize, height: usize, input: Vec<([f64; 3], [f64; 3])>, mut values: Values, batch: usize, decode: impl Fn(usize) -> Result<Vec<f32>, E> + Sync) -> Result<BtfData, E> {
+        let n = input.len();
         let texels = width * height;
-        let mut values = vec![0f32; texels * n * 3];
-        for first in (0..n).step_by(BATCH) {
-            let batch: Vec<Vec<f32>> = (first..(first + BATCH).min(n)).into_par_iter().map(&decode).collect::<Result<_, E>>()?;
-            for img in &batch {
+        // View-major: the images of one view (one parallax shift, so the
+        // same texels to blend) lie next to each other within a texel.
+        let (_, index) = distinct_directions(&input);
+        let mut source: Vec<usize> = (0..n).collect();
+        source.sort_by_key(|&i| (index[i][1], index[i][0], i));
+        let dirs: Vec<([f64; 3], [f64; 3])> = source.iter().map(|&i| input[i]).collect();
+        for first in (0..n).step_by(batch) {
+            let decoded: Vec<Vec<f32>> = (first..(first + batch).min(n)).into_par_iter().map(|i| decode(source[i])).collect::<Result<_, E>>()?;
+            for img in &decoded {
                 assert_eq!(img.len(), texels * 3, "an image of the wrong size");
             }
             values.par_chunks_mut(n * 3).enumerate().for_each(|(p, texel)| {
-                for (b, img) in batch.iter().enumerate() {
+                for (b, img) in decoded.iter().enumerate() {
                     texel[3 * (first + b)..3 * (first + b) + 3].copy_from_slice(&img[3 * p..3 * p + 3]);
                 }
             });
+            trim_values(&values);
         }
         let reciprocal = Self::find_reciprocals(&dirs);
         let (directions, direction_index) = distinct_directions(&dirs);
-        Ok(BtfData { width, height, dirs, reciprocal, directions, direction_index, values })
+        Ok(BtfData { width, height, dirs, reciprocal, directions, direction_index, source, values })
+    }
+
+    /// Whether the values live in a mapped file (the BTF exceeded the
+    /// memory budget).
+    pub fn is_mapped(&self) -> bool {
+        matches!(self.values, Values::Mapped { .. })
+    }
+
+    /// Out of core: release the mapped values' pages if the process has
+    /// passed `RELEASE_AT` of the budget (a no-op in memory).
+    pub fn trim(&self) {
+        trim_values(&self.values);
+    }
+
+    /// Images `which` whole (as [`BtfData::image`]), gathered in one pass
+    /// over the texels.
+    pub fn images_of(&self, which: &[usize]) -> Vec<Vec<f32>> {
+        let mut out: Vec<Vec<f32>> = which.iter().map(|_| Vec::with_capacity(self.width * self.height * 3)).collect();
+        for p in 0..self.width * self.height {
+            for (o, &i) in out.iter_mut().zip(which) {
+                o.extend_from_slice(&self.at(i, p));
+            }
+            if p % 256 == 255 {
+                self.trim();
+            }
+        }
+        out
     }
 
     /// Number of images ((light, view) pairs).
@@ -116,6 +220,7 @@ impl BtfData {
                         *s += (c[0] as f64 + c[1] as f64 + c[2] as f64) / 3.0;
                     }
                 }
+                self.trim();
                 sums
             })
             .collect();
@@ -149,6 +254,14 @@ impl BtfData {
     }
 }
 
+fn trim_values(v: &Values) {
+    if let Values::Mapped { values, budget } = v {
+        if over_budget(Some(*budget)) {
+            values.release();
+        }
+    }
+}
+
 /// The distinct directions of `dirs` (bit-identical vectors are one) and
 /// each image's (light, view) indices among them.
 fn distinct_directions(dirs: &[([f64; 3], [f64; 3])]) -> (Vec<[f64; 3]>, Vec<[u32; 2]>) {
@@ -177,12 +290,39 @@ mod tests {
         let img = |i: usize| -> Vec<f32> { (0..w * h * 3).map(|j| (i * 1000 + j) as f32).collect() };
         let btf = BtfData::from_images(w, h, dirs, |i| Ok::<_, ()>(img(i))).unwrap();
         for i in [0, 63, 64, 65, 149] {
-            assert_eq!(btf.image(i), img(i));
+            assert_eq!(btf.image(i), img(btf.source[i]));
         }
-        assert_eq!(btf.at(70, 7), [70_021.0, 70_022.0, 70_023.0]);
+        let i = btf.source.iter().position(|&s| s == 70).unwrap();
+        assert_eq!(btf.at(i, 7), [70_021.0, 70_022.0, 70_023.0]);
+        // View-major: the 100 images viewed along a come first (lit from a,
+        // then from b), then the 50 viewed along b, each in the order given.
+        assert_eq!(&btf.source[..3], &[2, 5, 8]);
+        assert_eq!(&btf.source[50..52], &[1, 4]);
+        assert_eq!(btf.source[100], 0);
+        assert!(btf.dirs.iter().zip(&btf.source).all(|(d, &s)| *d == if s % 3 == 0 { (a, b) } else if s % 3 == 1 { (b, a) } else { (a, a) }));
         assert_eq!(btf.directions.len(), 2);
-        assert_eq!(btf.direction_index[1], [1, 0]);
-        assert_eq!(btf.reciprocal[0], Some(1));
+        let r = btf.reciprocal[i].unwrap();
+        assert_eq!((btf.dirs[r].0, btf.dirs[r].1), (btf.dirs[i].1, btf.dirs[i].0));
+    }
+
+    #[test]
+    fn a_mapped_btf_holds_what_a_btf_in_memory_holds() {
+        let dir = tempfile::tempdir().unwrap();
+        let (w, h) = (4, 3);
+        let dirs: Vec<_> = (0..40).map(|i| ([0.0, 0.0, 1.0], [0.1 * (i % 5) as f64, 0.0, 1.0])).collect();
+        let img = |i: usize| -> Vec<f32> { (0..w * h * 3).map(|j| (i * 7 + j) as f32 * 0.5).collect() };
+        // A budget of one image: batches of 2, released after each.
+        let mapped = BtfData::from_images_mapped(w, h, dirs.clone(), dir.path(), BtfData::bytes_for(w, h, 1), |i| Ok::<_, StoreError>(img(i))).unwrap();
+        let memory = BtfData::from_images(w, h, dirs, |i| Ok::<_, ()>(img(i))).unwrap();
+        assert!(mapped.is_mapped() && !memory.is_mapped());
+        for i in 0..40 {
+            assert_eq!(mapped.image(i), memory.image(i));
+        }
+        assert_eq!(mapped.images_of(&[3, 17]), vec![img(mapped.source[3]), img(mapped.source[17])]);
+        assert_eq!(mapped.mean_luminances(), memory.mean_luminances());
+        assert_eq!(std::fs::read_dir(dir.path()).unwrap().count(), 1);
+        drop(mapped);
+        assert_eq!(std::fs::read_dir(dir.path()).unwrap().count(), 0, "the scratch file goes with the BTF");
     }
 
     #[test]

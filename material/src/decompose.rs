@@ -90,6 +90,7 @@ fn samples_of(btf: &BtfData, meso: &Meso, k: usize, psi: f64) -> Vec<Sample> {
     // the reconstructed surface missed; under log-error weights (1/L²) a
     // few of them would outweigh everything else.
     let lum = |s: &Sample| (s.radiance[0] + s.radiance[1] + s.radiance[2]) / 3.0;
+    btf.trim();
     let mut l: Vec<f64> = out.iter().map(lum).collect();
     l.sort_by(f64::total_cmp);
     let median = l.get(l.len() / 2).copied().unwrap_or(0.0);
@@ -283,7 +284,7 @@ pub fn decompose_over(btf: &BtfData, meso: &Meso, s: &DecomposeSettings, irradia
 /// fixed chunks of texels, added in order.
 pub fn rms_delta_e(r: &Renderer, btf: &BtfData) -> Result<f64, jnd_gpu::GpuError> {
     const BATCH: usize = 32;
-    const CHUNK: usize = 1024;
+    const CHUNK: usize = 256;
     let g = r.bundle();
     // White: a white diffuse surface lit along its normal reflects L_i/π.
     let white = g.irradiance as f64 / std::f64::consts::PI;
@@ -304,10 +305,14 @@ pub fn rms_delta_e(r: &Renderer, btf: &BtfData) -> Result<f64, jnd_gpu::GpuError
                         s += delta_e00(la, lb).powi(2);
                     }
                 }
+                // Out of core, each chunk's pages go (a page fault maps
+                // its neighbours too: up to 64 kB per texel touched).
+                btf.trim();
                 s
             })
             .collect();
         sum += parts.iter().sum::<f64>();
+        btf.trim();
     }
     Ok((sum / (texels * btf.images()).max(1) as f64).sqrt())
 }

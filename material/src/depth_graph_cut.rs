@@ -87,7 +87,8 @@ pub fn choose_pairs(btf: &BtfData, n: usize, max_theta_deg: f64) -> Vec<(usize, 
         })
         .filter(|p| p.0 > 1e-6)
         .collect();
-    pairs.sort_by(|x, y| y.0.total_cmp(&x.0).then(x.1.cmp(&y.1)));
+    // Ties in the order the images were given (they are held view-major).
+    pairs.sort_by(|x, y| y.0.total_cmp(&x.0).then(btf.source[x.1].cmp(&btf.source[y.1])));
     // Spread over the range of parallax (the largest alone are all mirror
     // configurations, which symmetric structures can fool).
     let step = (pairs.len() as f64 / n.max(1) as f64).max(1.0);
@@ -140,10 +141,10 @@ pub fn cost_volume(btf: &BtfData, s: &DepthSettings, surface: Option<&[f64]>) ->
     for (j, &i) in used.iter().enumerate() {
         slot[i] = j;
     }
-    let logs: Vec<Vec<f32>> = used
-        .par_iter()
-        .map(|&i| {
-            let img = btf.image(i);
+    let logs: Vec<Vec<f32>> = btf
+        .images_of(&used)
+        .into_par_iter()
+        .map(|img| {
             let mean = img.iter().sum::<f32>() / img.len().max(1) as f32;
             let floor = (1e-3 * mean).max(1e-8);
             img.chunks_exact(3).map(|c| ((c[0] + c[1] + c[2]) / 3.0 + floor).ln()).collect()

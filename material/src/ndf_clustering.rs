@@ -18,6 +18,7 @@
 
 use std::sync::Arc;
 
+use rayon::prelude::*;
 use rustfft::num_complex::Complex;
 use rustfft::{Fft, FftPlanner};
 
@@ -154,29 +155,32 @@ fn kmeans(data: &[Vec<f64>], spectra: &[Vec<Vec<Complex<f64>>>], k: usize, itera
     let first = (0..n).min_by(|&a, &b| distance2(&data[a], &mean).total_cmp(&distance2(&data[b], &mean))).unwrap_or(0);
     let mut centers = vec![data[first].clone()];
     while centers.len() < k {
-        let far = (0..n)
-            .max_by(|&a, &b| {
-                let da = centers.iter().map(|c| distance2(&rotate(c, al.shift(&spectra[a], &al.spectra(c))), &data[a])).fold(f64::INFINITY, f64::min);
-                let db = centers.iter().map(|c| distance2(&rotate(c, al.shift(&spectra[b], &al.spectra(c))), &data[b])).fold(f64::INFINITY, f64::min);
-                da.total_cmp(&db)
-            })
-            .unwrap_or(0);
+        // Each texel's distance to its nearest centre, aligned to it.
+        let cs: Vec<Vec<Vec<Complex<f64>>>> = centers.iter().map(|c| al.spectra(c)).collect();
+        let near: Vec<f64> = (0..n).into_par_iter().map(|a| centers.iter().zip(&cs).map(|(c, sc)| distance2(&rotate(c, al.shift(&spectra[a], sc)), &data[a])).fold(f64::INFINITY, f64::min)).collect();
+        let far = (0..n).max_by(|&a, &b| near[a].total_cmp(&near[b])).unwrap_or(0);
         centers.push(data[far].clone());
     }
     let (mut labels, mut shifts) = (vec![0usize; n], vec![0usize; n]);
     let mut total = 0.0;
     for _ in 0..iterations.max(1) {
         let cs: Vec<Vec<Vec<Complex<f64>>>> = centers.iter().map(|c| al.spectra(c)).collect();
-        total = 0.0;
-        for i in 0..n {
-            let mut best = (f64::INFINITY, 0, 0);
-            for (j, c) in centers.iter().enumerate() {
-                let s = al.shift(&spectra[i], &cs[j]);
-                let d = distance2(&rotate(c, s), &data[i]);
-                if d < best.0 {
-                    best = (d, j, s);
+        let assigned: Vec<(f64, usize, usize)> = (0..n)
+            .into_par_iter()
+            .map(|i| {
+                let mut best = (f64::INFINITY, 0, 0);
+                for (j, c) in centers.iter().enumerate() {
+                    let s = al.shift(&spectra[i], &cs[j]);
+                    let d = distance2(&rotate(c, s), &data[i]);
+                    if d < best.0 {
+                        best = (d, j, s);
+                    }
                 }
-            }
+                best
+            })
+            .collect();
+        total = 0.0;
+        for (i, best) in assigned.iter().enumerate() {
             total += best.0;
             labels[i] = best.1;
             shifts[i] = best.2;
@@ -205,14 +209,14 @@ pub fn cluster(ndfs: &[ParabolicNdf], width: usize, height: usize, s: &ClusterSe
     // Shapes only: each polar NDF scaled to unit length (a texel fit's
     // scale trades against its Fresnel term and says little of the material).
     let data: Vec<Vec<f64>> = ndfs
-        .iter()
+        .par_iter()
         .map(|n| {
             let v = to_polar(n);
             let l = v.iter().map(|x| x * x).sum::<f64>().sqrt();
             if l > 0.0 { v.into_iter().map(|x| x / l).collect() } else { v }
         })
         .collect();
-    let spectra: Vec<Vec<Vec<Complex<f64>>>> = data.iter().map(|d| al.spectra(d)).collect();
+    let spectra: Vec<Vec<Vec<Complex<f64>>>> = data.par_iter().map(|d| al.spectra(d)).collect();
     let mut best: Option<(f64, (Vec<usize>, Vec<usize>, Vec<Vec<f64>>, f64))> = None;
     let mut separation = Vec::new();
     for k in 2..=s.max_clusters.max(2).min(data.len().max(2)) {
@@ -237,7 +241,7 @@ pub fn cluster(ndfs: &[ParabolicNdf], width: usize, height: usize, s: &ClusterSe
     }
     relax(&data, &spectra, &centers, &al, width, height, s.relaxation_rounds, &mut labels, &mut shifts);
     let cs: Vec<Vec<Vec<Complex<f64>>>> = centers.iter().map(|c| al.spectra(c)).collect();
-    let orientation = (0..data.len()).map(|i| std::f64::consts::TAU * al.fine_shift(&spectra[i], &cs[labels[i]]) / BINS as f64).collect();
+    let orientation = (0..data.len()).into_par_iter().map(|i| std::f64::consts::TAU * al.fine_shift(&spectra[i], &cs[labels[i]]) / BINS as f64).collect();
     Clustering { labels, orientation, centers, separation }
 }
 
@@ -252,19 +256,19 @@ fn relax(data: &[Vec<f64>], spectra: &[Vec<Vec<Complex<f64>>>], centers: &[Vec<f
     let n = data.len();
     let mut p = vec![0.0; n * k];
     let mut sh = vec![0usize; n * k];
-    for i in 0..n {
+    p.par_chunks_mut(k).zip(sh.par_chunks_mut(k)).enumerate().for_each(|(i, (p, sh))| {
         let mut sum = 0.0;
         for j in 0..k {
             let s = al.shift(&spectra[i], &cs[j]);
-            sh[i * k + j] = s;
+            sh[j] = s;
             let d = distance2(&rotate(&centers[j], s), &data[i]).sqrt();
-            p[i * k + j] = 1.0 / (d + 1e-12);
-            sum += p[i * k + j];
+            p[j] = 1.0 / (d + 1e-12);
+            sum += p[j];
         }
-        for j in 0..k {
-            p[i * k + j] /= sum;
+        for v in p.iter_mut() {
+            *v /= sum;
         }
-    }
+    });
     for _ in 0..rounds {
         let mut next = p.clone();
         for i in 0..n {

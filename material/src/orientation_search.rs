@@ -28,10 +28,10 @@ use crate::parabolic_ndf::ParabolicNdf;
 /// Candidates per turn of the coarse search.
 pub const STEPS: usize = 36;
 /// Golden-section steps of the refinement (one coarse step to ~0.1°).
-const REFINE: usize = 10;
+const REFINE: usize = 6;
 
 /// Samples scored by the coarse scan: every this many.
-pub const SCAN_STRIDE: usize = 4;
+pub const SCAN_STRIDE: usize = 8;
 
 /// The orientation in [0, 2π) at which `samples` (in the frame of ψ = 0)
 /// fit the lobe c_s·`ndf` best at reflectance `r0`, searched from `start`.

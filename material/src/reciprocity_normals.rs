@@ -63,6 +63,7 @@ fn observations(btf: &BtfData, depth: &[f64], k: usize, means: &[f64], min_z: f6
             out.push((k1, k2, la.ln() - lb.ln()));
         }
     }
+    btf.trim();
     out
 }
 

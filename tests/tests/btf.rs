@@ -56,6 +56,19 @@ fn a_generated_btf_becomes_a_bundle_that_renders_and_checks() {
     let bundle = dir.path().join("outbox").join("fabric").join("fabric.gbrdf");
     assert!(bundle.join("bundle.json").is_file(), "{j}");
     assert_eq!(std::fs::read(bundle.join("depth.exr")).unwrap(), std::fs::read(dir.path().join("s.gbrdf").join("depth.exr")).unwrap(), "the zip decomposes as the folder does");
+    // Over half the memory budget (4.4 MB decoded against 1 MiB): out of
+    // core from a mapped scratch file beside the output, the same bundle,
+    // the scratch file gone afterwards.
+    std::fs::create_dir_all(d("small")).unwrap();
+    let out = jnd(&["btf", &d("btf"), "-o", &d("small/s.gbrdf"), "--memory-budget", "1MiB", "--json"], &[("JND_LOG", "info")]);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{err}");
+    assert!(err.contains("out of core"), "{err}");
+    for f in ["depth.exr", "orientation.png", "diffuse_fresnel.png", "ndf_0.exr"] {
+        assert_eq!(std::fs::read(dir.path().join("small/s.gbrdf").join(f)).unwrap(), std::fs::read(dir.path().join("s.gbrdf").join(f)).unwrap(), "{f}: out of core as in memory");
+    }
+    let names: Vec<String> = std::fs::read_dir(d("small")).unwrap().map(|e| e.unwrap().file_name().to_string_lossy().into_owned()).collect();
+    assert_eq!(names, ["s.gbrdf"]);
     let out = jnd(&["render", &d("s.gbrdf"), "--light", "60,90", "--view", "15,0", "-o", &d("r.png"), "--json"], &[]);
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let png = image::open(dir.path().join("r.png")).unwrap();
@@ -110,9 +123,4 @@ fn bad_btf_folders_are_named_errors() {
     let err = String::from_utf8_lossy(&out.stderr);
     assert_eq!(out.status.code(), Some(1), "{err}");
     assert!(err.contains("no images with Bonn names"), "{err}");
-    // Over the memory budget: refused before decoding.
-    std::fs::remove_file(d.join("tl030 pl000 tv000 pv000.png")).unwrap();
-    png("tl030 pl000 tv000 pv000.png", 4);
-    let out = jnd(&["btf", d.to_str().unwrap(), "-o", d.join("x.gbrdf").to_str().unwrap(), "--memory-budget", "100"], &[]);
-    assert!(String::from_utf8_lossy(&out.stderr).contains("memory budget"));
 }
