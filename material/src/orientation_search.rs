@@ -20,14 +20,18 @@
 //! orientation error from 10.3° to 10.9° (90th percentile 37.5° to 35.3°),
 //! 3.33 JND either way; searching only near the first round's orientation
 //! in the second round saved 0.8 s more but left 13.0° (54.6°) and 3.35
-//! JND, so each round searches the whole turn. Radians throughout.
+//! JND, so each round searches the whole turn. Then every 8th sample and
+//! 6 golden steps instead of 10 (a 20° bracket to 1.1°, well inside the
+//! orientation error): material fit 5.1 s to 3.7 s, 3.33 to 3.32 JND,
+//! median 11.0° to 10.5° (90th percentile 35.4° to 34.8°). Radians
+//! throughout.
 
 use crate::als_fit::{FitSettings, Sample, TurnSums};
 use crate::parabolic_ndf::ParabolicNdf;
 
 /// Candidates per turn of the coarse search.
 pub const STEPS: usize = 36;
-/// Golden-section steps of the refinement (one coarse step to ~0.1°).
+/// Golden-section steps of the refinement (±one coarse step to ~1.1°).
 const REFINE: usize = 6;
 
 /// Samples scored by the coarse scan: every this many.
