@@ -113,7 +113,11 @@ impl BtfData {
     /// `scratch` (removed when the BTF is dropped), with the resident set
     /// kept near `budget` bytes while loading and decomposing.
     pub fn from_images_mapped<E: Send + From<StoreError>>(width: usize, height: usize, dirs: Vec<([f64; 3], [f64; 3])>, scratch: &Path, budget: u64, decode: impl Fn(usize) -> Result<Vec<f32>, E> + Sync) -> Result<BtfData, E> {
-        let values = ScratchVec::filled(scratch, &format!(".jnd-btf-{}.f32", std::process::id()), width * height * dirs.len() * 3, 0f32)?;
+        // One name per BTF: the pipeline may load several into one
+        // staging folder at once.
+        static NEXT: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(0);
+        let name = format!(".jnd-btf-{}-{}.f32", std::process::id(), NEXT.fetch_add(1, std::sync::atomic::Ordering::Relaxed));
+        let values = ScratchVec::filled(scratch, &name, width * height * dirs.len() * 3, 0f32)?;
         // The batch's decoded images take at most an eighth of the budget.
         let image_bytes = Self::bytes_for(width, height, 1).max(1);
         let batch = ((budget / 8 / image_bytes) as usize).clamp(2, 1024);
@@ -125,10 +129,11 @@ impl BtfData {
         let texels = width * height;
         // View-major: the images of one view (one parallax shift, so the
         // same texels to blend) lie next to each other within a texel.
-        let (_, index) = distinct_directions(&input);
+        let (directions, index) = distinct_directions(&input);
         let mut source: Vec<usize> = (0..n).collect();
         source.sort_by_key(|&i| (index[i][1], index[i][0], i));
         let dirs: Vec<([f64; 3], [f64; 3])> = source.iter().map(|&i| input[i]).collect();
+        let direction_index: Vec<[u32; 2]> = source.iter().map(|&i| index[i]).collect();
         for first in (0..n).step_by(batch) {
             let decoded: Vec<Vec<f32>> = (first..(first + batch).min(n)).into_par_iter().map(|i| decode(source[i])).collect::<Result<_, E>>()?;
             for img in &decoded {
@@ -142,7 +147,6 @@ impl BtfData {
             trim_values(&values);
         }
         let reciprocal = Self::find_reciprocals(&dirs);
-        let (directions, direction_index) = distinct_directions(&dirs);
         Ok(BtfData { width, height, dirs, reciprocal, directions, direction_index, source, values })
     }
 
@@ -311,8 +315,13 @@ mod tests {
         let (w, h) = (4, 3);
         let dirs: Vec<_> = (0..40).map(|i| ([0.0, 0.0, 1.0], [0.1 * (i % 5) as f64, 0.0, 1.0])).collect();
         let img = |i: usize| -> Vec<f32> { (0..w * h * 3).map(|j| (i * 7 + j) as f32 * 0.5).collect() };
-        // A budget of one image: batches of 2, released after each.
+        // A budget of one image: batches of 2, released after each. Two at
+        // once in one folder keep their own files.
         let mapped = BtfData::from_images_mapped(w, h, dirs.clone(), dir.path(), BtfData::bytes_for(w, h, 1), |i| Ok::<_, StoreError>(img(i))).unwrap();
+        let other = BtfData::from_images_mapped(w, h, dirs.clone(), dir.path(), BtfData::bytes_for(w, h, 1), |i| Ok::<_, StoreError>(img(i).iter().map(|v| v + 1.0).collect())).unwrap();
+        assert_eq!(std::fs::read_dir(dir.path()).unwrap().count(), 2);
+        assert_eq!(other.image(0), img(other.source[0]).iter().map(|v| v + 1.0).collect::<Vec<f32>>());
+        drop(other);
         let memory = BtfData::from_images(w, h, dirs, |i| Ok::<_, ()>(img(i))).unwrap();
         assert!(mapped.is_mapped() && !memory.is_mapped());
         for i in 0..40 {
