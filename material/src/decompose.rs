@@ -22,12 +22,13 @@ use crate::als_fit::{fit_texel, fit_with_lobe, turned_samples, FitSettings, Mate
 use crate::btf_data::BtfData;
 use crate::ciede2000::{delta_e00, lab};
 use crate::depth_graph_cut::sees;
-use crate::wrap_bilinear::corners;
 use crate::meso_structure::{meso_structure, Meso, MesoSettings};
 use crate::ndf_clustering::{cluster, ClusterSettings};
 use crate::orientation_search::best_orientation;
 use crate::parabolic_ndf::ParabolicNdf;
+use crate::height_field::HeightField;
 use crate::render::tangent_frame;
+use crate::texel_views::TexelViews;
 use crate::render_gpu::Renderer;
 
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -67,23 +68,29 @@ fn dot(a: [f64; 3], b: [f64; 3]) -> f64 {
 }
 
 /// Texel `k`'s samples in its local frame (tangent turned by `psi`).
-fn samples_of(btf: &BtfData, meso: &Meso, k: usize, psi: f64) -> Vec<Sample> {
+fn samples_of(btf: &BtfData, meso: &Meso, views: &TexelViews, k: usize, psi: f64) -> Vec<Sample> {
     let (w, h) = (btf.width, btf.height);
     let (x, y) = ((k % w) as f64 + 0.5, (k / w) as f64 + 0.5);
     let d = meso.depth[k];
     let f = tangent_frame(meso.normals[k], psi);
     let local = |v: [f64; 3]| [dot(v, f[0]), dot(v, f[1]), dot(v, f[2])];
     // Per distinct direction (81 for the Bonn sampling), not per image:
-    // whether the point sees it, the direction in the local frame, and the
-    // bilinear corners of where the point appears viewed from it.
-    let per_direction: Vec<(bool, [f64; 3], ([usize; 4], f64, f64))> =
-        btf.directions.iter().map(|&v| (sees(&meso.depth, w, h, x, y, d, v), local(v), corners(w, h, x + d * v[0] / v[2], y + d * v[1] / v[2]))).collect();
+    // whether the point sees it and the direction in the local frame.
+    let per_direction: Vec<(bool, [f64; 3])> = btf.directions.iter().map(|&v| (sees(&meso.depth, w, h, x, y, d, v), local(v))).collect();
     let mut out = Vec::with_capacity(btf.dirs.len());
     for i in 0..btf.images() {
         let [a, b] = btf.direction_index[i];
-        let ((lit, l1, _), (visible, l2, at)) = (&per_direction[a as usize], &per_direction[b as usize]);
-        if *lit && *visible && l1[2] > 0.0 && l2[2] > 0.0 {
-            out.push(Sample { k1: *l1, k2: *l2, radiance: btf.blend(i, *at).map(|v| v as f64) });
+        let ((lit, l1), (_, l2)) = (&per_direction[a as usize], &per_direction[b as usize]);
+        let pixels = views.pixels(b as usize, k);
+        if *lit && !pixels.is_empty() && l1[2] > 0.0 && l2[2] > 0.0 {
+            let mut sum = [0.0; 3];
+            for &p in pixels {
+                let v = btf.at(i, p as usize);
+                for c in 0..3 {
+                    sum[c] += v[c] as f64;
+                }
+            }
+            out.push(Sample { k1: *l1, k2: *l2, radiance: sum.map(|v| v / pixels.len() as f64) });
         }
     }
     // Samples far darker than the texel's median are shadows or occlusions
@@ -151,15 +158,21 @@ pub fn decompose_over(btf: &BtfData, meso: &Meso, s: &DecomposeSettings, irradia
 
     let t = Instant::now();
     progress("per-texel d-BRDF fit");
+    let max_depth = meso.depth.iter().copied().fold(0.0, f64::max).max(1e-6);
+    let field = HeightField::new(w, h, meso.depth.iter().map(|d| max_depth - d).collect(), 0.0);
+    let mut used = vec![false; btf.directions.len()];
+    btf.direction_index.iter().for_each(|&[_, b]| used[b as usize] = true);
+    let views = TexelViews::new(&field, &btf.directions, &used);
     let fit = FitSettings { irradiance, ..s.fit };
     let first = FitSettings { enforce_energy: false, rounds: fit.rounds.min(12), ..fit };
-    let fits: Vec<_> = (0..n).into_par_iter().map(|k| fit_texel(&samples_of(btf, meso, k, 0.0), &first)).collect();
+    let fits: Vec<_> = (0..n).into_par_iter().map(|k| fit_texel(&samples_of(btf, meso, &views, k, 0.0), &first)).collect();
     seconds.push(("texel fit".to_string(), t.elapsed().as_secs_f64()));
 
     let t = Instant::now();
     progress("clustering NDFs into materials");
     let ndfs: Vec<ParabolicNdf> = fits.iter().map(|f| f.ndf.clone()).collect();
-    let cl = cluster(&ndfs, w, h, &s.clusters);
+    let fit_error: Vec<f64> = fits.iter().map(|f| f.rms_log).collect();
+    let cl = cluster(&ndfs, &fit_error, w, h, &ClusterSettings { max_theta_deg: s.clusters.max_theta_deg.min(btf.half_vector_extent_deg()), ..s.clusters });
     let m = cl.centers.len();
     // Each material: its members' lobes q = c_s·p turned back into its
     // frame and averaged, then split into c_s and p under the energy
@@ -203,7 +216,7 @@ pub fn decompose_over(btf: &BtfData, meso: &Meso, s: &DecomposeSettings, irradia
                     let j = cl.labels[k];
                     let (p, cs) = &materials[j];
                     let lobe = |hv: [f64; 3]| p.lookup(hv).map(|v| v * cs);
-                    let unturned = samples_of(btf, meso, k, 0.0);
+                    let unturned = samples_of(btf, meso, &views, k, 0.0);
                     let (cd, r0) = fit_with_lobe(&turned_samples(&unturned, orientation[k]), &fit, &lobe);
                     let psi = if search { best_orientation(&unturned, &fit, p, *cs, r0, orientation[k]) } else { orientation[k] };
                     lobes[j].add(&turned_samples(&unturned, psi), cd, r0);
@@ -227,12 +240,11 @@ pub fn decompose_over(btf: &BtfData, meso: &Meso, s: &DecomposeSettings, irradia
         .into_par_iter()
         .map(|k| {
             let (p, cs) = &materials[cl.labels[k]];
-            fit_with_lobe(&samples_of(btf, meso, k, orientation[k]), &fit, &|hv| p.lookup(hv).map(|v| v * cs))
+            fit_with_lobe(&samples_of(btf, meso, &views, k, orientation[k]), &fit, &|hv| p.lookup(hv).map(|v| v * cs))
         })
         .collect();
     seconds.push(("material fit".to_string(), t.elapsed().as_secs_f64()));
 
-    let max_depth = meso.depth.iter().copied().fold(0.0, f64::max).max(1e-6);
     let mut g = GBrdf {
         width: w as u32,
         height: h as u32,

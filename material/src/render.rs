@@ -3,13 +3,12 @@
 //! BTF image is: the sample seen along `k2` (orthographic), rectified onto
 //! the top plane of its height field, one pixel per texel.
 //!
-//! Frame: texel (column c, row r) is the surface point x = c + ½, y = r +
-//! ½ (rows run along +y), z up, heights in texel units; the sample tiles
-//! (coordinates wrap). Pixel (c, r) shows the first point of the height
-//! field along the ray from (c + ½, r + ½, top) toward −k2 (bisection to
-//! 1/64 texel after 1/4-texel steps). That point is lit when the ray
-//! toward k1 leaves the top plane without passing under the height field;
-//! an unlit point reflects nothing (the d-BRDF has no ambient term). The
+//! Frame and marches: [`crate::height_field`]. Pixel (c, r) shows the
+//! first point of the height field along the ray from (c + ½, r + ½, top)
+//! toward −k2, with the parameters of the texel that point lies in. That
+//! point is lit when the ray toward k1 leaves the top plane without
+//! passing under the height field; an unlit point reflects nothing (the
+//! d-BRDF has no ambient term). The
 //! local frame there: the normal from the height map's Sobel gradient, the
 //! tangent the x axis projected onto the tangent plane and turned by the
 //! orientation map's ψ about the normal. ρ blends the texel's materials by
@@ -19,6 +18,7 @@ use jnd_storage::gbrdf_bundle::GBrdf;
 use rayon::prelude::*;
 
 use crate::dbrdf::{denominator, half_vector, schlick};
+use crate::height_field::HeightField;
 use crate::parabolic_ndf::ParabolicNdf;
 
 /// A bundle made ready to render: NDFs as tables, normals precomputed.
@@ -26,9 +26,8 @@ pub struct Scene<'a> {
     pub g: &'a GBrdf,
     ndfs: Vec<ParabolicNdf>,
     pub(crate) normals: Vec<[f64; 3]>,
-    /// `g.height_at` per texel, as f64 (the ray march reads it often).
-    heights: Vec<f64>,
-    top: f64,
+    /// The depth map's height field (`g.height_at` per texel).
+    pub field: HeightField,
 }
 
 fn normalize(v: [f64; 3]) -> [f64; 3] {
@@ -73,74 +72,8 @@ impl<'a> Scene<'a> {
         let ndfs = g.ndfs.iter().map(|v| ParabolicNdf { size: g.ndf_size as usize, values: v.iter().map(|c| c.map(|x| x as f64)).collect() }).collect();
         let heights: Vec<f64> = (0..g.texels()).map(|k| g.height_at(k) as f64).collect();
         let normals = sobel_normals(g.width as usize, g.height as usize, |k| heights[k]);
-        let top = heights.iter().copied().fold(f64::MIN, f64::max);
-        Scene { g, ndfs, normals, heights, top }
-    }
-
-    /// Height at a surface point (bilinear, wrapping).
-    pub fn height(&self, x: f64, y: f64) -> f64 {
-        let (k, ax, ay) = crate::wrap_bilinear::corners(self.g.width as usize, self.g.height as usize, x, y);
-        let at = |i: usize| self.heights[k[i]];
-        (1.0 - ay) * ((1.0 - ax) * at(0) + ax * at(1)) + ay * ((1.0 - ax) * at(2) + ax * at(3))
-    }
-
-    fn texel(&self, x: f64, y: f64) -> usize {
-        let (w, h) = (self.g.width as i64, self.g.height as i64);
-        ((y.floor() as i64).rem_euclid(h) * w + (x.floor() as i64).rem_euclid(w)) as usize
-    }
-
-    /// The surface point (x, y) seen from the top plane at (x0, y0) along −k2.
-    pub fn trace(&self, x0: f64, y0: f64, k2: [f64; 3]) -> (f64, f64) {
-        let d = [-k2[0], -k2[1], -k2[2]];
-        // Per unit of descent, the ray moves (dx, dy) across.
-        let (sx, sy) = (d[0] / -d[2], d[1] / -d[2]);
-        let across = (sx * sx + sy * sy).sqrt();
-        let step = if across > 1e-9 { 0.25 / across } else { f64::INFINITY };
-        let bottom = self.g.depth_range[0].min(self.g.depth_range[1]) as f64;
-        let (mut z_prev, mut z) = (self.top, self.top);
-        loop {
-            let (x, y) = (x0 + sx * (self.top - z), y0 + sy * (self.top - z));
-            if z <= self.height(x, y) || z <= bottom {
-                break;
-            }
-            z_prev = z;
-            z = (z - step.min(self.top - bottom + 1e-9)).max(bottom);
-        }
-        // Bisection between the last point above and the first below.
-        let (mut hi, mut lo) = (z_prev, z);
-        for _ in 0..12 {
-            let mid = 0.5 * (hi + lo);
-            let (x, y) = (x0 + sx * (self.top - mid), y0 + sy * (self.top - mid));
-            if mid <= self.height(x, y) {
-                lo = mid;
-            } else {
-                hi = mid;
-            }
-        }
-        let z = 0.5 * (hi + lo);
-        (x0 + sx * (self.top - z), y0 + sy * (self.top - z))
-    }
-
-    /// Whether the point (x, y) on the surface sees the direction `k1`.
-    pub fn lit(&self, x: f64, y: f64, k1: [f64; 3]) -> bool {
-        if k1[2] <= 0.0 {
-            return false;
-        }
-        let z0 = self.height(x, y) + 1e-3;
-        let (sx, sy) = (k1[0] / k1[2], k1[1] / k1[2]);
-        let across = (sx * sx + sy * sy).sqrt();
-        if across < 1e-9 {
-            return true;
-        }
-        let step = 0.25 / across;
-        let mut z = z0 + step;
-        while z < self.top {
-            if z < self.height(x + sx * (z - z0), y + sy * (z - z0)) {
-                return false;
-            }
-            z += step;
-        }
-        true
+        let field = HeightField::new(g.width as usize, g.height as usize, heights, g.depth_range[0].min(g.depth_range[1]) as f64);
+        Scene { g, ndfs, normals, field }
     }
 
     /// ρ(k1, k2)·(n·k1) at texel k for world directions, in the local frame.
@@ -173,12 +106,12 @@ impl<'a> Scene<'a> {
     /// Radiance seen at pixel (c, r) for light `k1` and view `k2` (unit,
     /// world frame), with irradiance L_i.
     pub fn pixel(&self, c: usize, r: usize, k1: [f64; 3], k2: [f64; 3]) -> [f64; 3] {
-        let (x, y) = self.trace(c as f64 + 0.5, r as f64 + 0.5, k2);
-        if !self.lit(x, y, k1) {
+        let (x, y) = self.field.trace(c as f64 + 0.5, r as f64 + 0.5, k2);
+        if !self.field.lit(x, y, k1) {
             return [0.0; 3];
         }
         let li = self.g.irradiance as f64;
-        self.reflectance(self.texel(x, y), k1, k2).map(|v| v * li)
+        self.reflectance(self.field.texel(x, y), k1, k2).map(|v| v * li)
     }
 
     /// The whole image, RGB f32, rows from the top.

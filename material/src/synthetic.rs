@@ -133,7 +133,7 @@ mod tests {
         let scene = Scene::new(&g);
         let top = direction(0.0, 0.0);
         for (c, r) in [(3usize, 3usize), (4, 16), (20, 1)] {
-            let (x, y) = scene.trace(c as f64 + 0.5, r as f64 + 0.5, top);
+            let (x, y) = scene.field.trace(c as f64 + 0.5, r as f64 + 0.5, top);
             assert!((x - c as f64 - 0.5).abs() < 1e-9 && (y - r as f64 - 0.5).abs() < 1e-9);
         }
         // ... a groove beside a tile is shadowed under a grazing light from
@@ -141,12 +141,12 @@ mod tests {
         let groove = (8usize, 12usize); // a vertical groove between tiles
         assert_eq!(g.weights[2 * (groove.1 * 32 + groove.0) + 1], 1.0, "a groove texel");
         let (gx, gy) = (groove.0 as f64 + 0.5, groove.1 as f64 + 0.5);
-        assert!(scene.lit(gx, gy, top));
-        assert!(!scene.lit(gx, gy, direction(75.0, 0.0)) && !scene.lit(gx, gy, direction(75.0, 180.0)), "the tiles on both sides shade the groove");
-        assert!(scene.lit(gx, gy, direction(75.0, 90.0)), "along the groove the light gets in");
+        assert!(scene.field.lit(gx, gy, top));
+        assert!(!scene.field.lit(gx, gy, direction(75.0, 0.0)) && !scene.field.lit(gx, gy, direction(75.0, 180.0)), "the tiles on both sides shade the groove");
+        assert!(scene.field.lit(gx, gy, direction(75.0, 90.0)), "along the groove the light gets in");
         // ... and a slanted view into the groove lands on the tile's wall:
         // parallax moves the seen point by up to the relief·tan θ.
-        let (x, _) = scene.trace(gx, gy, direction(60.0, 0.0));
+        let (x, _) = scene.field.trace(gx, gy, direction(60.0, 0.0));
         assert!((x - gx).abs() > 0.05 && (x - gx).abs() <= RELIEF as f64 * 60f64.to_radians().tan() + 1e-6, "seen at {x}");
     }
 }

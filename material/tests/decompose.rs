@@ -53,9 +53,8 @@ fn a_generated_btf_decomposes_into_its_materials() {
     let share = right as f64 / g.texels() as f64;
     eprintln!("{m} materials; {:.1} % of texels in the right cluster; RMS ΔE00 {:.2} JND", 100.0 * share, report.rms_jnd);
     assert!(share >= 0.95, "{share}");
-    // The goal is 3 JND; this build reaches 3.34 (docs/gbrdf.md):
-    // the bound guards what it reaches.
-    assert!(report.rms_jnd <= 3.45, "{} JND", report.rms_jnd);
+    // The goal: rendered against the input, at most 3 JND.
+    assert!(report.rms_jnd <= 3.0, "{} JND", report.rms_jnd);
     // Orientations of the anisotropic material (true material 0, whose
     // tiles alternate at ±0.5 rad): within each found material, against the
     // truth up to that material's own constant turn (its frame is its own),
