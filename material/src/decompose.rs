@@ -8,10 +8,12 @@
 //! report renders the result for every input pair and compares it in
 //! CIEDE2000 (RMS, in JND), on the GPU when one is given.
 //!
-//! Samples of texel x (depth δ below the top): image (k1, k2) at x +
-//! δ·(k2_x, k2_y)/k2_z, kept when the point sees both k1 and k2 over the
-//! reconstructed surface (lit and visible) and is not darker than 2 % of
-//! the texel's median (a shadow the reconstruction missed).
+//! Samples of texel x: in image (k1, k2), the mean of the pixels whose
+//! ray along −k2 meets the reconstructed height field inside x
+//! (`texel_views`: the renderer's image formation, so no sample blends in
+//! a neighbour's normal or colour), kept when x sees k1 over the
+//! reconstructed surface, some pixel shows it, and it is not darker than
+//! 2 % of the texel's median (a shadow the reconstruction missed).
 
 use std::time::Instant;
 
