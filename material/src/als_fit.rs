@@ -192,7 +192,10 @@ pub fn fit_with_lobe(samples: &[Sample], settings: &FitSettings, q: &(dyn Fn([f6
 /// and μ = (k1·n)·(f + r0·(1 − f))/D the lobe's factor at r0, the error
 /// left with c_d in closed form ([`LobeSums`] at r0) needs per channel
 /// only Σ w·λ_d·μ·L_c, Σ w·μ²·L_c² and Σ w·μ·l_c·L_c: three products per
-/// sample and channel after the lookup.
+/// sample and channel after the lookup. Those sums are linear in the
+/// per-sample factors, so samples with the same half vector (a pair and
+/// its reciprocal: k1 + k2 = k2 + k1 exactly) are held once with their
+/// factors added: one lookup for both.
 pub struct TurnSums {
     /// Per sample: (s, t) at ψ = 0, w·λ_d·μ, w·μ², w·μ·l_c.
     st: Vec<[f64; 2]>,
@@ -225,7 +228,46 @@ impl TurnSums {
                 t.ll[c] += p.w * p.l[c] * p.l[c];
             }
         }
+        t.merge_shared_half_vectors();
         t
+    }
+
+    /// One entry per distinct (s, t), its factors summed, in the order of
+    /// the first sample of each (bit-identical coordinates only).
+    fn merge_shared_half_vectors(&mut self) {
+        let key = |st: [f64; 2]| (st[0].to_bits(), st[1].to_bits());
+        let mut order: Vec<u32> = (0..self.st.len() as u32).collect();
+        order.sort_by_key(|&i| (key(self.st[i as usize]), i));
+        let mut first = vec![u32::MAX; self.st.len()];
+        let mut run = 0usize;
+        while run < order.len() {
+            let head = order[run];
+            let mut end = run;
+            while end < order.len() && key(self.st[order[end] as usize]) == key(self.st[head as usize]) {
+                first[order[end] as usize] = head;
+                end += 1;
+            }
+            run = end;
+        }
+        let (mut st, mut dm, mut mm, mut ml) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
+        let mut slot = vec![usize::MAX; self.st.len()];
+        for i in 0..self.st.len() {
+            let head = first[i] as usize;
+            if slot[head] == usize::MAX {
+                slot[head] = st.len();
+                st.push(self.st[i]);
+                dm.push(0.0);
+                mm.push(0.0);
+                ml.push([0.0; 3]);
+            }
+            let j = slot[head];
+            dm[j] += self.dm[i];
+            mm[j] += self.mm[i];
+            for c in 0..3 {
+                ml[j][c] += self.ml[i][c];
+            }
+        }
+        (self.st, self.dm, self.mm, self.ml) = (st, dm, mm, ml);
     }
 
     /// The weighted error left under the lobe c_s·`ndf` turned by `psi`,
@@ -742,6 +784,46 @@ mod tests {
             assert!(n > 4 && worst < 0.01, "{n} texels, worst {worst}");
             assert!(fit.rms_log < 1e-4, "log RMS {}", fit.rms_log);
             eprintln!("truth {truth:?}: fitted {b:?}, worst NDF texel {worst:.4} of the peak, log RMS {:.2e}", fit.rms_log);
+        }
+    }
+
+    /// The turn error with reciprocal samples merged is the error summed
+    /// over every sample turned into the frame of ψ, with c_d in closed
+    /// form, and the merge holds each shared half vector once.
+    #[test]
+    fn turn_error_over_merged_half_vectors_is_the_error_over_all_samples() {
+        let settings = FitSettings::default();
+        let p = crate::synthetic::lobe(0.2, 0.08, [1.0, 0.9, 0.8]);
+        let (cs, r0) = (0.4, 0.1);
+        let mut samples = bonn_samples(&DBrdf { c_d: [0.3, 0.2, 0.1], c_s: cs, r0 }, &p, settings.irradiance);
+        // Spoil the radiance a little (and unevenly between a pair and its
+        // reciprocal) so the error is not zero.
+        for (i, s) in samples.iter_mut().enumerate() {
+            s.radiance = s.radiance.map(|v| v * (1.0 + 0.05 * ((i * 37 % 11) as f64 / 11.0 - 0.5)));
+        }
+        let sums = TurnSums::new(&samples, &settings, r0);
+        assert!(sums.st.len() * 10 < samples.len() * 6, "{} entries for {} samples", sums.st.len(), samples.len());
+        for psi in [0.0, 0.7, 2.9] {
+            let ps = prepare(&turned_samples(&samples, psi), settings.irradiance);
+            let inv_pi = 1.0 / std::f64::consts::PI;
+            let term = |q: &Prepared| {
+                let f = (1.0 - q.k1h).powi(5);
+                (q.cos1 * inv_pi, q.cos1 * (f + r0 * (1.0 - f)) * q.inv_d, p.lookup(q.h).map(|v| cs * v))
+            };
+            let mut direct = 0.0;
+            for c in 0..3 {
+                let (num, den) = ps.iter().fold((0.0, 0.0), |(n, d), q| {
+                    let (ld, mu, lo) = term(q);
+                    (n + q.w * ld * (q.l[c] - mu * lo[c]), d + q.w * ld * ld)
+                });
+                let x = (num / den).clamp(0.0, 1.0);
+                direct += ps.iter().map(|q| {
+                    let (ld, mu, lo) = term(q);
+                    q.w * (ld * x + mu * lo[c] - q.l[c]).powi(2)
+                }).sum::<f64>();
+            }
+            let merged = sums.error(&p, cs, psi);
+            assert!((merged - direct).abs() <= 1e-6 * direct, "ψ {psi}: {merged} against {direct}");
         }
     }
 
