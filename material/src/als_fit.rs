@@ -232,35 +232,21 @@ impl TurnSums {
         t
     }
 
-    /// One entry per distinct (s, t), its factors summed, in the order of
-    /// the first sample of each (bit-identical coordinates only).
+    /// One entry per distinct (s, t) (bit-identical coordinates), its
+    /// factors summed; entries in the order of their coordinates' bits.
     fn merge_shared_half_vectors(&mut self) {
         let key = |st: [f64; 2]| (st[0].to_bits(), st[1].to_bits());
-        let mut order: Vec<u32> = (0..self.st.len() as u32).collect();
-        order.sort_by_key(|&i| (key(self.st[i as usize]), i));
-        let mut first = vec![u32::MAX; self.st.len()];
-        let mut run = 0usize;
-        while run < order.len() {
-            let head = order[run];
-            let mut end = run;
-            while end < order.len() && key(self.st[order[end] as usize]) == key(self.st[head as usize]) {
-                first[order[end] as usize] = head;
-                end += 1;
-            }
-            run = end;
-        }
-        let (mut st, mut dm, mut mm, mut ml) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
-        let mut slot = vec![usize::MAX; self.st.len()];
-        for i in 0..self.st.len() {
-            let head = first[i] as usize;
-            if slot[head] == usize::MAX {
-                slot[head] = st.len();
+        let mut order: Vec<usize> = (0..self.st.len()).collect();
+        order.sort_by_key(|&i| (key(self.st[i]), i));
+        let (mut st, mut dm, mut mm, mut ml) = (Vec::new(), Vec::new(), Vec::new(), Vec::<[f64; 3]>::new());
+        for i in order {
+            if st.last().map(|&l| key(l)) != Some(key(self.st[i])) {
                 st.push(self.st[i]);
                 dm.push(0.0);
                 mm.push(0.0);
                 ml.push([0.0; 3]);
             }
-            let j = slot[head];
+            let j = st.len() - 1;
             dm[j] += self.dm[i];
             mm[j] += self.mm[i];
             for c in 0..3 {
