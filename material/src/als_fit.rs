@@ -197,7 +197,8 @@ pub fn fit_with_lobe(samples: &[Sample], settings: &FitSettings, q: &(dyn Fn([f6
 /// its reciprocal: k1 + k2 = k2 + k1 exactly) are held once with their
 /// factors added: one lookup for both.
 pub struct TurnSums {
-    /// Per sample: (s, t) at ψ = 0, w·λ_d·μ, w·μ², w·μ·l_c.
+    /// Per distinct half vector: (s, t) at ψ = 0, and the sums over its
+    /// samples of w·λ_d·μ, w·μ², w·μ·l_c.
     st: Vec<[f64; 2]>,
     dm: Vec<f64>,
     mm: Vec<f64>,
