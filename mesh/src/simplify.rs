@@ -5,8 +5,8 @@
 //! quadric error over its weight (a mean squared distance) of merging `source` into `target` at the best placement
 //! (`quadric::Quadric::placement`; an interior vertex next to a boundary
 //! is merged onto the boundary vertex, and a boundary edge collapses onto
-//! one of its endpoints). Blocks of the lowest `block` records are taken
-//! from the queue, sorted by target vertex (cache-local after spectral
+//! one of its endpoints). Blocks of the lowest `block` records (fewer on a
+//! small live mesh, `block_size`) are taken from the queue, sorted by target vertex (cache-local after spectral
 //! sequencing) and tested in parallel against the current mesh (the test
 //! only reads). Records are re-priced lazily, as the thesis postpones: a
 //! record whose edge changed since it was written goes back with its actual
@@ -79,7 +79,7 @@ pub struct SimplifyOptions<'a> {
     /// of `error_bound` (`f64::INFINITY`: no limit, and the error recorded
     /// per collapse is the quadric estimate).
     pub max_error: f64,
-    /// Records taken from the queue per block.
+    /// Records taken from the queue per block, at most (`block_size`).
     pub block: usize,
     /// Resident-set budget in bytes: the collapse queue is cut into spatial
     /// windows when the state does not fit (`collapse_windows`), and when
@@ -96,6 +96,26 @@ pub struct SimplifyOptions<'a> {
     /// and postponed by their split distance, the larger of the visual
     /// distance and the geometric-projection bound; `None`: geometric.
     pub visual: Option<&'a PerceptualModel>,
+}
+
+/// A block takes at most one record per `BLOCK_SHARE` live triangles (and
+/// at least `MIN_BLOCK`): a block applies every collapse of it whose
+/// neighbourhood no cheaper one changed, so a block that is a large part of
+/// the queue applies collapses far above the greedy order's next one.
+/// Measured (`jnd bench simplify --sizes 100000`, max % of the diagonal,
+/// 16 384-record blocks → this): fandisk at 50 % 0.19 → 0.011 (meshopt
+/// 0.035), bunny10k_textured at 10 % 1.54 → 0.67 (0.78). Not with the
+/// tracked bound or the perceptual test, whose cost grows with the near-
+/// greedy order (`jnd simplify`, same machine: fandisk `--error 0.01`
+/// 3.3 → 11.6 s, the same number of bound tests, each over the larger
+/// triangles a greedy order makes in flat regions first; stanford-bunny
+/// `--metric perceptual` 11.7 / 9.8 → 21.4 / 20.4 s).
+const BLOCK_SHARE: usize = 32;
+const MIN_BLOCK: usize = 64;
+
+/// Records to take in the next block: `most`, or fewer on a small live mesh.
+fn block_size(most: usize, live_triangles: usize) -> usize {
+    most.min((live_triangles / BLOCK_SHARE).max(MIN_BLOCK))
 }
 
 impl Default for SimplifyOptions<'_> {
@@ -1244,8 +1264,11 @@ pub fn simplify(
             }
         };
     }
+    // The tracked bound and the perceptual test keep whole blocks (see
+    // `block_size`).
+    let costly_test = bound.is_some() || opts.visual.is_some();
     'outer: while live_tris > opts.target_triangles {
-        let Some(mut block) = queue.next_block(opts.block)? else { break };
+        let Some(mut block) = queue.next_block(if costly_test { opts.block } else { block_size(opts.block, live_tris) })? else { break };
         if block.is_empty() {
             // A window is done at this level: a chance to shed its pages.
             shed_if_over_budget!();
@@ -1473,7 +1496,9 @@ mod tests {
             below_running += usize::from(c.error < running);
             running = running.max(c.error);
         }
-        assert!(below_running * 4 > r.collapses.len(), "local, not a running maximum: {below_running} of {}", r.collapses.len());
+        // (A running maximum would have none below it; blocks near the
+        // greedy order leave 13 % here.)
+        assert!(below_running * 20 > r.collapses.len(), "local, not a running maximum: {below_running} of {}", r.collapses.len());
     }
 
     #[test]

@@ -75,7 +75,9 @@ fn a_high_frequency_texture_allows_more_collapses_than_a_smooth_one() {
     let (a, b) = (with_masking(&smooth), with_masking(&busy));
     let (rs, rb) = (run(&m, &a), run(&m, &b));
     let mut fewer = 0;
-    for d in [0.25, 0.5, 1.0, 2.0, 4.0] {
+    // Nearer than 1 a viewer needs nearly every split of both (10 190 of
+    // about 10 200), and the two differ by a few splits either way.
+    for d in [1.0, 2.0, 4.0, 8.0, 16.0] {
         let (ns, nb) = (needed(&rs, d), needed(&rb, d));
         eprintln!("D = {d}: smooth {ns} splits, busy {nb}");
         fewer += usize::from(nb < ns);
