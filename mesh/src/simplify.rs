@@ -751,8 +751,11 @@ impl Mesh {
         if !boundary_edge && self.is_boundary_vertex(s) {
             return Check::Never;
         }
-        // A tetrahedron or smaller closed piece must not collapse further.
-        if ns.len() <= 2 || nt.len() <= 2 || (ns.len() == 3 && nt.len() == 3 && !boundary_edge) {
+        // A tetrahedron or smaller closed piece, or a lone triangle, must
+        // not collapse further. (A boundary vertex with two neighbours is
+        // an ear: collapsing it along the boundary removes its triangle.)
+        let too_small = if boundary_edge { ns.len() <= 2 && nt.len() <= 2 } else { ns.len() <= 2 || nt.len() <= 2 || (ns.len() == 3 && nt.len() == 3) };
+        if too_small {
             return Check::Never;
         }
         // No flips, no new slivers.
@@ -1513,6 +1516,19 @@ mod tests {
                 assert!(on(c.target_to), "{c:?}");
             }
         }
+    }
+
+    #[test]
+    fn ears_collapse_and_a_lone_triangle_stays() {
+        // A flat strip of 20 triangles: every vertex is on the boundary, and
+        // the two ends are ears (one triangle each). The strip goes down to
+        // one triangle; a lone triangle is left alone.
+        let positions: Vec<[f32; 3]> = (0..22).map(|i| [(i / 2) as f32, (i % 2) as f32, 0.0]).collect();
+        let tris: Vec<[u32; 3]> = (0..20u32).map(|i| if i % 2 == 0 { [i, i + 1, i + 2] } else { [i, i + 2, i + 1] }).collect();
+        let r = run(&positions, &tris, SimplifyOptions::default());
+        assert_eq!(r.remaining_triangles, 1);
+        let r = run(&positions[..3], &tris[..1], SimplifyOptions::default());
+        assert_eq!((r.remaining_triangles, r.collapses.len()), (1, 0));
     }
 
     #[test]
