@@ -289,7 +289,7 @@ pub fn simplify_to_jpm(pos: &[[f32; 3]], tris: &[[u32; 3]], bbox: [[f32; 3]; 2],
     crate::progress::stage(format_args!("simplify: {} collapses in {collapse_s:.2} s, split order and numbering {number_s:.2} s, .jpm written in {write_s:.2} s", r.collapses.len()));
     Ok(Simplified {
         collapses: r.collapses.len(),
-        error: r.collapses.iter().map(|c| c.error).fold(0.0, f64::max),
+        error: r.largest_error,
         base_positions: numbered.base_positions.clone(),
         base_triangles: numbered.base_triangles.clone(),
         perceptual_device: None,

@@ -70,6 +70,12 @@ pub fn split_order(result: &SimplifyResult, n_vertices: usize, n_tris: usize, ba
         for &f in c.removed() {
             tri_creator[f as usize] = j as u32;
         }
+        // This sweep reads the whole collapse log (136 bytes a collapse).
+        guard.tick(|| {
+            result.release();
+            vertex_creator.release();
+            tri_creator.release();
+        });
     }
     // Dependencies, CSR by split (all point to earlier splits).
     let mut dep_start: ScratchVec<u64> = ScratchVec::new(scratch, "order.dep_start")?;

@@ -227,6 +227,9 @@ pub struct SimplifyResult {
     moved: ScratchVec<u32>,
     /// Triangles alive at the end (input indices).
     pub remaining_triangles: usize,
+    /// The largest error of any collapse (object units, as `Collapse::error`):
+    /// kept so that reporting it need not read the whole log back.
+    pub largest_error: f64,
     pub wedges: Option<WedgeLog>,
     /// No boundary edge in the input: its back sides cannot be seen from
     /// outside, so back-facing regions need no detail.
@@ -1468,7 +1471,7 @@ pub fn simplify(
         shed_if_over_budget!();
     }
     let wedges = m.attrs.take().map(|a| WedgeLog { layout: a.quadrics.layout(), pool: a.pool, values: a.values, corners: a.wedge });
-    Ok(SimplifyResult { collapses, moved: moved_pool, remaining_triangles: live_tris, wedges, closed })
+    Ok(SimplifyResult { collapses, moved: moved_pool, remaining_triangles: live_tris, largest_error: error_so_far, wedges, closed })
 }
 
 #[cfg(test)]
@@ -1549,6 +1552,7 @@ mod tests {
         assert_eq!(four.remaining_triangles, one.remaining_triangles);
         let max = |r: &SimplifyResult| r.collapses.iter().map(|c| c.error).fold(0.0, f64::max);
         let (e1, e4) = (max(&one), max(&four));
+        assert_eq!((one.largest_error, four.largest_error), (e1, e4), "the largest error kept is the log's");
         assert!(e4 <= 1.5 * e1, "windowed error estimate {e4} against {e1}");
         let again = run(&m.positions, &m.triangles, SimplifyOptions { target_triangles: 1_000, windows: 4, ..Default::default() });
         assert_eq!(four, again, "deterministic");
