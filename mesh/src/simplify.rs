@@ -6,9 +6,9 @@
 //! (`quadric::Quadric::placement`; an interior vertex next to a boundary
 //! is merged onto the boundary vertex, and a boundary edge collapses onto
 //! one of its endpoints). Blocks of the lowest `block` records (fewer on a
-//! small live mesh, `block_size`) are taken from the queue, sorted by target vertex (cache-local after spectral
-//! sequencing) and tested in parallel against the current mesh (the test
-//! only reads). Records are re-priced lazily, as the thesis postpones: a
+//! small live mesh, `block_size`) are taken from the queue, sorted by
+//! target vertex (cache-local after spectral sequencing) and tested in
+//! parallel against the current mesh (the test only reads). Records are re-priced lazily, as the thesis postpones: a
 //! record whose edge changed since it was written goes back with its actual
 //! error unless that still falls within the block. The accepted collapses
 //! are applied in priority order; one whose neighbourhood an earlier
