@@ -8,6 +8,9 @@ use jnd_mesh::hausdorff::symmetric;
 use jnd_mesh::progressive::build;
 use jnd_mesh::simplify::{simplify, SimplifyOptions};
 
+mod common;
+use common::shared_scan;
+
 /// Max and RMS symmetric distance (fractions of the diagonal) of jnd's and
 /// of meshopt's result at `ratio` of the triangles.
 fn both(m: &GeneratedMesh, ratio: f64) -> ([f64; 2], [f64; 2], usize) {
@@ -28,18 +31,6 @@ fn both(m: &GeneratedMesh, ratio: f64) -> ([f64; 2], [f64; 2], usize) {
     ([ours.max / diag, ours.rms / diag], [theirs.max / diag, theirs.rms / diag], pm.base_triangles.len())
 }
 
-fn shared(name: &str) -> Option<GeneratedMesh> {
-    let data = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../shared/data/meshes").join(name);
-    if !data.is_file() {
-        eprintln!("{name} case SKIPPED: {} not present", data.display());
-        return None;
-    }
-    let dir = tempfile::tempdir().unwrap();
-    jnd_storage::import_mesh(&data, &dir.path().join("s"), 1 << 30).unwrap();
-    let s = jnd_storage::MeshStore::open(dir.path().join("s")).unwrap();
-    Some(GeneratedMesh { positions: s.positions().to_vec(), triangles: s.triangles().to_vec() })
-}
-
 /// Where jnd meets the goal today: max ≤ 1.1× and RMS ≤ meshopt's. Before
 /// blocks shrank with the live mesh (`simplify::block_size`), fandisk at
 /// 50 % had 5.5× meshopt's max and bunny10k at 10 % 2.0×.
@@ -48,7 +39,7 @@ fn max_and_rms_error_are_within_meshopts_at_equal_triangles() {
     let mut cases: Vec<(String, GeneratedMesh, Vec<f64>)> =
         vec![("sphere".into(), sphere(10_000), vec![0.5, 0.1]), ("torus".into(), torus(10_000), vec![0.5, 0.1])];
     for (name, ratios) in [("fandisk.off", vec![0.5, 0.1, 0.02]), ("bunny10k_textured.obj", vec![0.5, 0.1]), ("chinese-dragon-10kv.off", vec![0.5, 0.1])] {
-        if let Some(m) = shared(name) {
+        if let Some(m) = shared_scan(name) {
             cases.push((name.into(), m, ratios));
         }
     }

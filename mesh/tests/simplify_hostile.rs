@@ -8,6 +8,9 @@ use jnd_mesh::progressive::build;
 use jnd_mesh::simplify::{simplify, SimplifyOptions};
 use jnd_storage::jpm::ProgressiveMesh;
 
+mod common;
+use common::shared_scan;
+
 fn run(m: &GeneratedMesh, target: usize) -> ProgressiveMesh {
     let dir = tempfile::tempdir().unwrap();
     let bbox = jnd_storage::store::bbox_of(m.positions.iter().copied());
@@ -83,14 +86,8 @@ fn error_limit_holds_under_independent_measurement() {
         ("terrain".into(), jnd_mesh::generate::terrain(4_000)),
         ("torus".into(), torus(3_000)),
     ];
-    let data = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../shared/data/meshes/fandisk.off");
-    if data.is_file() {
-        let dir = tempfile::tempdir().unwrap();
-        jnd_storage::import_mesh(&data, &dir.path().join("s"), 1 << 30).unwrap();
-        let s = jnd_storage::MeshStore::open(dir.path().join("s")).unwrap();
-        cases.push(("fandisk".into(), GeneratedMesh { positions: s.positions().to_vec(), triangles: s.triangles().to_vec() }));
-    } else {
-        eprintln!("fandisk case SKIPPED: {} not present", data.display());
+    if let Some(m) = shared_scan("fandisk.off") {
+        cases.push(("fandisk".into(), m));
     }
     for (name, m) in cases {
         let bbox = jnd_storage::store::bbox_of(m.positions.iter().copied());
@@ -119,14 +116,8 @@ fn error_limit_holds_under_independent_measurement() {
 #[test]
 fn flaps_do_not_span_openings() {
     let mut cases: Vec<(String, GeneratedMesh, f64)> = Vec::new();
-    let data = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../shared/data/meshes/bunny10k_textured.obj");
-    if data.is_file() {
-        let dir = tempfile::tempdir().unwrap();
-        jnd_storage::import_mesh(&data, &dir.path().join("s"), 1 << 30).unwrap();
-        let s = jnd_storage::MeshStore::open(dir.path().join("s")).unwrap();
-        cases.push(("bunny10k".into(), GeneratedMesh { positions: s.positions().to_vec(), triangles: s.triangles().to_vec() }, 0.02));
-    } else {
-        eprintln!("bunny10k case SKIPPED: {} not present", data.display());
+    if let Some(m) = shared_scan("bunny10k_textured.obj") {
+        cases.push(("bunny10k".into(), m, 0.02));
     }
     let mut failed = Vec::new();
     for (name, m, limit) in cases {
