@@ -454,6 +454,9 @@ struct Candidate {
     error: f64,
     /// Its geometric part alone (what a split records as its error).
     geometric: f64,
+    /// Perceptual: the split distance its record carries from an earlier
+    /// test, the edge's generation unchanged since (not tested again).
+    known_split: Option<f32>,
 }
 
 /// The verdict on a collapse.
@@ -672,7 +675,7 @@ impl Mesh {
         // small and large triangles compete on distance.
         let (error, geometric) = if q.w() > 0.0 { ((q.error(place) + attr_error) / q.w(), q.error(place) / q.w()) } else { (0.0, 0.0) };
         let flap = self.flap_error(source, target, place, error);
-        Candidate { source, target, place, error: error.max(flap), geometric: geometric.max(flap) }
+        Candidate { source, target, place, error: error.max(flap), geometric: geometric.max(flap), known_split: None }
     }
 
     /// Squared distance (unit cube) from the original surface to the
@@ -1083,6 +1086,29 @@ impl Mesh {
     }
 }
 
+/// Keep the collapses of `tested` (in its order) whose neighbourhoods no
+/// earlier kept one changes, assuming each kept one is applied; returns the
+/// others. `mark` holds per-vertex stamps, `mark_no` the last one used.
+fn keep_independent(m: &Mesh, tested: &mut Vec<(CollapseRecord, Candidate, f64)>, mark: &mut [u32], mark_no: &mut u32) -> Vec<(CollapseRecord, Candidate)> {
+    *mark_no += 1;
+    let selected_no = *mark_no;
+    let mut others = Vec::new();
+    tested.retain(|(r, c, _)| {
+        if mark[c.source as usize] == selected_no || mark[c.target as usize] == selected_no {
+            others.push((*r, *c));
+            return false;
+        }
+        for v in [c.source, c.target] {
+            mark[v as usize] = selected_no;
+            for u in m.neighbors(v) {
+                mark[u as usize] = selected_no;
+            }
+        }
+        true
+    });
+    others
+}
+
 /// Simplify `tris` over `positions`, keeping the seams of `wedges` and
 /// merging their attributes. The collapse queue, the mesh state and the
 /// collapse log live in scratch files in `scratch` (removed with the queue
@@ -1291,10 +1317,17 @@ pub fn simplify(
                 if m.alive[r.source as usize] == 0 || m.alive[r.target as usize] == 0 {
                     return Popped::Gone;
                 }
-                let c = m.price(r.source, r.target);
-                let now = m.record(&c);
+                let mut c = m.price(r.source, r.target);
+                let mut now = m.record(&c);
                 if now.generation != r.generation && now.priority > threshold {
                     return Popped::Back(now);
+                }
+                // Perceptual: a record above its geometric floor carries the
+                // split distance a test found; while the edge's generation
+                // is unchanged it stands.
+                if opts.visual.is_some() && now.generation == r.generation && r.priority > now.priority {
+                    now.priority = r.priority;
+                    c.known_split = Some(r.priority);
                 }
                 // The bound is tested later, only for collapses that can be applied.
                 Popped::Tested(now, c, match m.check(&c) {
@@ -1319,29 +1352,14 @@ pub fn simplify(
         }
         // Apply accepted ones by priority.
         tested.sort_unstable_by(|a, b| a.0.priority.total_cmp(&b.0.priority).then(a.0.target.cmp(&b.0.target)).then(a.0.source.cmp(&b.0.source)));
-        if bound.is_some() || opts.visual.is_some() {
-            // The tracked bound and the perceptual test cost far more than
-            // the checks above, so they are paid only where the collapse
-            // could be applied: the collapses of this block whose
-            // neighbourhoods no earlier one (in priority order, assuming
-            // each is applied) would change. The others are postponed, as
-            // the loop below would postpone them; they are priced again at
-            // the end of the block.
-            mark_no += 1;
-            let selected_no = mark_no;
-            tested.retain(|(_, c, _)| {
-                if mark[c.source as usize] == selected_no || mark[c.target as usize] == selected_no {
-                    pairs.push((c.source, c.target));
-                    return false;
-                }
-                for v in [c.source, c.target] {
-                    mark[v as usize] = selected_no;
-                    for u in m.neighbors(v) {
-                        mark[u as usize] = selected_no;
-                    }
-                }
-                true
-            });
+        if bound.is_some() && opts.visual.is_none() {
+            // The tracked bound costs far more than the checks above, so it
+            // is paid only where the collapse could be applied: the
+            // collapses of this block whose neighbourhoods no earlier one
+            // (in priority order, assuming each is applied) would change.
+            // The others are postponed, as the loop below would postpone
+            // them; they are priced again at the end of the block.
+            pairs.extend(keep_independent(&m, &mut tested, &mut mark, &mut mark_no).into_iter().map(|(_, c)| (c.source, c.target)));
         }
         if let Some(b) = bound.as_ref() {
             let distances: Vec<Option<f64>> = tested.par_iter().map(|(_, c, _)| m.within_bound(c, b)).collect();
@@ -1362,15 +1380,23 @@ pub fn simplify(
         // distance — the larger of its visual distance and the geometric
         // bound of its deviation — exceeds what this block covers is
         // postponed with that distance; the others are applied nearest
-        // first. `d` becomes the split distance.
+        // first. `d` becomes the split distance. Every valid collapse of
+        // the block is tested, not only those that could be applied now:
+        // the geometric floor a record is queued with lies far below its
+        // split distance, so most tests postpone, and a postponed record
+        // must come back with its distance, not its floor, or it returns
+        // in the next block to be tested again.
         if let (Some(visual), Some(original), Some(k)) = (opts.visual, original_surface.as_ref(), m.distance_factor) {
-            let looks: Vec<CollapseLooks> = tested.par_iter().map(|(_, c, _)| m.looks(c, original)).collect();
+            let looks: Vec<CollapseLooks> = tested.par_iter().filter(|(_, c, _)| c.known_split.is_none()).map(|(_, c, _)| m.looks(c, original)).collect();
             let seen = visual.collapse_distances(&looks);
             let mut seen = seen.into_iter();
             let with_bound = bound.is_some();
             tested.retain_mut(|(r, c, d)| {
                 let deviation = if with_bound { *d / m.norm.scale } else { m.distance_bound(c) };
-                let split = seen.next().unwrap_or(0.0).max(k * deviation);
+                let split = match c.known_split {
+                    Some(s) => s as f64,
+                    None => seen.next().unwrap_or(0.0).max(k * deviation),
+                };
                 if split as f32 > threshold {
                     requeue.push(CollapseRecord { priority: split as f32, ..*r });
                     return false;
@@ -1380,6 +1406,9 @@ pub fn simplify(
                 true
             });
             tested.sort_unstable_by(|a, b| a.0.priority.total_cmp(&b.0.priority).then(a.0.target.cmp(&b.0.target)).then(a.0.source.cmp(&b.0.source)));
+            // Those whose neighbourhood a nearer one changes go back with
+            // their split distance.
+            requeue.extend(keep_independent(&m, &mut tested, &mut mark, &mut mark_no).into_iter().map(|(r, _)| r));
         }
         block_no += 1;
         for (r, c, d) in tested {
@@ -1449,12 +1478,21 @@ pub fn simplify(
             }
             collapses.push(col)?;
         }
-        // Parked vertices whose 1-ring changed get their edges back.
+        // Parked vertices whose 1-ring changed get their edges back. With
+        // the perceptual test only those to parked neighbours: an invalid
+        // edge parks both its ends, whichever end is revived first queues
+        // it, and the others still have their records. Each new record is
+        // a perceptual test (stanford-bunny: 444 532 tests instead of
+        // 820 518); the geometric metric re-prices them all, which keeps
+        // their priorities fresh for little (fandisk at 2 %: max 0.33 %
+        // of the diagonal, 0.47 % with the filter).
         for &v in &touched {
             if parked[v as usize] != 0 && m.alive[v as usize] != 0 {
                 parked[v as usize] = 0;
                 for u in m.neighbors(v) {
-                    pairs.push((v, u));
+                    if opts.visual.is_none() || parked[u as usize] != 0 {
+                        pairs.push((v, u));
+                    }
                 }
             }
         }
