@@ -71,8 +71,12 @@ impl Quadric {
     }
 
     /// The constraint plane of boundary edge `a → b` of a triangle with
-    /// (unnormalized) normal `face_normal`.
-    pub fn boundary(a: [f64; 3], b: [f64; 3], face_normal: [f64; 3]) -> Quadric {
+    /// (unnormalized) normal `face_normal`, weighted `BOUNDARY_WEIGHT ×
+    /// |edge|²`. In a vertex quadric it counts no weight (a constraint, not
+    /// surface: the mean error stays a distance over the faces' area);
+    /// summed on its own, `error / weight` is the mean squared distance to
+    /// the constraint planes, the in-plane deviation of the boundary.
+    pub fn boundary_line(a: [f64; 3], b: [f64; 3], face_normal: [f64; 3]) -> Quadric {
         let e = sub(b, a);
         let m = cross(e, face_normal);
         let len = norm(m);
@@ -80,9 +84,7 @@ impl Quadric {
             return Quadric::default();
         }
         let m = m.map(|v| v / len);
-        // A constraint, not surface: it adds error but no weight, so the
-        // mean error stays a distance over the faces' area.
-        Quadric { w: 0.0, ..Quadric::plane(m, -dot(m, a), BOUNDARY_WEIGHT * dot(e, e)) }
+        Quadric::plane(m, -dot(m, a), BOUNDARY_WEIGHT * dot(e, e))
     }
 
     /// The face area the quadric stands for.
@@ -176,8 +178,10 @@ impl Quadric {
 /// Per-vertex quadrics of a triangle mesh in unit-cube coordinates, added
 /// into `q` (one per vertex): every face plane to its three corners, and
 /// for each edge `is_boundary(a, b)` names (an edge used by exactly one
-/// triangle) a constraint plane to both ends. Memory: nothing beyond `q`.
-pub fn vertex_quadrics(q: &mut [Quadric], positions: &[[f32; 3]], triangles: &[[u32; 3]], norm: &Normalizer, is_boundary: impl Fn(u32, u32) -> bool) {
+/// triangle) a constraint plane to both ends, which `on_line` also gets
+/// with its weight ([`Quadric::boundary_line`]) for each end. Memory:
+/// nothing beyond `q`.
+pub fn vertex_quadrics(q: &mut [Quadric], positions: &[[f32; 3]], triangles: &[[u32; 3]], norm: &Normalizer, is_boundary: impl Fn(u32, u32) -> bool, mut on_line: impl FnMut(u32, &Quadric)) {
     let p = |v: u32| norm.to_unit(positions[v as usize]);
     for t in triangles {
         let tri = [p(t[0]), p(t[1]), p(t[2])];
@@ -189,9 +193,12 @@ pub fn vertex_quadrics(q: &mut [Quadric], positions: &[[f32; 3]], triangles: &[[
             let (a, b) = (t[k], t[(k + 1) % 3]);
             if is_boundary(a, b) {
                 let n = cross(sub(tri[1], tri[0]), sub(tri[2], tri[0]));
-                let c = Quadric::boundary(tri[k], tri[(k + 1) % 3], n);
+                let line = Quadric::boundary_line(tri[k], tri[(k + 1) % 3], n);
+                let c = Quadric { w: 0.0, ..line };  // a constraint: no area
                 q[a as usize].add(&c);
                 q[b as usize].add(&c);
+                on_line(a, &line);
+                on_line(b, &line);
             }
         }
     }
@@ -239,7 +246,8 @@ mod tests {
         let tris = [[0u32, 1, 2], [0, 2, 3]];
         let n = Normalizer::new([[0.0; 3], [1.0, 1.0, 0.0]]);
         let mut q = vec![Quadric::default(); 4];
-        vertex_quadrics(&mut q, &pos, &tris, &n, |a, b| a.min(b) != 0 || a.max(b) != 2);
+        let mut lines = vec![Quadric::default(); 4];
+        vertex_quadrics(&mut q, &pos, &tris, &n, |a, b| a.min(b) != 0 || a.max(b) != 2, |v, l| lines[v as usize].add(l));
         // Moving corner 0 along the boundary edge 0-1 costs (other boundary
         // edge 0-3 holds it); moving it in the plane but off both edges costs more.
         let c0 = n.to_unit(pos[0]);
@@ -247,6 +255,14 @@ mod tests {
         let along = q[0].error([c0[0] + 0.1, c0[1], c0[2]]);
         let inside = q[0].error([c0[0] + 0.1, c0[1] + 0.1, c0[2]]);
         assert!(along > 0.0 && inside > along);
+        // The lines alone: in the plane, the whole error is theirs, and over
+        // their weight it is the mean squared distance to the two boundary
+        // lines (0.1 from x = 0, 0 from y = 0), whatever BOUNDARY_WEIGHT is.
+        let p = [c0[0] + 0.1, c0[1], c0[2]];
+        assert!((lines[0].error(p) - along).abs() < 1e-12);
+        assert!((lines[0].error(p) / lines[0].w() - 0.01 / 2.0).abs() < 1e-12, "{}", lines[0].error(p) / lines[0].w());
+        assert_eq!(lines[0].w(), 2.0 * BOUNDARY_WEIGHT);
+        assert_eq!(q[0].w(), 1.0, "constraints add no area to the vertex quadric");
     }
 
     #[test]

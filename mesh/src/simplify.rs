@@ -39,8 +39,8 @@
 //! or more wedges meet never goes away.
 //!
 //! Output: the sequence of [`Collapse`]es, from which `progressive` builds
-//! the base mesh and vertex splits. Memory: the mesh state (143 bytes per
-//! vertex, 25 per triangle), the log (136 bytes per collapse plus its
+//! the base mesh and vertex splits. Memory: the mesh state (147 bytes per
+//! vertex and 88 more per boundary vertex, 25 per triangle), the log (136 bytes per collapse plus its
 //! lists) and the queue are memory-mapped scratch files; under a memory
 //! budget the queue is cut into spatial windows (`collapse_windows`) and
 //! the mapped pages are released whenever the resident set passes 75 % of
@@ -309,6 +309,12 @@ struct Mesh {
     next: ScratchVec<u32>,
     alive: ScratchVec<u8>,
     quadric: ScratchVec<Quadric>,
+    /// Per vertex, its slot in `lines` (`NONE` off the boundary).
+    line_slot: ScratchVec<u32>,
+    /// Per boundary vertex, its boundary constraint planes with their
+    /// weight (`Quadric::boundary_line`), what the error a collapse
+    /// records measures the boundary's deviation by.
+    lines: ScratchVec<Quadric>,
     generation: ScratchVec<u32>,
     /// `BOUNDARY` for vertices on a boundary edge, `SEAM` for those on two
     /// or more sides of seams (classes of alike wedges). Valid collapses
@@ -673,9 +679,31 @@ impl Mesh {
         };
         // A mean squared distance (quadric error over its weight), so
         // small and large triangles compete on distance.
-        let (error, geometric) = if q.w() > 0.0 { ((q.error(place) + attr_error) / q.w(), q.error(place) / q.w()) } else { (0.0, 0.0) };
+        let (error, geometric) = if q.w() > 0.0 { ((q.error(place) + attr_error) / q.w(), self.deviation(&q, a, b, place)) } else { (0.0, 0.0) };
         let flap = self.flap_error(source, target, place, error);
         Candidate { source, target, place, error: error.max(flap), geometric: geometric.max(flap), known_split: None }
+    }
+
+    /// The mean squared deviation (unit cube) merging `a` and `b` at `p`
+    /// stands for, `q` their quadric sum: over the faces' planes, plus over
+    /// the boundary lines' constraint planes with their own weight where an
+    /// end is on a boundary. In the priority the constraints weigh
+    /// `BOUNDARY_WEIGHT` times more to hold boundaries in place; reported as
+    /// an error, that would overstate a boundary collapse several times
+    /// (two-cylinder-engine).
+    fn deviation(&self, q: &Quadric, a: u32, b: u32, p: [f64; 3]) -> f64 {
+        let mut lines = Quadric::default();
+        for v in [a, b] {
+            let slot = self.line_slot[v as usize];
+            if slot != NONE {
+                lines.add(&self.lines[slot as usize]);
+            }
+        }
+        if lines.w() <= 0.0 {
+            return q.error(p) / q.w();
+        }
+        let along = lines.error(p);
+        (q.error(p) - along).max(0.0) / q.w() + along / lines.w()
     }
 
     /// Squared distance (unit cube) from the original surface to the
@@ -1033,6 +1061,12 @@ impl Mesh {
         }
         let qs = self.quadric[s as usize];
         self.quadric[t as usize].add(&qs);
+        // A boundary source merges only into a boundary target.
+        let (ls, lt) = (self.line_slot[s as usize], self.line_slot[t as usize]);
+        if ls != NONE && lt != NONE {
+            let l = self.lines[ls as usize];
+            self.lines[lt as usize].add(&l);
+        }
         self.generation[s as usize] = self.generation[s as usize].wrapping_add(1);
         self.generation[t as usize] = self.generation[t as usize].wrapping_add(1);
         // And after: the target's star at its new place.
@@ -1075,6 +1109,8 @@ impl Mesh {
         self.next.release();
         self.alive.release();
         self.quadric.release();
+        self.line_slot.release();
+        self.lines.release();
         self.generation.release();
         self.flags.release();
         if let Some(a) = &self.attrs {
@@ -1151,6 +1187,8 @@ pub fn simplify(
         next,
         alive: ScratchVec::filled(scratch, "alive.u8", n, 1)?,
         quadric: ScratchVec::filled(scratch, "quadric.f64x11", n, Quadric::default())?,
+        line_slot: ScratchVec::filled(scratch, "line_slot.u32", n, NONE)?,
+        lines: ScratchVec::new(scratch, "lines.f64x11")?,
         generation: ScratchVec::filled(scratch, "generation.u32", n, 0)?,
         flags: ScratchVec::filled(scratch, "flags.u8", n, 0)?,
         norm,
@@ -1222,14 +1260,25 @@ pub fn simplify(
         None => None,
     };
     let mut quadric = std::mem::replace(&mut m.quadric, ScratchVec::new(scratch, "quadric.swap")?);
+    let mut line_slot = std::mem::replace(&mut m.line_slot, ScratchVec::new(scratch, "line_slot.swap")?);
+    let mut lines = std::mem::replace(&mut m.lines, ScratchVec::new(scratch, "lines.swap")?);
+    for v in 0..n {
+        if m.flags[v] & BOUNDARY != 0 {
+            line_slot[v] = lines.len() as u32;
+            lines.push(Quadric::default())?;
+        }
+    }
     for chunk in tris.chunks(CHUNK) {
-        vertex_quadrics(&mut quadric, positions, chunk, &norm, |a, b| m.is_boundary_edge(a, b));
+        vertex_quadrics(&mut quadric, positions, chunk, &norm, |a, b| m.is_boundary_edge(a, b), |v, line| lines[line_slot[v as usize] as usize].add(line));
         if over_budget() {
             m.release();
             quadric.release();
+            lines.release();
         }
     }
     m.quadric = quadric;
+    m.line_slot = line_slot;
+    m.lines = lines;
     // One record per edge: the edges each vertex has to higher neighbours,
     // pushed a range of vertices at a time.
     let windows = if opts.windows > 0 { opts.windows } else { window_count(n, tris.len(), opts.memory_budget) };

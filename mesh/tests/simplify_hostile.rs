@@ -170,3 +170,46 @@ fn perceptual_metric_survives_hostile_input() {
     defects.triangles.push(defects.triangles[20]);
     run_perceptual(&defects);
 }
+
+/// A flat disc of `rings` rings of `segments` vertices around a centre.
+fn disc(rings: u32, segments: u32) -> GeneratedMesh {
+    let mut positions = vec![[0.0f32; 3]];
+    for r in 1..=rings {
+        for s in 0..segments {
+            let (radius, angle) = (r as f32 / rings as f32, std::f32::consts::TAU * s as f32 / segments as f32);
+            positions.push([radius * angle.cos(), radius * angle.sin(), 0.0]);
+        }
+    }
+    let at = |r: u32, s: u32| if r == 0 { 0 } else { 1 + (r - 1) * segments + s % segments };
+    let mut triangles = Vec::new();
+    for s in 0..segments {
+        triangles.push([0, at(1, s), at(1, s + 1)]);
+    }
+    for r in 1..rings {
+        for s in 0..segments {
+            triangles.push([at(r, s), at(r + 1, s), at(r + 1, s + 1)]);
+            triangles.push([at(r, s), at(r + 1, s + 1), at(r, s + 1)]);
+        }
+    }
+    GeneratedMesh { positions, triangles }
+}
+
+/// The error a split records (without `--error`) is an estimate of its
+/// surface deviation; at an open boundary it must stay one. A flat disc
+/// deviates only where its rim is cut short, in its own plane. The
+/// boundary's constraint planes weigh `BOUNDARY_WEIGHT` times more than
+/// faces in the priority; counted that way in the recorded error, the
+/// estimate here was 2.7× the measured distance (0.23 % of the diagonal
+/// against 0.085 %; now 0.049 %).
+#[test]
+fn the_error_estimate_at_an_open_boundary_is_a_distance() {
+    let m = disc(4, 128);
+    let bbox = jnd_storage::store::bbox_of(m.positions.iter().copied());
+    let diag = jnd_storage::store::bbox_diagonal(bbox);
+    let pm = run(&m, m.triangles.len() / 10);
+    let d = jnd_mesh::hausdorff::symmetric(&m.positions, &m.triangles, &pm.base_positions, &pm.base_triangles);
+    let estimate = pm.splits.iter().map(|s| s.error as f64).fold(0.0, f64::max);
+    eprintln!("disc: {} → {} triangles, estimate {:.4} % of the diagonal, measured max {:.4} %", m.triangles.len(), pm.base_triangles.len(), 100.0 * estimate / diag, 100.0 * d.max / diag);
+    assert!(d.max > 1e-4 * diag, "the rim was simplified");
+    assert!(estimate <= 2.0 * d.max && estimate >= 0.25 * d.max, "estimate {estimate} against measured {}", d.max);
+}
