@@ -679,31 +679,36 @@ impl Mesh {
         };
         // A mean squared distance (quadric error over its weight), so
         // small and large triangles compete on distance.
-        let (error, geometric) = if q.w() > 0.0 { ((q.error(place) + attr_error) / q.w(), self.deviation(&q, a, b, place)) } else { (0.0, 0.0) };
+        let e = q.error(place);
+        let (error, geometric) = if q.w() > 0.0 { ((e + attr_error) / q.w(), self.deviation(e, q.w(), a, b, place)) } else { (0.0, 0.0) };
         let flap = self.flap_error(source, target, place, error);
         Candidate { source, target, place, error: error.max(flap), geometric: geometric.max(flap), known_split: None }
     }
 
     /// The mean squared deviation (unit cube) merging `a` and `b` at `p`
-    /// stands for, `q` their quadric sum: over the faces' planes, plus over
+    /// stands for, `error` and `weight` their quadric sum's (error at `p`,
+    /// face area): over the faces' planes, plus over
     /// the boundary lines' constraint planes with their own weight where an
     /// end is on a boundary. In the priority the constraints weigh
     /// `BOUNDARY_WEIGHT` times more to hold boundaries in place; reported as
     /// an error, that would overstate a boundary collapse several times
     /// (two-cylinder-engine).
-    fn deviation(&self, q: &Quadric, a: u32, b: u32, p: [f64; 3]) -> f64 {
+    fn deviation(&self, error: f64, weight: f64, a: u32, b: u32, p: [f64; 3]) -> f64 {
+        let (sa, sb) = (self.line_slot[a as usize], self.line_slot[b as usize]);
+        if sa == NONE && sb == NONE {
+            return error / weight;
+        }
         let mut lines = Quadric::default();
-        for v in [a, b] {
-            let slot = self.line_slot[v as usize];
+        for slot in [sa, sb] {
             if slot != NONE {
                 lines.add(&self.lines[slot as usize]);
             }
         }
         if lines.w() <= 0.0 {
-            return q.error(p) / q.w();
+            return error / weight;
         }
         let along = lines.error(p);
-        (q.error(p) - along).max(0.0) / q.w() + along / lines.w()
+        (error - along).max(0.0) / weight + along / lines.w()
     }
 
     /// Squared distance (unit cube) from the original surface to the
