@@ -194,7 +194,7 @@ pub fn vertex_quadrics(q: &mut [Quadric], positions: &[[f32; 3]], triangles: &[[
             if is_boundary(a, b) {
                 let n = cross(sub(tri[1], tri[0]), sub(tri[2], tri[0]));
                 let line = Quadric::boundary_line(tri[k], tri[(k + 1) % 3], n);
-                let c = Quadric { w: 0.0, ..line };  // a constraint: no area
+                let c = Quadric { w: 0.0, ..line }; // a constraint: no area
                 q[a as usize].add(&c);
                 q[b as usize].add(&c);
                 on_line(a, &line);

@@ -40,11 +40,12 @@
 //!
 //! Output: the sequence of [`Collapse`]es, from which `progressive` builds
 //! the base mesh and vertex splits. Memory: the mesh state (147 bytes per
-//! vertex and 88 more per boundary vertex, 25 per triangle), the log (136 bytes per collapse plus its
-//! lists) and the queue are memory-mapped scratch files; under a memory
-//! budget the queue is cut into spatial windows (`collapse_windows`) and
-//! the mapped pages are released whenever the resident set passes 75 % of
-//! the budget. `--error` adds the in-memory samples of `error_bound`.
+//! vertex and 88 more per boundary vertex, 25 per triangle), the log (136
+//! bytes per collapse plus its lists) and the queue are memory-mapped
+//! scratch files; under a memory budget the queue is cut into spatial
+//! windows (`collapse_windows`) and the mapped pages are released whenever
+//! the resident set passes 75 % of the budget. `--error` adds the
+//! in-memory samples of `error_bound`.
 
 use rayon::prelude::*;
 use smallvec::SmallVec;
@@ -1383,7 +1384,8 @@ pub fn simplify(
                     now.priority = r.priority;
                     c.known_split = Some(r.priority);
                 }
-                // The bound is tested later, only for collapses that can be applied.
+                // The bound is tested later (geometric metric: only for
+                // collapses that can be applied).
                 Popped::Tested(now, c, match m.check(&c) {
                     Check::Valid => Ok(0.0),
                     no => Err(no),
@@ -1536,8 +1538,8 @@ pub fn simplify(
         // the perceptual test only those to parked neighbours: an invalid
         // edge parks both its ends, whichever end is revived first queues
         // it, and the others still have their records. Each new record is
-        // a perceptual test (stanford-bunny: 444 532 tests instead of
-        // 820 518); the geometric metric re-prices them all, which keeps
+        // a perceptual test (stanford-bunny: 444 532 valid collapses tested
+        // instead of 820 518); the geometric metric re-prices them all, which keeps
         // their priorities fresh for little (fandisk at 2 %: max 0.33 %
         // of the diagonal, 0.47 % with the filter).
         for &v in &touched {
