@@ -22,12 +22,14 @@ pub fn threshold_elevation(thresholds: f32) -> f32 {
 }
 
 /// The least sensitivity at which a difference of `delta` JND shows through
-/// a masker of `masker` JND: `C*`, or `None` when it never shows.
+/// a masker of `masker` JND: `C*`, or `None` when it never shows. (Two
+/// square roots, not `powf(-0.25)`: the perceptual bunny took 6.25 s mean
+/// against 6.50 s over three alternating runs.)
 pub fn sensitivity_needed(delta: f32, masker: f32) -> Option<f32> {
     let d4 = delta * delta * delta * delta;
     let m = K1 * masker;
     let rest = d4 - m * m * m * m;
-    (delta > 0.0 && rest > 0.0).then(|| rest.powf(-0.25))
+    (delta > 0.0 && rest > 0.0).then(|| 1.0 / rest.sqrt().sqrt())
 }
 
 #[cfg(test)]
