@@ -1,32 +1,39 @@
 //! The on-disk collapse queue (DESIGN §4; thesis ch. 10 §3.1).
 //!
-//! Fixed-size little-endian records `{priority: f32, target: u32, source:
-//! u32, generation: u32}` (16 bytes) live in one file as *sorted runs*: each
-//! [`CollapseQueue::push`] sorts its batch and appends it as a run, at most
-//! `run_records` long. [`CollapseQueue::pop_block`] merges the heads of the
-//! runs through a heap and returns the `n` lowest-priority records, reading
-//! only those (and one head per run) from the memory-mapped file.
+//! Fixed-size records `{priority: f32, target: u32, source: u32,
+//! generation: u32}` (16 bytes, little-endian on the machines jnd runs on)
+//! live in one memory-mapped scratch array (`scratch::ScratchVec`) as
+//! *sorted runs*: each [`CollapseQueue::push`] sorts its batch and appends
+//! it as a run, at most `run_records` long. [`CollapseQueue::pop_block`]
+//! merges the heads of the runs through a heap and returns the `n`
+//! lowest-priority records, reading only those (and one head per run).
+//!
+//! Runs (logarithmic method): after a push, the two newest runs are merged
+//! into one appended to the array while the newer holds at least half as
+//! many live records as the one before it, so live runs roughly halve from
+//! the oldest to the newest and a record is merged about log₂ of the live
+//! count times, each a sequential two-way merge. More than `MAX_RUNS` live
+//! runs (pops can drain older runs below newer ones) are merged the same
+//! way. When consumed and merged-away records make up more than
+//! `GARBAGE_FACTOR` times the live ones, the live parts of the runs are
+//! moved, as they are, to the front of the array, so what it holds stays
+//! proportional to the live records.
 //!
 //! Order: ascending `priority`, then `target`, `source`, `generation` — a
 //! total order, so the same pushes give the same pops (determinism).
-//! Staleness is the caller's: a record whose `generation` no longer matches
-//! its vertex is skipped, not searched for. When more than `MAX_RUNS` runs
-//! are live they are merged into one, so a pop touches a bounded number of
-//! runs; the file is rewritten compactly at that point, so its size stays
-//! proportional to the live records.
+//! Staleness is otherwise the caller's: a record whose `generation` no
+//! longer matches its vertex is skipped, not searched for.
 //!
-//! Memory: `16 × run_records` for the batch being sorted, plus the heap of
-//! run heads (`MAX_RUNS` entries) and the block returned.
+//! Memory: the batch being sorted, the heap of run heads (one per live
+//! run) and the block returned; the array's pages are the page cache's
+//! (`release`).
 
 use std::cmp::Ordering;
 use std::collections::BinaryHeap;
-use std::fs::{File, OpenOptions};
-use std::io::{BufWriter, Seek, SeekFrom, Write};
 use std::path::{Path, PathBuf};
 
-use memmap2::Mmap;
-
 use crate::error::StoreError;
+use crate::scratch::ScratchVec;
 
 /// One candidate collapse: merge `source` into `target`.
 #[repr(C)]
@@ -54,16 +61,24 @@ impl CollapseRecord {
     }
 }
 
-const RECORD_BYTES: u64 = 16;
-/// Live runs beyond this are merged into one.
+/// Live runs beyond this are merged.
 const MAX_RUNS: usize = 64;
+/// The array is compacted when it holds more than this many times the
+/// live records (plus one run).
+const GARBAGE_FACTOR: u64 = 2;
 
 #[derive(Debug, Clone, Copy)]
 struct Run {
-    /// First unread record (index into the file).
+    /// First unread record (index into the array).
     next: u64,
     /// One past the last record.
     end: u64,
+}
+
+impl Run {
+    fn left(&self) -> u64 {
+        self.end - self.next
+    }
 }
 
 /// Heap entry: a run's current head, with its key cached.
@@ -81,7 +96,7 @@ impl Head {
 
 impl PartialEq for Head {
     fn eq(&self, o: &Self) -> bool {
-        self.cmp(o) == Ordering::Equal
+        self.key == o.key && self.run == o.run
     }
 }
 impl Eq for Head {}
@@ -99,12 +114,9 @@ impl Ord for Head {
 
 pub struct CollapseQueue {
     path: PathBuf,
-    file: File,
-    /// Records in the file, live or consumed.
-    written: u64,
-    map: Option<Mmap>,
-    /// Records the map covers.
-    mapped: u64,
+    /// Every run, consumed parts and merged-away runs included.
+    records: ScratchVec<CollapseRecord>,
+    /// Live runs, oldest (lowest in the array) first.
     runs: Vec<Run>,
     heap: BinaryHeap<Head>,
     run_records: usize,
@@ -116,8 +128,12 @@ impl CollapseQueue {
     /// split into runs of at most `run_records` records (≥ 1).
     pub fn create(path: impl Into<PathBuf>, run_records: usize) -> Result<CollapseQueue, StoreError> {
         let path = path.into();
-        let file = OpenOptions::new().read(true).write(true).create(true).truncate(true).open(&path).map_err(|e| StoreError::io(&path, e))?;
-        Ok(CollapseQueue { path, file, written: 0, map: None, mapped: 0, runs: Vec::new(), heap: BinaryHeap::new(), run_records: run_records.max(1), live: 0 })
+        let (dir, name) = match (path.parent(), path.file_name().and_then(|n| n.to_str())) {
+            (Some(d), Some(n)) => (d, n),
+            _ => return Err(StoreError::invalid(&path, "a collapse queue needs a file name in a folder")),
+        };
+        let records = ScratchVec::new(if dir.as_os_str().is_empty() { Path::new(".") } else { dir }, name)?;
+        Ok(CollapseQueue { path, records, runs: Vec::new(), heap: BinaryHeap::new(), run_records: run_records.max(1), live: 0 })
     }
 
     /// Records not yet popped.
@@ -130,19 +146,20 @@ impl CollapseQueue {
     pub fn path(&self) -> &Path {
         &self.path
     }
-    /// Drop the mapped file's pages from the resident set (the records
-    /// stay in the file).
+    /// Drop the array's pages from the resident set (the records stay).
     pub fn release(&self) {
-        if let Some(m) = &self.map {
-            // SAFETY: a read-only file mapping: the pages are read back
-            // from the file on the next access.
-            let _ = unsafe { m.unchecked_advise(memmap2::UncheckedAdvice::DontNeed) };
-        }
+        self.records.release();
     }
 
     /// Live sorted runs (at most `MAX_RUNS` after a push).
     pub fn runs(&self) -> usize {
         self.runs.len()
+    }
+
+    /// Records the array holds, live or not (at most `GARBAGE_FACTOR`
+    /// times the live ones plus one run after a push).
+    pub fn stored(&self) -> usize {
+        self.records.len()
     }
 
     /// Add records. NaN priorities are refused (they have no place in the order).
@@ -152,11 +169,30 @@ impl CollapseQueue {
         }
         for batch in records.chunks_mut(self.run_records) {
             batch.sort_unstable_by(|a, b| a.key_cmp(b));
-            let start = self.append(batch)?;
-            self.add_run(Run { next: start, end: start + batch.len() as u64 })?;
+            let start = self.records.len() as u64;
+            self.records.extend_from_slice(batch)?;
+            self.runs.push(Run { next: start, end: start + batch.len() as u64 });
+            self.live += batch.len() as u64;
         }
-        if self.runs.len() > MAX_RUNS {
-            self.compact()?;
+        self.runs.retain(|r| r.left() > 0);
+        while self.runs.len() >= 2 {
+            let k = self.runs.len();
+            if 2 * self.runs[k - 1].left() < self.runs[k - 2].left() && k <= MAX_RUNS {
+                break;
+            }
+            // Compacting first when the merged run would pass the limit.
+            if self.records.len() as u64 + self.runs[k - 1].left() + self.runs[k - 2].left() > self.most_stored() {
+                self.compact();
+            }
+            self.merge_newest()?;
+        }
+        if self.records.len() as u64 > self.most_stored() {
+            self.compact();
+        }
+        // The heap holds one head per live run, by position.
+        self.heap.clear();
+        for (i, r) in self.runs.iter().enumerate() {
+            self.heap.push(Head::new(self.records[r.next as usize], i));
         }
         Ok(())
     }
@@ -183,9 +219,10 @@ impl CollapseQueue {
             let run = top.run;
             out.push(top.rec);
             self.live -= 1;
-            self.runs[run].next += 1;
-            if self.runs[run].next < self.runs[run].end {
-                let next = self.record(self.runs[run].next)?;
+            let r = &mut self.runs[run];
+            r.next += 1;
+            if r.next < r.end {
+                let next = self.records[r.next as usize];
                 let mut top = self.heap.peek_mut().expect("the heap has a top");
                 *top = Head::new(next, run);
             } else {
@@ -195,76 +232,42 @@ impl CollapseQueue {
         Ok(out)
     }
 
-    fn append(&mut self, recs: &[CollapseRecord]) -> Result<u64, StoreError> {
-        let start = self.written;
-        self.file.seek(SeekFrom::Start(start * RECORD_BYTES)).map_err(|e| StoreError::io(&self.path, e))?;
-        let mut w = BufWriter::with_capacity(1 << 20, &self.file);
-        w.write_all(bytemuck::cast_slice(recs)).map_err(|e| StoreError::io(&self.path, e))?;
-        w.flush().map_err(|e| StoreError::io(&self.path, e))?;
-        self.written += recs.len() as u64;
-        self.live += recs.len() as u64;
-        Ok(start)
+    /// What the array may hold before it is compacted.
+    fn most_stored(&self) -> u64 {
+        GARBAGE_FACTOR * self.live + self.run_records as u64
     }
 
-    fn add_run(&mut self, run: Run) -> Result<(), StoreError> {
-        if run.next < run.end {
-            let idx = self.runs.len();
-            self.runs.push(run);
-            let head = self.record(run.next)?;
-            self.heap.push(Head::new(head, idx));
+    /// Merge the two newest runs into one appended to the array.
+    fn merge_newest(&mut self) -> Result<(), StoreError> {
+        let (b, a) = (self.runs.pop().expect("two runs"), self.runs.pop().expect("two runs"));
+        let start = self.records.len();
+        self.records.resize(start + (a.left() + b.left()) as usize, CollapseRecord { priority: 0.0, target: 0, source: 0, generation: 0 })?;
+        let (old, new) = self.records.split_at_mut(start);
+        let (x, y) = (&old[a.next as usize..a.end as usize], &old[b.next as usize..b.end as usize]);
+        let (mut i, mut j) = (0, 0);
+        for slot in new.iter_mut() {
+            // Equal keys are equal records: either order gives the same bytes.
+            if j == y.len() || (i < x.len() && x[i].key_cmp(&y[j]) != Ordering::Greater) {
+                *slot = x[i];
+                i += 1;
+            } else {
+                *slot = y[j];
+                j += 1;
+            }
         }
+        self.runs.push(Run { next: start as u64, end: self.records.len() as u64 });
         Ok(())
     }
 
-    /// Record `i` of the file, remapping when the file has grown.
-    fn record(&mut self, i: u64) -> Result<CollapseRecord, StoreError> {
-        if i >= self.mapped {
-            // SAFETY: the queue file is private to this queue (created and
-            // truncated by it); nothing else shrinks it while mapped.
-            let map = unsafe { Mmap::map(&self.file) }.map_err(|e| StoreError::io(&self.path, e))?;
-            self.mapped = map.len() as u64 / RECORD_BYTES;
-            self.map = Some(map);
+    /// Move the live part of every run, in order, to the front of the array.
+    fn compact(&mut self) {
+        let mut at = 0u64;
+        for r in self.runs.iter_mut() {
+            self.records.copy_within(r.next as usize..r.end as usize, at as usize);
+            *r = Run { next: at, end: at + r.left() };
+            at = r.end;
         }
-        let map = self.map.as_ref().filter(|_| i < self.mapped).ok_or_else(|| StoreError::invalid(&self.path, format!("record {i} past the end of the queue file")))?;
-        let o = (i * RECORD_BYTES) as usize;
-        Ok(bytemuck::pod_read_unaligned(&map[o..o + RECORD_BYTES as usize]))
-    }
-
-    /// Merge every live run into one, rewriting the file compactly.
-    fn compact(&mut self) -> Result<(), StoreError> {
-        let tmp_path = self.path.with_extension("compact");
-        {
-            let tmp = File::create(&tmp_path).map_err(|e| StoreError::io(&tmp_path, e))?;
-            let mut w = BufWriter::with_capacity(1 << 20, tmp);
-            let mut n = 0u64;
-            while let Some(Head { rec, run, .. }) = self.heap.pop() {
-                w.write_all(bytemuck::bytes_of(&rec)).map_err(|e| StoreError::io(&tmp_path, e))?;
-                n += 1;
-                self.runs[run].next += 1;
-                if self.runs[run].next < self.runs[run].end {
-                    let next = self.record(self.runs[run].next)?;
-                    self.heap.push(Head::new(next, run));
-                }
-            }
-            w.flush().map_err(|e| StoreError::io(&tmp_path, e))?;
-            debug_assert_eq!(n, self.live);
-        }
-        self.map = None;
-        self.mapped = 0;
-        std::fs::rename(&tmp_path, &self.path).map_err(|e| StoreError::io(&self.path, e))?;
-        self.file = OpenOptions::new().read(true).write(true).open(&self.path).map_err(|e| StoreError::io(&self.path, e))?;
-        self.written = self.live;
-        self.runs.clear();
-        self.heap.clear();
-        let live = self.live;
-        self.add_run(Run { next: 0, end: live })
-    }
-}
-
-impl Drop for CollapseQueue {
-    fn drop(&mut self) {
-        self.map = None;
-        let _ = std::fs::remove_file(&self.path);
+        self.records.truncate(at as usize);
     }
 }
 
@@ -317,19 +320,36 @@ mod tests {
     }
 
     #[test]
-    fn compaction_keeps_the_file_proportional_to_live_records() {
+    fn compaction_keeps_the_array_proportional_to_live_records() {
         let dir = tempfile::tempdir().unwrap();
         let p = dir.path().join("q");
         let mut q = CollapseQueue::create(&p, 10).unwrap();
-        for i in 0..(MAX_RUNS as u32 + 5) {
+        for i in 0..(4 * MAX_RUNS as u32) {
             q.push(&mut (0..10).map(|k| rec((i * 10 + k) as f32, k)).collect::<Vec<_>>()).unwrap();
+            // Checked after a push (pops only consume).
+            assert!(q.stored() as u64 <= GARBAGE_FACTOR * q.len() + 10, "{} records held for {} live ones", q.stored(), q.len());
             q.pop_block(9).unwrap();
         }
         assert!(q.runs() <= MAX_RUNS);
-        let bytes = std::fs::metadata(&p).unwrap().len();
-        assert!(bytes <= (q.len() + 10 * MAX_RUNS as u64) * RECORD_BYTES, "{bytes} bytes for {} live records", q.len());
+        assert!(p.exists());
         drop(q);
         assert!(!p.exists(), "the queue file is removed with the queue");
+    }
+
+    #[test]
+    fn runs_stay_logarithmic_in_the_live_records() {
+        // Each push adds a run of 100; merging the newest two while the
+        // newer is at least half the older leaves about log2 of them.
+        let dir = tempfile::tempdir().unwrap();
+        let mut q = CollapseQueue::create(dir.path().join("q"), 1000).unwrap();
+        for i in 0..1000u32 {
+            q.push(&mut (0..100).map(|k| rec(((k * 7919 + i * 104729) % 100_003) as f32, i * 100 + k)).collect::<Vec<_>>()).unwrap();
+            let bound = (q.len() as f64 / 100.0).log2().floor() as usize + 2;
+            assert!(q.runs() <= bound, "{} runs for {} live records", q.runs(), q.len());
+        }
+        let all = q.pop_block(usize::MAX).unwrap();
+        assert_eq!(all.len(), 100_000);
+        assert!(all.windows(2).all(|w| w[0].key_cmp(&w[1]) == Ordering::Less));
     }
 
     #[test]

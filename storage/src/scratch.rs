@@ -128,6 +128,33 @@ impl<T: bytemuck::Pod> ScratchVec<T> {
         Ok(())
     }
 
+    /// Keep the first `len` values. The file keeps its capacity; the
+    /// whole pages past the values leave the resident set.
+    pub fn truncate(&mut self, len: usize) {
+        self.len = self.len.min(len);
+        if let Some(m) = &self.map {
+            let page = 4096;
+            let from = (self.len * std::mem::size_of::<T>()).div_ceil(page) * page;
+            if from < m.len() {
+                // SAFETY: as in `release`; these pages hold no live value.
+                let _ = unsafe { m.unchecked_advise_range(memmap2::UncheckedAdvice::DontNeed, from, m.len() - from) };
+            }
+        }
+    }
+
+    /// Grow to `len` values, the new ones `value` (or shrink to it).
+    pub fn resize(&mut self, len: usize, value: T) -> Result<(), StoreError> {
+        if len <= self.len {
+            self.truncate(len);
+            return Ok(());
+        }
+        let at = self.len;
+        self.reserve(len - at)?;
+        self.len = len;
+        self[at..].fill(value);
+        Ok(())
+    }
+
     /// Drop this array's pages from the resident set; the values stay.
     pub fn release(&self) {
         if let Some(m) = &self.map {
@@ -245,5 +272,21 @@ mod tests {
         let after = resident_bytes();
         assert!(before >= after + (48 << 20), "{before} → {after}");
         assert_eq!(v[12345], 2);
+    }
+
+    #[test]
+    fn truncate_drops_the_tail_pages_and_resize_refills() {
+        let dir = tempfile::tempdir().unwrap();
+        let mut v: ScratchVec<u8> = ScratchVec::filled(dir.path(), "c", 64 << 20, 1).unwrap();
+        v[4095] = 3;
+        let before = resident_bytes();
+        v.truncate(4096);
+        let after = resident_bytes();
+        assert!(before >= after + (48 << 20), "{before} → {after}");
+        assert_eq!((v.len(), v[4095]), (4096, 3), "the kept values stay");
+        v.resize(8192, 5).unwrap();
+        assert!(v[4096..].iter().all(|&x| x == 5), "grown values are the fill, not what the file held");
+        v.resize(10, 0).unwrap();
+        assert_eq!(v.len(), 10);
     }
 }
