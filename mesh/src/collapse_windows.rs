@@ -54,6 +54,12 @@ impl WindowedQueue {
         Ok(WindowedQueue { queues, width: vertices.div_ceil(windows).max(1), current: windows, level: f32::NEG_INFINITY, buckets: vec![Vec::new(); windows] })
     }
 
+    /// Under a memory budget: merges drop the pages they pass over as they
+    /// go (`CollapseQueue::shed_as_it_goes`).
+    pub fn shed_as_it_goes(&mut self, shed: bool) {
+        self.queues.iter_mut().for_each(|q| q.shed_as_it_goes(shed));
+    }
+
     fn window_of(&self, v: u32) -> usize {
         (v as usize / self.width).min(self.queues.len() - 1)
     }

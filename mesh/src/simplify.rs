@@ -943,13 +943,15 @@ impl Mesh {
         c.geometric.sqrt() / self.norm.scale
     }
 
-    /// Drop the corners of dead triangles from `v`'s list.
-    fn prune(&mut self, v: u32) {
+    /// Drop the corners of triangles `dead` from `v`'s list (the lists hold
+    /// live triangles only, so the just-removed ones are all there is to
+    /// drop, and no flag needs reading).
+    fn prune(&mut self, v: u32, dead: &[u32]) {
         let mut prev = NONE;
         let mut c = self.head[v as usize];
         while c != NONE {
             let n = self.next[c as usize];
-            if self.tri_alive[(c / 3) as usize] != 0 {
+            if !dead.contains(&(c / 3)) {
                 if prev == NONE {
                     self.head[v as usize] = c;
                 } else {
@@ -997,9 +999,12 @@ impl Mesh {
         for &f in &removed[..removed_len as usize] {
             self.tri_alive[f as usize] = 0;
         }
-        for k in 0..removed_len as usize {
-            for v in removed_tris[k] {
-                self.prune(v);
+        // Each vertex of the removed triangles once (the edge's ends are in both).
+        let mut pruned: SmallVec<[u32; 4]> = SmallVec::new();
+        for v in removed_tris[..removed_len as usize].iter().flatten() {
+            if !pruned.contains(v) {
+                pruned.push(*v);
+                self.prune(*v, &removed[..removed_len as usize]);
             }
         }
         // Rename the source's corners and splice its list onto the target's;
@@ -1289,6 +1294,7 @@ pub fn simplify(
     // pushed a range of vertices at a time.
     let windows = if opts.windows > 0 { opts.windows } else { window_count(n, tris.len(), opts.memory_budget) };
     let mut queue = WindowedQueue::create(scratch, windows, n)?;
+    queue.shed_as_it_goes(opts.memory_budget.is_some());
     for lo in (0..n).step_by(1 << 18) {
         let hi = (lo + (1 << 18)).min(n);
         let mut initial: Vec<CollapseRecord> = (lo as u32..hi as u32)

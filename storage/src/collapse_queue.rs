@@ -66,6 +66,8 @@ const MAX_RUNS: usize = 64;
 /// The array is compacted when it holds more than this many times the
 /// live records (plus one run).
 const GARBAGE_FACTOR: u64 = 2;
+/// Records a shedding merge or compaction handles between releases (1 MiB).
+const SHED_CHUNK: usize = 1 << 16;
 
 #[derive(Debug, Clone, Copy)]
 struct Run {
@@ -121,6 +123,9 @@ pub struct CollapseQueue {
     heap: BinaryHeap<Head>,
     run_records: usize,
     live: u64,
+    /// Drop the pages a merge or compaction passes over from the resident
+    /// set as it goes (under a memory budget).
+    shed: bool,
 }
 
 impl CollapseQueue {
@@ -133,7 +138,15 @@ impl CollapseQueue {
             _ => return Err(StoreError::invalid(&path, "a collapse queue needs a file name in a folder")),
         };
         let records = ScratchVec::new(if dir.as_os_str().is_empty() { Path::new(".") } else { dir }, name)?;
-        Ok(CollapseQueue { path, records, runs: Vec::new(), heap: BinaryHeap::new(), run_records: run_records.max(1), live: 0 })
+        Ok(CollapseQueue { path, records, runs: Vec::new(), heap: BinaryHeap::new(), run_records: run_records.max(1), live: 0, shed: false })
+    }
+
+    /// Let merges and compaction drop the pages they pass over from the
+    /// resident set as they go (their records stay in the file): under a
+    /// memory budget a merge of large runs then adds one chunk, not the
+    /// runs, to the resident set.
+    pub fn shed_as_it_goes(&mut self, shed: bool) {
+        self.shed = shed;
     }
 
     /// Records not yet popped.
@@ -237,37 +250,57 @@ impl CollapseQueue {
         GARBAGE_FACTOR * self.live + self.run_records as u64
     }
 
-    /// Merge the two newest runs into one appended to the array.
+    /// Merge the two newest runs into one appended to the array. With
+    /// `shed`, the pages merged from and into leave the resident set a
+    /// chunk at a time.
     fn merge_newest(&mut self) -> Result<(), StoreError> {
         let (b, a) = (self.runs.pop().expect("two runs"), self.runs.pop().expect("two runs"));
         let start = self.records.len();
-        self.records.resize(start + (a.left() + b.left()) as usize, CollapseRecord { priority: 0.0, target: 0, source: 0, generation: 0 })?;
-        let (old, new) = self.records.split_at_mut(start);
-        let (x, y) = (&old[a.next as usize..a.end as usize], &old[b.next as usize..b.end as usize]);
-        let (mut i, mut j) = (0, 0);
-        for slot in new.iter_mut() {
-            // Equal keys are equal records: either order gives the same bytes.
-            if j == y.len() || (i < x.len() && x[i].key_cmp(&y[j]) != Ordering::Greater) {
-                *slot = x[i];
-                i += 1;
-            } else {
-                *slot = y[j];
-                j += 1;
+        let n = (a.left() + b.left()) as usize;
+        self.records.grow_unset(n)?;
+        let (mut i, mut j) = (a.next as usize, b.next as usize);
+        for lo in (start..start + n).step_by(SHED_CHUNK) {
+            let hi = (lo + SHED_CHUNK).min(start + n);
+            let (old, new) = self.records.split_at_mut(lo);
+            for slot in &mut new[..hi - lo] {
+                // Equal keys are equal records: either order gives the same bytes.
+                if j == b.end as usize || (i < a.end as usize && old[i].key_cmp(&old[j]) != Ordering::Greater) {
+                    *slot = old[i];
+                    i += 1;
+                } else {
+                    *slot = old[j];
+                    j += 1;
+                }
+            }
+            if self.shed {
+                self.records.release_range(a.next as usize..i);
+                self.records.release_range(b.next as usize..j);
+                self.records.release_range(lo..hi);
             }
         }
-        self.runs.push(Run { next: start as u64, end: self.records.len() as u64 });
+        self.runs.push(Run { next: start as u64, end: (start + n) as u64 });
         Ok(())
     }
 
-    /// Move the live part of every run, in order, to the front of the array.
+    /// Move the live part of every run, in order, to the front of the
+    /// array (a chunk at a time, shedding as `merge_newest` does).
     fn compact(&mut self) {
-        let mut at = 0u64;
+        let mut at = 0usize;
         for r in self.runs.iter_mut() {
-            self.records.copy_within(r.next as usize..r.end as usize, at as usize);
-            *r = Run { next: at, end: at + r.left() };
-            at = r.end;
+            let left = r.left() as usize;
+            for k in (0..left).step_by(SHED_CHUNK) {
+                let m = SHED_CHUNK.min(left - k);
+                let from = r.next as usize + k;
+                self.records.copy_within(from..from + m, at + k);
+                if self.shed {
+                    self.records.release_range(from..from + m);
+                    self.records.release_range(at + k..at + k + m);
+                }
+            }
+            *r = Run { next: at as u64, end: (at + left) as u64 };
+            at += left;
         }
-        self.records.truncate(at as usize);
+        self.records.truncate(at);
     }
 }
 
@@ -288,8 +321,16 @@ mod tests {
 
     #[test]
     fn pops_are_the_smallest_live_records_with_interleaved_pushes() {
+        // Shedding pages as merges go changes no value.
+        for shed in [false, true] {
+            pops_in_order(shed);
+        }
+    }
+
+    fn pops_in_order(shed: bool) {
         let dir = tempfile::tempdir().unwrap();
         let mut q = CollapseQueue::create(dir.path().join("q"), 37).unwrap();
+        q.shed_as_it_goes(shed);
         let mut model: BTreeSet<(u32, u32, u32, u32)> = BTreeSet::new();
         let mut state = 12345u64;
         let mut rnd = || {

@@ -132,27 +132,31 @@ impl<T: bytemuck::Pod> ScratchVec<T> {
     /// whole pages past the values leave the resident set.
     pub fn truncate(&mut self, len: usize) {
         self.len = self.len.min(len);
-        if let Some(m) = &self.map {
-            let page = 4096;
-            let from = (self.len * std::mem::size_of::<T>()).div_ceil(page) * page;
-            if from < m.len() {
-                // SAFETY: as in `release`; these pages hold no live value.
-                let _ = unsafe { m.unchecked_advise_range(memmap2::UncheckedAdvice::DontNeed, from, m.len() - from) };
-            }
-        }
+        self.release_range(self.len..self.capacity);
     }
 
-    /// Grow to `len` values, the new ones `value` (or shrink to it).
-    pub fn resize(&mut self, len: usize, value: T) -> Result<(), StoreError> {
-        if len <= self.len {
-            self.truncate(len);
-            return Ok(());
-        }
-        let at = self.len;
-        self.reserve(len - at)?;
-        self.len = len;
-        self[at..].fill(value);
+    /// `n` more values holding what the file holds there (zeros, or values
+    /// from before a `truncate`), for a caller that overwrites them; no
+    /// page is touched.
+    pub fn grow_unset(&mut self, n: usize) -> Result<(), StoreError> {
+        self.reserve(n)?;
+        // Every bit pattern is a valid `T` (Pod) and the file covers them.
+        self.len += n;
         Ok(())
+    }
+
+    /// Drop the whole pages of values `range` from the resident set (the
+    /// values stay, as with `release`).
+    pub fn release_range(&self, range: std::ops::Range<usize>) {
+        let Some(m) = &self.map else { return };
+        let page = 4096;
+        let size = std::mem::size_of::<T>();
+        let from = (range.start * size).div_ceil(page) * page;
+        let to = (range.end.min(self.capacity) * size) / page * page;
+        if from < to {
+            // SAFETY: as in `release`.
+            let _ = unsafe { m.unchecked_advise_range(memmap2::UncheckedAdvice::DontNeed, from, to - from) };
+        }
     }
 
     /// Drop this array's pages from the resident set; the values stay.
@@ -275,7 +279,7 @@ mod tests {
     }
 
     #[test]
-    fn truncate_drops_the_tail_pages_and_resize_refills() {
+    fn truncate_and_release_range_drop_pages_and_keep_values() {
         let dir = tempfile::tempdir().unwrap();
         let mut v: ScratchVec<u8> = ScratchVec::filled(dir.path(), "c", 64 << 20, 1).unwrap();
         v[4095] = 3;
@@ -284,9 +288,13 @@ mod tests {
         let after = resident_bytes();
         assert!(before >= after + (48 << 20), "{before} → {after}");
         assert_eq!((v.len(), v[4095]), (4096, 3), "the kept values stay");
-        v.resize(8192, 5).unwrap();
-        assert!(v[4096..].iter().all(|&x| x == 5), "grown values are the fill, not what the file held");
-        v.resize(10, 0).unwrap();
-        assert_eq!(v.len(), 10);
+        v.grow_unset(32 << 20).unwrap();
+        assert_eq!(v.len(), 4096 + (32 << 20));
+        v[4096..].fill(5);
+        let before = resident_bytes();
+        v.release_range(4096..4096 + (32 << 20));
+        let after = resident_bytes();
+        assert!(before >= after + (24 << 20), "whole pages of the range leave: {before} → {after}");
+        assert!(v[4096..].iter().all(|&x| x == 5) && v[4095] == 3, "released values read back");
     }
 }
