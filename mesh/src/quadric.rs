@@ -17,8 +17,14 @@
 
 use crate::vec3::{cross, dot, norm, sub};
 
-/// Weight of boundary constraint planes relative to face planes.
-pub const BOUNDARY_WEIGHT: f64 = 100.0;
+/// Weight of boundary constraint planes relative to face planes: a plane
+/// weighs `|edge|²`, about 2.3 equilateral triangles' area. At 100, the
+/// weight before, boundaries kept so many vertices that the interior paid
+/// (`jnd bench simplify --sizes 100000`, RMS % of the diagonal, 100 → 1:
+/// wuson at 10 % 0.570 → 0.438 (meshopt 0.497), bunny10k_textured at 2 %
+/// 0.929 → 0.663, two-cylinder-engine at 10 % 0.264 → 0.234; 10, 3 and 2
+/// lay between, not monotonically; docs/simplification.md).
+pub const BOUNDARY_WEIGHT: f64 = 1.0;
 
 /// Maps positions into the unit cube: `q = (p − center) · scale`, in f64.
 #[derive(Debug, Clone, Copy)]

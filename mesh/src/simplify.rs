@@ -690,10 +690,10 @@ impl Mesh {
     /// stands for, `error` and `weight` their quadric sum's (error at `p`,
     /// face area): over the faces' planes, plus over
     /// the boundary lines' constraint planes with their own weight where an
-    /// end is on a boundary. In the priority the constraints weigh
-    /// `BOUNDARY_WEIGHT` times more to hold boundaries in place; reported as
-    /// an error, that would overstate a boundary collapse several times
-    /// (two-cylinder-engine).
+    /// end is on a boundary. In the priority the constraints count error but
+    /// no area, to hold boundaries in place; reported as an error, that
+    /// would overstate a boundary collapse (two-cylinder-engine, with the
+    /// constraints 100 times heavier then: several times).
     fn deviation(&self, error: f64, weight: f64, a: u32, b: u32, p: [f64; 3]) -> f64 {
         let (sa, sb) = (self.line_slot[a as usize], self.line_slot[b as usize]);
         if sa == NONE && sb == NONE {
