@@ -23,7 +23,7 @@ use jnd_storage::StoreError;
 /// Scratch bytes of the collapse loop's mesh state per vertex and per
 /// triangle (`simplify::Mesh` and the loop's per-vertex marks).
 pub const STATE_BYTES_PER_VERTEX: u64 = 147;
-pub const STATE_BYTES_PER_TRIANGLE: u64 = 25;
+pub const STATE_BYTES_PER_TRIANGLE: u64 = 24;
 /// Factor between successive levels of a sweep.
 pub const LEVEL_STEP: f32 = 1.5;
 

@@ -40,7 +40,7 @@
 //!
 //! Output: the sequence of [`Collapse`]es, from which `progressive` builds
 //! the base mesh and vertex splits. Memory: the mesh state (147 bytes per
-//! vertex and 88 more per boundary vertex, 25 per triangle), the log (136
+//! vertex and 88 more per boundary vertex, 24 per triangle), the log (136
 //! bytes per collapse plus its lists) and the queue are memory-mapped
 //! scratch files; under a memory budget the queue is cut into spatial
 //! windows (`collapse_windows`) and the mapped pages are released whenever
@@ -305,7 +305,6 @@ struct Mesh {
     unit: ScratchVec<[f64; 3]>,
     pos: ScratchVec<[f32; 3]>,
     tris: ScratchVec<[u32; 3]>,
-    tri_alive: ScratchVec<u8>,
     head: ScratchVec<u32>,
     next: ScratchVec<u32>,
     alive: ScratchVec<u8>,
@@ -996,9 +995,6 @@ impl Mesh {
             removed_len += 1;
         }
         let merge = self.attrs.as_ref().map(|a| self.wedge_merge(a, s, t));
-        for &f in &removed[..removed_len as usize] {
-            self.tri_alive[f as usize] = 0;
-        }
         // Each vertex of the removed triangles once (the edge's ends are in both).
         let mut pruned: SmallVec<[u32; 4]> = SmallVec::new();
         for v in removed_tris[..removed_len as usize].iter().flatten() {
@@ -1115,7 +1111,6 @@ impl Mesh {
         self.unit.release();
         self.pos.release();
         self.tris.release();
-        self.tri_alive.release();
         self.head.release();
         self.next.release();
         self.alive.release();
@@ -1193,7 +1188,6 @@ pub fn simplify(
         unit,
         pos: ScratchVec::from_slice(scratch, "pos.f32x3", positions)?,
         tris: ScratchVec::from_slice(scratch, "tris.u32x3", tris)?,
-        tri_alive: ScratchVec::filled(scratch, "tri_alive.u8", tris.len(), 1)?,
         head,
         next,
         alive: ScratchVec::filled(scratch, "alive.u8", n, 1)?,
