@@ -372,4 +372,44 @@ mod tests {
         let changed = model.collapse_distances(&[collapse([0.0, 0.0, 1.0], [0.0, 0.0, 1.0], [[0.5; 3], [0.3, 0.5, 0.5]], 0.01)])[0];
         assert!(changed > same, "{changed} vs {same}");
     }
+
+    #[test]
+    fn ranked_terms_give_the_values_of_every_term() {
+        // Turns from 1e-6 rad (where the f32 cosine rounds) to 0.5, two
+        // materials, few colour levels (shared and different classes).
+        let materials = vec![Material::default(), Material { metallic: 1.0, roughness: 0.2, base_colour: [0.9, 0.7, 0.4], anisotropy: 0.5 }];
+        let model = PerceptualModel::new(PerceptualSettings { materials, colour_levels: 3, ..Default::default() }, (0..16).map(|v| v % 2).collect(), None);
+        let mut state = 0x1234_5678_9abc_def0u64;
+        let mut next = move || {
+            state ^= state << 13;
+            state ^= state >> 7;
+            state ^= state << 17;
+            (state >> 11) as f64 / (1u64 << 53) as f64
+        };
+        let mut random_look = |turn: f64, next: &mut dyn FnMut() -> f64| {
+            let k = 10f64.powf(2.0 * next() - 1.0);
+            let n = [turn * (next() - 0.5), turn * (next() - 0.5), 1.0];
+            Look { kappa_lo: k * next(), torsion: 0.5 * k * next(), ..look(n, k, [next() as f32, next() as f32, next() as f32]) }
+        };
+        let collapses: Vec<CollapseLooks> = (0..4000u32)
+            .map(|i| {
+                let turn = 10f64.powf(-6.0 + 5.7 * next());
+                let radius = 10f64.powf(-3.0 * next());
+                let (original, previous, new) = (random_look(turn, &mut next), random_look(turn, &mut next), random_look(turn, &mut next));
+                if i % 4 == 0 {
+                    // A flat, unchanged patch: never visible.
+                    let flat = Look { kappa_lo: 0.0, kappa_hi: 0.0, torsion: 0.0, ..original };
+                    return CollapseLooks { source: i % 16, target: i % 16, original: flat, previous: flat, new: flat, radius };
+                }
+                CollapseLooks { source: i % 16, target: (i / 16) % 16, original, previous, new, radius }
+            })
+            .collect();
+        let comparisons: Vec<VisualComparison> = collapses.iter().flat_map(|c| model.comparisons_of(c)).collect();
+        let every = model.distances_cpu_all_terms(&comparisons);
+        assert_eq!(model.distances_cpu(&comparisons), every);
+        let per_collapse: Vec<f64> = every.chunks(COMPARISONS).map(|c| c.iter().copied().fold(0f32, f32::max) as f64).collect();
+        assert_eq!(model.collapse_distances(&collapses), per_collapse);
+        let visible = every.iter().filter(|&&d| d > 0.0).count();
+        assert!(visible > every.len() / 10 && visible < every.len(), "a mix of visible and invisible: {visible}");
+    }
 }

@@ -57,6 +57,26 @@ pub fn params(terms: usize, lights: usize, band_edges: [f32; MASK_BANDS]) -> Vis
     }
 }
 
+/// Per CSF (achromatic, chromatic), a difference `δ` below which no term
+/// can reach past `best` at any frequency `f ≥ f_pos`: its `C* ≥ 1/δ` then
+/// exceeds `C(best/reach)` (the falling side; below the peak frequency
+/// only the peak), so its frequency stays under `best/reach`. Shrunk by
+/// 0.1 % so that Newton's tolerance and f32 rounding never decide.
+struct SkipBelow {
+    below: [f32; 2],
+}
+
+impl SkipBelow {
+    fn new(vd: &VisualDistance, best: f32, reach: f32) -> SkipBelow {
+        let at = best / reach;
+        let least = |csf: &Csf| {
+            let c = if at > csf.peak_frequency { csf.value(at) } else { csf.peak };
+            if c > 0.0 { 0.999 / c } else { f32::INFINITY }
+        };
+        SkipBelow { below: [least(vd.achromatic), least(vd.chromatic)] }
+    }
+}
+
 /// The CPU twin: the kernel's constants and term frequencies.
 pub struct VisualDistance<'a> {
     pub params: VisualParams,
@@ -107,19 +127,42 @@ impl<'a> VisualDistance<'a> {
     /// a term's `δ ≤ 3·max(A1, A2)` (`|a1 − a2| ≤ max`, the shift ≤ 2), so
     /// `C* ≥ 1/δ`, its frequency at most the key, and `f ≥ f_pos`; a term
     /// in neither list has `3·max(A1, A2)·C_peak ≤ 1` and is never visible.
+    /// Before a term is evaluated, its own bound `δ ≤ gap + min(A1, A2)·min(2, φ)`
+    /// (`gap = 0` within a class, else `max(A1, A2)`) is held against the
+    /// least difference that could still beat the best at `f_pos`,
+    /// `1/C(best/reach)` (see [`SkipBelow`]): the shift `√(2 − 2 cos φ)` is
+    /// at most `φ`, so most terms are passed over for a few multiplications.
     pub fn distance_ranked(&self, c: &VisualComparison, slot_a: &[f32], slot_b: &[f32], rank_a: &[(u32, f32)], rank_b: &[(u32, f32)], start: f32) -> f32 {
         let mut best = start;
         for ch in 0..3 {
             best = self.term(c, 0, ch, slot_a, slot_b, best);
         }
         let reach = 180.0 / (std::f32::consts::PI * c.f_pos);
-        let ranks: &[&[(u32, f32)]] = if c.class_a == c.class_b { &[rank_a] } else { &[rank_a, rank_b] };
+        let max_at = self.params.lights as usize * self.params.terms as usize * 3;
+        let same = c.class_a == c.class_b;
+        let mut skip = SkipBelow::new(self, best, reach);
+        let ranks: &[&[(u32, f32)]] = if same { &[rank_a] } else { &[rank_a, rank_b] };
         for rank in ranks {
             for &(i, key) in rank.iter() {
                 if key * reach <= best {
                     break;
                 }
-                best = self.term(c, i as usize / 3, i as usize % 3, slot_a, slot_b, best);
+                let (k, ch) = (i as usize / 3, i as usize % 3);
+                let om = self.omegas[k];
+                let (p0, p1, p2) = (c.alpha[0] * om[0], c.alpha[1] * om[1], c.alpha[2] * om[2]);
+                // f32 cosine near 1 loses bits: the computed shift may pass
+                // φ by about 5e-4; the margin covers it.
+                let shift = ((p0 * p0 + p1 * p1 + p2 * p2).sqrt() * 1.001 + 1e-3).min(2.0);
+                let (a1, a2) = (slot_a[max_at + i as usize], slot_b[max_at + i as usize]);
+                let bound = if same { a1 * shift } else { a1.max(a2) + a1.min(a2) * shift };
+                if bound < skip.below[(ch != 0) as usize] {
+                    continue;
+                }
+                let was = best;
+                best = self.term(c, k, ch, slot_a, slot_b, best);
+                if best != was {
+                    skip = SkipBelow::new(self, best, reach);
+                }
             }
         }
         best
