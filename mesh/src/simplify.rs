@@ -330,6 +330,11 @@ struct Mesh {
     /// Perceptual metric: record priorities are split distances, this
     /// many object units per unit of geometric deviation (§1.1 bound).
     distance_factor: Option<f64>,
+    /// Perceptual metric: every live vertex's [`Mesh::look_now`], brought
+    /// up to date after each block for the vertices whose 1-ring it
+    /// changed (the block's stamped vertices), so a test reads its
+    /// corners' looks instead of computing them.
+    current_looks: Option<ScratchVec<Look>>,
 }
 
 /// The input surface as the perceptual test reads it: every vertex's look
@@ -826,12 +831,12 @@ impl Mesh {
 
     /// The triangles around the edge, the survivors, and the survivors'
     /// geometry once the collapse has moved its vertex to `c.place`.
-    fn star(&self, c: &Candidate) -> (Vec<u32>, Vec<u32>, Vec<[[f64; 3]; 3]>) {
+    fn star(&self, c: &Candidate) -> (Ring, Ring, SmallVec<[[[f64; 3]; 3]; 32]>) {
         let (s, t) = (c.source, c.target);
-        let mut all: Vec<u32> = self.tris_around(s).chain(self.tris_around(t)).collect();
+        let mut all: Ring = self.tris_around(s).chain(self.tris_around(t)).collect();
         all.sort_unstable();
         all.dedup();
-        let survivors: Vec<u32> = all.iter().copied().filter(|&f| { let tri = self.tris[f as usize]; !(tri.contains(&s) && tri.contains(&t)) }).collect();
+        let survivors: Ring = all.iter().copied().filter(|&f| { let tri = self.tris[f as usize]; !(tri.contains(&s) && tri.contains(&t)) }).collect();
         let geom = survivors
             .iter()
             .map(|&f| self.tris[f as usize].map(|u| if u == s || u == t { c.place } else { self.unit[u as usize] }))
@@ -916,8 +921,8 @@ impl Mesh {
                 best = (d, tri, w);
             }
         }
-        let corner = best.1.map(|v| self.look_now(v));
-        let previous = Look::blend([&corner[0], &corner[1], &corner[2]], best.2);
+        let looks = self.current_looks.as_ref().expect("the perceptual metric keeps current looks");
+        let previous = Look::blend(best.1.map(|v| &looks[v as usize]), best.2);
         CollapseLooks { source: s, target: t, original: original.look_at(c.place, [s, t], &self.norm), previous, new, radius }
     }
 
@@ -1119,6 +1124,9 @@ impl Mesh {
         self.lines.release();
         self.generation.release();
         self.flags.release();
+        if let Some(l) = &self.current_looks {
+            l.release();
+        }
         if let Some(a) = &self.attrs {
             a.quadrics.release();
             a.wedge.release();
@@ -1200,6 +1208,7 @@ pub fn simplify(
         attrs: None,
         rim: None,
         distance_factor: opts.visual.map(|v| v.distance_per_deviation()),
+        current_looks: None,
     };
     if over_budget() {
         m.release();
@@ -1260,6 +1269,7 @@ pub fn simplify(
                 }
             }
             drop(fill);
+            m.current_looks = Some(ScratchVec::from_slice(scratch, "current_look", &looks)?);
             Some(OriginalSurface { positions, tris, looks, first, corner_tri })
         }
         None => None,
@@ -1551,6 +1561,14 @@ pub fn simplify(
                     }
                 }
             }
+        }
+        if let Some(mut looks) = m.current_looks.take() {
+            touched.retain(|&v| m.alive[v as usize] != 0);
+            let fresh: Vec<Look> = touched.par_iter().map(|&v| m.look_now(v)).collect();
+            for (&v, l) in touched.iter().zip(fresh) {
+                looks[v as usize] = l;
+            }
+            m.current_looks = Some(looks);
         }
         touched.clear();
         for p in pairs.iter_mut() {
