@@ -1416,8 +1416,13 @@ pub fn simplify(
                 Popped::Tested(_, _, Err(_)) => {}
             }
         }
-        // Apply accepted ones by priority.
-        tested.sort_unstable_by(|a, b| a.0.priority.total_cmp(&b.0.priority).then(a.0.target.cmp(&b.0.target)).then(a.0.source.cmp(&b.0.source)));
+        // Apply accepted ones by priority. The perceptual test sorts them
+        // once it has their distances; until then they stay in target
+        // order, which keeps its reads of the mesh local.
+        let by_priority = |a: &(CollapseRecord, Candidate, f64), b: &(CollapseRecord, Candidate, f64)| a.0.priority.total_cmp(&b.0.priority).then(a.0.target.cmp(&b.0.target)).then(a.0.source.cmp(&b.0.source));
+        if opts.visual.is_none() {
+            tested.sort_unstable_by(by_priority);
+        }
         if bound.is_some() && opts.visual.is_none() {
             // The tracked bound costs far more than the checks above, so it
             // is paid only where the collapse could be applied: the
@@ -1471,7 +1476,7 @@ pub fn simplify(
                 c.error = split;
                 true
             });
-            tested.sort_unstable_by(|a, b| a.0.priority.total_cmp(&b.0.priority).then(a.0.target.cmp(&b.0.target)).then(a.0.source.cmp(&b.0.source)));
+            tested.sort_unstable_by(by_priority);
             // Those whose neighbourhood a nearer one changes go back with
             // their split distance.
             requeue.extend(keep_independent(&m, &mut tested, &mut mark, &mut mark_no).into_iter().map(|(r, _)| r));
