@@ -878,7 +878,16 @@ impl Mesh {
     /// The look of live vertex `v` now (curvatures per object unit).
     fn look_now(&self, v: u32) -> Look {
         let n = self.vertex_normal(v);
-        let ring: SmallVec<[[f64; 3]; 32]> = self.neighbors(v).iter().map(|&u| self.unit[u as usize]).collect();
+        // Each neighbour once per triangle it shares with `v`: curvatures
+        // and radii are extremes over the ring, which repeats leave alone.
+        let ring: SmallVec<[[f64; 3]; 64]> = self
+            .corners(v)
+            .flat_map(|c| {
+                let (tri, k) = (self.tris[(c / 3) as usize], (c % 3) as usize);
+                [tri[(k + 1) % 3], tri[(k + 2) % 3]]
+            })
+            .map(|u| self.unit[u as usize])
+            .collect();
         let (lo, hi, tors) = curvatures(self.unit[v as usize], n, &ring);
         let k = self.norm.scale;
         Look { normal: n, tangent: [0.0; 3], kappa_lo: lo * k, kappa_hi: hi * k, torsion: tors * k, colour: self.colour_now(v), material: 0 }
@@ -893,12 +902,12 @@ impl Mesh {
         let (s, t) = (c.source, c.target);
         let (all, _, geom) = self.star(c);
         let mut n = [0.0; 3];
-        let mut ring: SmallVec<[[f64; 3]; 32]> = SmallVec::new();
+        let mut ring: SmallVec<[[f64; 3]; 64]> = SmallVec::new();
         for tri in &geom {
             let x = cross(sub(tri[1], tri[0]), sub(tri[2], tri[0]));
             n = [n[0] + x[0], n[1] + x[1], n[2] + x[2]];
             for &p in tri {
-                if p != c.place && !ring.contains(&p) {
+                if p != c.place {
                     ring.push(p);
                 }
             }
