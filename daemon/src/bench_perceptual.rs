@@ -56,7 +56,7 @@ fn throughput(cfg: &Config) -> (String, Value) {
     let look = |s: &mut u64, base: [f64; 3]| {
         let n = normalize([base[0] + 0.05 * (rng(s) - 0.5), base[1] + 0.05 * (rng(s) - 0.5), base[2]]);
         let k = 10f64.powf(2.0 * rng(s) - 1.0);
-        Look { normal: n, tangent: [0.0; 3], kappa_lo: k * rng(s), kappa_hi: k, torsion: 0.5 * k * rng(s), colour: [0.5 + 0.1 * rng(s) as f32; 3], material: 0 }
+        Look { normal: n, kappa_lo: k * rng(s), kappa_hi: k, torsion: 0.5 * k * rng(s), colour: [0.5 + 0.1 * rng(s) as f32; 3], material: 0 }
     };
     let collapses: Vec<CollapseLooks> = (0..50_000)
         .map(|_| {

@@ -890,7 +890,7 @@ impl Mesh {
             .collect();
         let (lo, hi, tors) = curvatures(self.unit[v as usize], n, &ring);
         let k = self.norm.scale;
-        Look { normal: n, tangent: [0.0; 3], kappa_lo: lo * k, kappa_hi: hi * k, torsion: tors * k, colour: self.colour_now(v), material: 0 }
+        Look { normal: n, kappa_lo: lo * k, kappa_hi: hi * k, torsion: tors * k, colour: self.colour_now(v), material: 0 }
     }
 
     /// What the perceptual test compares for a (valid) collapse: at the
@@ -920,7 +920,7 @@ impl Mesh {
         let (cs, ct) = (self.colour_now(s), self.colour_now(t));
         let colour = [0, 1, 2].map(|k| w * ct[k] + (1.0 - w) * cs[k]);
         let k = self.norm.scale;
-        let new = Look { normal: n, tangent: [0.0; 3], kappa_lo: lo * k, kappa_hi: hi * k, torsion: tors * k, colour, material: 0 };
+        let new = Look { normal: n, kappa_lo: lo * k, kappa_hi: hi * k, torsion: tors * k, colour, material: 0 };
         // The mesh before the collapse, at the closest point of its star.
         let mut best = (f64::INFINITY, [0u32; 3], [0.0; 3]);
         for &f in &all {

@@ -25,7 +25,6 @@ fn random_look(r: &mut Rng, near: [f64; 3], turn: f64) -> Look {
     let k = 10f64.powf(2.0 * r.next() - 1.0);
     Look {
         normal: n,
-        tangent: [0.0; 3],
         kappa_lo: k * r.next(),
         kappa_hi: k,
         torsion: k * r.next() * 0.5,

@@ -25,12 +25,12 @@
 
 use crate::vec3::{cross, dot, norm, sub};
 
-/// What the perceptual test needs of one vertex (88 bytes).
+/// What the perceptual test needs of one vertex: 64 bytes, one cache line
+/// (the tangent frame is derived from the normal, `reference_tangent`).
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, bytemuck::Pod, bytemuck::Zeroable)]
 pub struct Look {
     pub normal: [f64; 3],
-    pub tangent: [f64; 3],
     /// Smaller and larger principal curvature magnitudes, 1/unit.
     pub kappa_lo: f64,
     pub kappa_hi: f64,
@@ -51,7 +51,6 @@ impl Look {
         let heaviest = (0..3).max_by(|&a, &b| w[a].total_cmp(&w[b])).unwrap_or(0);
         Look {
             normal: normalize([0, 1, 2].map(|k| mix(&|l: &Look| l.normal[k]))),
-            tangent: [0.0; 3],
             kappa_lo: mix(&|l| l.kappa_lo),
             kappa_hi: mix(&|l| l.kappa_hi),
             torsion: mix(&|l| l.torsion),

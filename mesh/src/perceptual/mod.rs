@@ -325,7 +325,7 @@ mod tests {
     use super::*;
 
     fn look(normal: [f64; 3], kappa: f64, colour: [f32; 3]) -> Look {
-        Look { normal: frame::normalize(normal), tangent: [0.0; 3], kappa_lo: kappa, kappa_hi: kappa, torsion: 0.0, colour, material: 0 }
+        Look { normal: frame::normalize(normal), kappa_lo: kappa, kappa_hi: kappa, torsion: 0.0, colour, material: 0 }
     }
 
     fn collapse(model_normal: [f64; 3], new_normal: [f64; 3], colours: [[f32; 3]; 2], radius: f64) -> CollapseLooks {
