@@ -879,7 +879,7 @@ impl Mesh {
     fn look_now(&self, v: u32) -> Look {
         let n = self.vertex_normal(v);
         // Each neighbour once per triangle it shares with `v`: curvatures
-        // and radii are extremes over the ring, which repeats leave alone.
+        // are extremes over the ring, which repeats leave alone.
         let ring: SmallVec<[[f64; 3]; 64]> = self
             .corners(v)
             .flat_map(|c| {
@@ -906,6 +906,7 @@ impl Mesh {
         for tri in &geom {
             let x = cross(sub(tri[1], tri[0]), sub(tri[2], tri[0]));
             n = [n[0] + x[0], n[1] + x[1], n[2] + x[2]];
+            // Repeats stay: curvatures and the radius are extremes.
             for &p in tri {
                 if p != c.place {
                     ring.push(p);

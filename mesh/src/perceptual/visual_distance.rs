@@ -107,7 +107,7 @@ impl<'a> VisualDistance<'a> {
     /// (see [`VisualDistance::distance_ranked`]): `(3k + channel, key)`,
     /// largest key first, the DC term left out.
     pub fn rank(&self, slot: &[f32]) -> Vec<(u32, f32)> {
-        let max_at = self.params.lights as usize * self.params.terms as usize * 3;
+        let max_at = self.max_at();
         let mut out: Vec<(u32, f32)> = slot[max_at..]
             .iter()
             .enumerate()
@@ -138,7 +138,7 @@ impl<'a> VisualDistance<'a> {
             best = self.term(c, 0, ch, slot_a, slot_b, best);
         }
         let reach = 180.0 / (std::f32::consts::PI * c.f_pos);
-        let max_at = self.params.lights as usize * self.params.terms as usize * 3;
+        let max_at = self.max_at();
         let same = c.class_a == c.class_b;
         let mut skip = SkipBelow::new(self, best, reach);
         let ranks: &[&[(u32, f32)]] = if same { &[rank_a] } else { &[rank_a, rank_b] };
@@ -148,11 +148,9 @@ impl<'a> VisualDistance<'a> {
                     break;
                 }
                 let (k, ch) = (i as usize / 3, i as usize % 3);
-                let om = self.omegas[k];
-                let (p0, p1, p2) = (c.alpha[0] * om[0], c.alpha[1] * om[1], c.alpha[2] * om[2]);
                 // f32 cosine near 1 loses bits: the computed shift may pass
                 // φ by about 5e-4; the margin covers it.
-                let shift = ((p0 * p0 + p1 * p1 + p2 * p2).sqrt() * 1.001 + 1e-3).min(2.0);
+                let shift = (self.phase_shift(c, k) * 1.001 + 1e-3).min(2.0);
                 let (a1, a2) = (slot_a[max_at + i as usize], slot_b[max_at + i as usize]);
                 let bound = if same { a1 * shift } else { a1.max(a2) + a1.min(a2) * shift };
                 if bound < skip.below[(ch != 0) as usize] {
@@ -168,15 +166,27 @@ impl<'a> VisualDistance<'a> {
         best
     }
 
+    /// Where a slot's largest amplitudes over light angles begin (after
+    /// the `lights × terms × 3` per-light ones).
+    fn max_at(&self) -> usize {
+        self.params.lights as usize * self.params.terms as usize * 3
+    }
+
+    /// Term `k`'s phase shift `φ` under the comparison's rotation (radians).
+    fn phase_shift(&self, c: &VisualComparison, k: usize) -> f32 {
+        let om = self.omegas[k];
+        let (p0, p1, p2) = (c.alpha[0] * om[0], c.alpha[1] * om[1], c.alpha[2] * om[2]);
+        (p0 * p0 + p1 * p1 + p2 * p2).sqrt()
+    }
+
     /// The larger of `best` and term `k`'s distance in channel `ch`.
     fn term(&self, c: &VisualComparison, k: usize, ch: usize, slot_a: &[f32], slot_b: &[f32], best: f32) -> f32 {
         let p = &self.params;
         let (terms, lights) = (p.terms as usize, p.lights as usize);
-        let max_at = lights * terms * 3;
+        let max_at = self.max_at();
         let two_pi = std::f32::consts::TAU;
         let om = self.omegas[k];
-        let (p0, p1, p2) = (c.alpha[0] * om[0], c.alpha[1] * om[1], c.alpha[2] * om[2]);
-        let phi = (p0 * p0 + p1 * p1 + p2 * p2).sqrt();
+        let phi = self.phase_shift(c, k);
         let phi_max = phi.min(std::f32::consts::PI);
         let shift = (2.0 - 2.0 * phi_max.cos()).max(0.0).sqrt();
         let (w_lo, w_hi) = (om[0].min(om[1]), om[0].max(om[1]));
