@@ -352,9 +352,14 @@ impl OriginalSurface<'_> {
     /// around `near` to `p` (unit coordinates).
     fn look_at(&self, p: [f64; 3], near: [u32; 2], norm: &Normalizer) -> Look {
         let mut best = (f64::INFINITY, [0u32; 3], [1.0, 0.0, 0.0]);
-        for v in near {
+        for (i, v) in near.into_iter().enumerate() {
             for &f in &self.corner_tri[self.first[v as usize] as usize..self.first[v as usize + 1] as usize] {
                 let tri = self.tris[f as usize];
+                // A triangle around both was measured with the first (ties
+                // keep the first).
+                if i == 1 && tri.contains(&near[0]) {
+                    continue;
+                }
                 let (w, d) = point_triangle_closest(p, tri.map(|u| norm.to_unit(self.positions[u as usize])));
                 if d < best.0 {
                     best = (d, tri, w);
@@ -758,26 +763,29 @@ impl Mesh {
         if self.alive[s as usize] == 0 || self.alive[t as usize] == 0 {
             return Check::Never;
         }
-        let shared: SmallVec<[u32; 4]> = self.edge_tris(s, t).take(3).collect();
+        // Each end's triangles and neighbours, read once.
+        let star_of = |v: u32| {
+            let mut tris: SmallVec<[(u32, [u32; 3]); 16]> = SmallVec::new();
+            let mut ring = Ring::new();
+            for c in self.corners(v) {
+                let (tri, k) = (self.tris[(c / 3) as usize], (c % 3) as usize);
+                tris.push((c / 3, tri));
+                for u in [tri[(k + 1) % 3], tri[(k + 2) % 3]] {
+                    if !ring.contains(&u) {
+                        ring.push(u);
+                    }
+                }
+            }
+            (tris, ring)
+        };
+        let ((ts, ns), (tt, nt)) = (star_of(s), star_of(t));
+        let shared: SmallVec<[u32; 4]> = ts.iter().filter(|(_, tri)| tri.contains(&t)).map(|&(f, _)| f).take(3).collect();
         if shared.is_empty() || shared.len() > 2 {
             return Check::Retry;
         }
         // Link condition: the endpoints' only common neighbours are the
         // vertices opposite their edge.
-        let ns = self.neighbors(s);
-        let nt = self.neighbors(t);
-        let (mut i, mut j, mut common) = (0, 0, 0);
-        while i < ns.len() && j < nt.len() {
-            match ns[i].cmp(&nt[j]) {
-                std::cmp::Ordering::Less => i += 1,
-                std::cmp::Ordering::Greater => j += 1,
-                std::cmp::Ordering::Equal => {
-                    common += 1;
-                    i += 1;
-                    j += 1;
-                }
-            }
-        }
+        let common = ns.iter().filter(|u| nt.contains(u)).count();
         if common != shared.len() {
             return Check::Retry;
         }
@@ -803,27 +811,24 @@ impl Mesh {
             return Check::Never;
         }
         // No flips, no new slivers.
-        for v in [s, t] {
-            for f in self.tris_around(v) {
-                if shared.contains(&f) {
-                    continue;
-                }
-                let tri = self.tris[f as usize];
-                let before = tri.map(|u| self.unit[u as usize]);
-                let after = tri.map(|u| if u == s || u == t { c.place } else { self.unit[u as usize] });
-                let n0 = cross(sub(before[1], before[0]), sub(before[2], before[0]));
-                let n1 = cross(sub(after[1], after[0]), sub(after[2], after[0]));
-                let (l0, l1) = (dot(n0, n0).sqrt(), dot(n1, n1).sqrt());
-                if l1 <= 1e-14 * (1.0 + l0) {
-                    return Check::Retry;
-                }
-                if l0 > 0.0 && dot(n0, n1) < MAX_NORMAL_TURN_COS * l0 * l1 {
-                    return Check::Retry;
-                }
-                let (q0, q1) = (quality(before), quality(after));
-                if q1 < MIN_QUALITY && q1 < q0 {
-                    return Check::Retry;
-                }
+        for &(f, tri) in ts.iter().chain(&tt) {
+            if shared.contains(&f) {
+                continue;
+            }
+            let before = tri.map(|u| self.unit[u as usize]);
+            let after = [0, 1, 2].map(|k| if tri[k] == s || tri[k] == t { c.place } else { before[k] });
+            let n0 = cross(sub(before[1], before[0]), sub(before[2], before[0]));
+            let n1 = cross(sub(after[1], after[0]), sub(after[2], after[0]));
+            let (l0, l1) = (dot(n0, n0).sqrt(), dot(n1, n1).sqrt());
+            if l1 <= 1e-14 * (1.0 + l0) {
+                return Check::Retry;
+            }
+            if l0 > 0.0 && dot(n0, n1) < MAX_NORMAL_TURN_COS * l0 * l1 {
+                return Check::Retry;
+            }
+            let (q0, q1) = (quality(before), quality(after));
+            if q1 < MIN_QUALITY && q1 < q0 {
+                return Check::Retry;
             }
         }
         Check::Valid
@@ -900,14 +905,34 @@ impl Mesh {
     /// star (colour interpolated along the edge).
     fn looks(&self, c: &Candidate, original: &OriginalSurface) -> CollapseLooks {
         let (s, t) = (c.source, c.target);
-        let (all, _, geom) = self.star(c);
+        // The star's triangles ascending, as `star` lists them (a triangle
+        // around `t` that holds `s` is also around `s`), in one pass: the
+        // new star's normal and ring, and the closest point of the old star.
+        let mut all: Ring = self.tris_around(s).collect();
+        for f in self.tris_around(t) {
+            if !self.tris[f as usize].contains(&s) {
+                all.push(f);
+            }
+        }
+        all.sort_unstable();
         let mut n = [0.0; 3];
         let mut ring: SmallVec<[[f64; 3]; 64]> = SmallVec::new();
-        for tri in &geom {
-            let x = cross(sub(tri[1], tri[0]), sub(tri[2], tri[0]));
+        let mut best = (f64::INFINITY, [0u32; 3], [0.0; 3]);
+        for &f in &all {
+            let tri = self.tris[f as usize];
+            let before = tri.map(|v| self.unit[v as usize]);
+            let (w, d) = point_triangle_closest(c.place, before);
+            if d < best.0 {
+                best = (d, tri, w);
+            }
+            if tri.contains(&s) && tri.contains(&t) {
+                continue;
+            }
+            let after = [0, 1, 2].map(|k| if tri[k] == s || tri[k] == t { c.place } else { before[k] });
+            let x = cross(sub(after[1], after[0]), sub(after[2], after[0]));
             n = [n[0] + x[0], n[1] + x[1], n[2] + x[2]];
             // Repeats stay: curvatures and the radius are extremes.
-            for &p in tri {
+            for p in after {
                 if p != c.place {
                     ring.push(p);
                 }
@@ -923,14 +948,6 @@ impl Mesh {
         let k = self.norm.scale;
         let new = Look { normal: n, kappa_lo: lo * k, kappa_hi: hi * k, torsion: tors * k, colour, material: 0 };
         // The mesh before the collapse, at the closest point of its star.
-        let mut best = (f64::INFINITY, [0u32; 3], [0.0; 3]);
-        for &f in &all {
-            let tri = self.tris[f as usize];
-            let (w, d) = point_triangle_closest(c.place, tri.map(|v| self.unit[v as usize]));
-            if d < best.0 {
-                best = (d, tri, w);
-            }
-        }
         let looks = self.current_looks.as_ref().expect("the perceptual metric keeps current looks");
         let previous = Look::blend(best.1.map(|v| &looks[v as usize]), best.2);
         CollapseLooks { source: s, target: t, original: original.look_at(c.place, [s, t], &self.norm), previous, new, radius }
