@@ -335,6 +335,12 @@ struct Mesh {
     /// changed (the block's stamped vertices), so a test reads its
     /// corners' looks instead of computing them.
     current_looks: Option<ScratchVec<Look>>,
+    /// Perceptual metric: per corner `3 f + k`, the split distance last
+    /// tested for the edge from that corner to the next of its triangle
+    /// (0 before any test), object units. A collapse renames the source in
+    /// its surviving triangles, so an edge the target gains from the source
+    /// inherits the distance of the edge it continues.
+    edge_hints: Option<ScratchVec<f32>>,
 }
 
 /// The input surface as the perceptual test reads it: every vertex's look
@@ -861,6 +867,38 @@ impl Mesh {
         self.generation[s as usize].wrapping_add(self.generation[t as usize])
     }
 
+    /// The corners `3 f + k` whose edge to the next corner is `a`–`b`.
+    fn edge_corners(&self, a: u32, b: u32) -> impl Iterator<Item = usize> + '_ {
+        self.edge_tris(a, b).filter_map(move |f| {
+            let tri = self.tris[f as usize];
+            (0..3).find(|&k| (tri[k] == a && tri[(k + 1) % 3] == b) || (tri[k] == b && tri[(k + 1) % 3] == a)).map(|k| 3 * f as usize + k)
+        })
+    }
+
+    /// The smaller tested split distance its triangles hold for edge
+    /// `a`–`b` (0 when one holds none).
+    fn edge_hint(&self, hints: &[f32], a: u32, b: u32) -> f32 {
+        self.edge_corners(a, b).map(|c| hints[c]).reduce(f32::min).unwrap_or(0.0)
+    }
+
+    /// The record to queue for edge `a`–`b`. Perceptual metric: where its
+    /// triangles hold a tested distance above the geometric floor, the
+    /// record carries that distance as an estimate and the complement of
+    /// the edge's generation, so it is tested when it comes up, not
+    /// trusted (the distance of a changed edge is no bound: like a record
+    /// whose edge changed, it may come up late).
+    fn fresh_record(&self, a: u32, b: u32) -> CollapseRecord {
+        let mut r = self.record(&self.price(a, b));
+        if let Some(h) = &self.edge_hints {
+            let hint = self.edge_hint(h, a, b);
+            if hint > r.priority {
+                r.priority = hint;
+                r.generation = !r.generation;
+            }
+        }
+        r
+    }
+
     fn record(&self, c: &Candidate) -> CollapseRecord {
         let priority = match self.distance_factor {
             Some(k) => k * self.distance_bound(c),
@@ -1154,6 +1192,9 @@ impl Mesh {
         if let Some(l) = &self.current_looks {
             l.release();
         }
+        if let Some(h) = &self.edge_hints {
+            h.release();
+        }
         if let Some(a) = &self.attrs {
             a.quadrics.release();
             a.wedge.release();
@@ -1236,6 +1277,7 @@ pub fn simplify(
         rim: None,
         distance_factor: opts.visual.map(|v| v.distance_per_deviation()),
         current_looks: None,
+        edge_hints: None,
     };
     if over_budget() {
         m.release();
@@ -1297,6 +1339,7 @@ pub fn simplify(
             }
             drop(fill);
             m.current_looks = Some(ScratchVec::from_slice(scratch, "current_look", &looks)?);
+            m.edge_hints = Some(ScratchVec::filled(scratch, "edge_hint.f32", 3 * tris.len(), 0f32)?);
             Some(OriginalSurface { positions, tris, looks, first, corner_tri })
         }
         None => None,
@@ -1485,15 +1528,22 @@ pub fn simplify(
         // must come back with its distance, not its floor, or it returns
         // in the next block to be tested again.
         if let (Some(visual), Some(original), Some(k)) = (opts.visual, original_surface.as_ref(), m.distance_factor) {
-            let looks: Vec<CollapseLooks> = tested.par_iter().filter(|(_, c, _)| c.known_split.is_none()).map(|(_, c, _)| m.looks(c, original)).collect();
+            // Each test's looks, and the corners of its edge (for the hints).
+            let (looks, corners): (Vec<CollapseLooks>, Vec<SmallVec<[usize; 2]>>) =
+                tested.par_iter().filter(|(_, c, _)| c.known_split.is_none()).map(|(_, c, _)| (m.looks(c, original), m.edge_corners(c.source, c.target).collect())).unzip();
             let seen = visual.collapse_distances(&looks);
-            let mut seen = seen.into_iter();
+            let (mut seen, mut corners) = (seen.into_iter(), corners.into_iter());
             let with_bound = bound.is_some();
+            let mut found: Vec<(SmallVec<[usize; 2]>, f32)> = Vec::with_capacity(looks.len());
             tested.retain_mut(|(r, c, d)| {
                 let deviation = if with_bound { *d / m.norm.scale } else { m.distance_bound(c) };
                 let split = match c.known_split {
                     Some(s) => s as f64,
-                    None => seen.next().unwrap_or(0.0).max(k * deviation),
+                    None => {
+                        let split = seen.next().unwrap_or(0.0).max(k * deviation);
+                        found.push((corners.next().unwrap_or_default(), split as f32));
+                        split
+                    }
                 };
                 if split as f32 > threshold {
                     requeue.push(CollapseRecord { priority: split as f32, ..*r });
@@ -1503,6 +1553,13 @@ pub fn simplify(
                 c.error = split;
                 true
             });
+            if let Some(hints) = m.edge_hints.as_mut() {
+                for (at, split) in found {
+                    for corner in at {
+                        hints[corner] = split;
+                    }
+                }
+            }
             tested.sort_unstable_by(by_priority);
             // Those whose neighbourhood a nearer one changes go back with
             // their split distance.
@@ -1609,7 +1666,7 @@ pub fn simplify(
         pairs.sort_unstable();
         pairs.dedup();
         pairs.retain(|&(a, b)| m.alive[a as usize] != 0 && m.alive[b as usize] != 0);
-        requeue.par_extend(pairs.par_iter().map(|&(a, b)| m.record(&m.price(a, b))));
+        requeue.par_extend(pairs.par_iter().map(|&(a, b)| m.fresh_record(a, b)));
         pairs.clear();
         queue.push(&mut requeue)?;
         shed_if_over_budget!();
