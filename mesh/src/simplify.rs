@@ -355,25 +355,25 @@ struct OriginalSurface<'a> {
 
 impl OriginalSurface<'_> {
     /// The original look at the closest point of the original triangles
-    /// around `near` to `p` (unit coordinates).
+    /// around `near` to `p` (unit coordinates); of equally close triangles
+    /// the first in index order, as [`Mesh::looks`] chooses on the star.
     fn look_at(&self, p: [f64; 3], near: [u32; 2], norm: &Normalizer) -> Look {
-        let mut best = (f64::INFINITY, [0u32; 3], [1.0, 0.0, 0.0]);
+        let mut best = (f64::INFINITY, u32::MAX, [0u32; 3], [1.0, 0.0, 0.0]);
         for (i, v) in near.into_iter().enumerate() {
             for &f in &self.corner_tri[self.first[v as usize] as usize..self.first[v as usize + 1] as usize] {
                 let tri = self.tris[f as usize];
-                // A triangle around both was measured with the first (ties
-                // keep the first).
+                // A triangle around both was measured with the first.
                 if i == 1 && tri.contains(&near[0]) {
                     continue;
                 }
                 let (w, d) = point_triangle_closest(p, tri.map(|u| norm.to_unit(self.positions[u as usize])));
-                if d < best.0 {
-                    best = (d, tri, w);
+                if d < best.0 || (d == best.0 && f < best.1) {
+                    best = (d, f, tri, w);
                 }
             }
         }
-        let l = best.1.map(|u| &self.looks[u as usize]);
-        Look::blend(l, best.2)
+        let l = best.2.map(|u| &self.looks[u as usize]);
+        Look::blend(l, best.3)
     }
 
     fn release(&self) {
@@ -907,31 +907,26 @@ impl Mesh {
         CollapseRecord { priority: priority as f32, target: c.target, source: c.source, generation: self.generation_of(c.source, c.target) }
     }
 
-    /// Unit normal at `v` from its live triangles (area-weighted).
-    fn vertex_normal(&self, v: u32) -> [f64; 3] {
+    /// The look of live vertex `v` now (curvatures per object unit): the
+    /// area-weighted normal of its live triangles, and each neighbour once
+    /// per triangle it shares with `v` (curvatures are extremes over the
+    /// ring, which repeats leave alone), in one walk of its corners.
+    fn look_now(&self, v: u32) -> Look {
+        let at = self.unit[v as usize];
         let mut n = [0.0; 3];
-        for f in self.tris_around(v) {
-            let [a, b, c] = self.tris[f as usize].map(|u| self.unit[u as usize]);
-            let x = cross(sub(b, a), sub(c, a));
+        let mut ring: SmallVec<[[f64; 3]; 64]> = SmallVec::new();
+        for c in self.corners(v) {
+            let (tri, k) = (self.tris[(c / 3) as usize], (c % 3) as usize);
+            let mut p = [at; 3];
+            for j in [(k + 1) % 3, (k + 2) % 3] {
+                p[j] = self.unit[tri[j] as usize];
+                ring.push(p[j]);
+            }
+            let x = cross(sub(p[1], p[0]), sub(p[2], p[0]));
             n = [n[0] + x[0], n[1] + x[1], n[2] + x[2]];
         }
-        crate::perceptual::frame::normalize(n)
-    }
-
-    /// The look of live vertex `v` now (curvatures per object unit).
-    fn look_now(&self, v: u32) -> Look {
-        let n = self.vertex_normal(v);
-        // Each neighbour once per triangle it shares with `v`: curvatures
-        // are extremes over the ring, which repeats leave alone.
-        let ring: SmallVec<[[f64; 3]; 64]> = self
-            .corners(v)
-            .flat_map(|c| {
-                let (tri, k) = (self.tris[(c / 3) as usize], (c % 3) as usize);
-                [tri[(k + 1) % 3], tri[(k + 2) % 3]]
-            })
-            .map(|u| self.unit[u as usize])
-            .collect();
-        let (lo, hi, tors) = curvatures(self.unit[v as usize], n, &ring);
+        let n = crate::perceptual::frame::normalize(n);
+        let (lo, hi, tors) = curvatures(at, n, &ring);
         let k = self.norm.scale;
         Look { normal: n, kappa_lo: lo * k, kappa_hi: hi * k, torsion: tors * k, colour: self.colour_now(v), material: 0 }
     }
@@ -940,8 +935,14 @@ impl Mesh {
     /// new vertex, the original surface's look at the closest point of the
     /// original triangles around the endpoints (`original`), the current
     /// mesh's at the closest point of the star, and its own on the new
-    /// star (colour interpolated along the edge).
-    fn looks(&self, c: &Candidate, original: &OriginalSurface) -> CollapseLooks {
+    /// star (colour interpolated along the edge). `stamp` is non-zero for
+    /// vertices whose 1-ring a collapse changed: where neither end's is,
+    /// the star is the original surface there, and where the closest
+    /// triangle's corners' are not either, their looks are the original
+    /// ones, so the two looks are the same and the original one is not
+    /// searched for (both searches take the first of equally close
+    /// triangles in index order).
+    fn looks(&self, c: &Candidate, original: &OriginalSurface, stamp: &[u32]) -> CollapseLooks {
         let (s, t) = (c.source, c.target);
         // The star's triangles ascending, as `star` lists them (a triangle
         // around `t` that holds `s` is also around `s`), in one pass: the
@@ -988,7 +989,9 @@ impl Mesh {
         // The mesh before the collapse, at the closest point of its star.
         let looks = self.current_looks.as_ref().expect("the perceptual metric keeps current looks");
         let previous = Look::blend(best.1.map(|v| &looks[v as usize]), best.2);
-        CollapseLooks { source: s, target: t, original: original.look_at(c.place, [s, t], &self.norm), previous, new, radius }
+        let untouched = stamp[s as usize] == 0 && stamp[t as usize] == 0 && best.1.iter().all(|&v| stamp[v as usize] == 0);
+        let original = if untouched { previous } else { original.look_at(c.place, [s, t], &self.norm) };
+        CollapseLooks { source: s, target: t, original, previous, new, radius }
     }
 
     /// Linear RGB of `v`'s first corner's wedge, white without colours.
@@ -1530,7 +1533,7 @@ pub fn simplify(
         if let (Some(visual), Some(original), Some(k)) = (opts.visual, original_surface.as_ref(), m.distance_factor) {
             // Each test's looks, and the corners of its edge (for the hints).
             let (looks, corners): (Vec<CollapseLooks>, Vec<SmallVec<[usize; 2]>>) =
-                tested.par_iter().filter(|(_, c, _)| c.known_split.is_none()).map(|(_, c, _)| (m.looks(c, original), m.edge_corners(c.source, c.target).collect())).unzip();
+                tested.par_iter().filter(|(_, c, _)| c.known_split.is_none()).map(|(_, c, _)| (m.looks(c, original, &stamp), m.edge_corners(c.source, c.target).collect())).unzip();
             let seen = visual.collapse_distances(&looks);
             let (mut seen, mut corners) = (seen.into_iter(), corners.into_iter());
             let with_bound = bound.is_some();

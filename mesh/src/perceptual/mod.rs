@@ -304,17 +304,24 @@ impl PerceptualModel {
     }
 
     /// The CPU twin per collapse: its comparisons share the best distance
-    /// so far, so the later ones stop early.
+    /// so far, so the later ones stop early, and one the same as the one
+    /// before it (an untouched neighbourhood: the mesh before the collapse
+    /// is the original there) is not evaluated again.
     fn collapse_distances_cpu(&self, comparisons: &[VisualComparison]) -> Vec<f64> {
         self.prepare_slots(comparisons);
         let vd = VisualDistance::new(self.params, &self.omegas);
         comparisons
             .par_chunks(COMPARISONS)
             .map(|these| {
-                these.iter().fold(0f32, |best, c| {
+                let mut best = 0f32;
+                for (i, c) in these.iter().enumerate() {
+                    if i > 0 && these[i - 1] == *c {
+                        continue;
+                    }
                     let (a, b) = (self.slot_ranked(c.class_a), self.slot_ranked(c.class_b));
-                    vd.distance_ranked(c, &a.data, &b.data, &a.rank, &b.rank, best)
-                }) as f64
+                    best = vd.distance_ranked(c, &a.data, &b.data, &a.rank, &b.rank, best);
+                }
+                best as f64
             })
             .collect()
     }
