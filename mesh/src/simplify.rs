@@ -440,9 +440,8 @@ fn unit_normal(p: [[f64; 3]; 3]) -> Option<[f64; 3]> {
     (l > 1e-300).then(|| n.map(|c| c / l))
 }
 
-fn quality(p: [[f64; 3]; 3]) -> f64 {
-    let a = cross(sub(p[1], p[0]), sub(p[2], p[0]));
-    let area2 = dot(a, a).sqrt();
+/// The shape of triangle `p` given twice its area: 1 equilateral, 0 flat.
+fn quality(p: [[f64; 3]; 3], area2: f64) -> f64 {
     let l: f64 = (0..3).map(|k| { let e = sub(p[(k + 1) % 3], p[k]); dot(e, e) }).sum();
     if l <= 0.0 { 0.0 } else { 2.0 * 3f64.sqrt() * area2 / l }
 }
@@ -832,8 +831,10 @@ impl Mesh {
             if l0 > 0.0 && dot(n0, n1) < MAX_NORMAL_TURN_COS * l0 * l1 {
                 return Check::Retry;
             }
-            let (q0, q1) = (quality(before), quality(after));
-            if q1 < MIN_QUALITY && q1 < q0 {
+            // (`l0`, `l1` are twice the areas; the old shape only matters
+            // for a new sliver.)
+            let q1 = quality(after, l1);
+            if q1 < MIN_QUALITY && q1 < quality(before, l0) {
                 return Check::Retry;
             }
         }
@@ -1647,9 +1648,14 @@ pub fn simplify(
         for &v in &touched {
             if parked[v as usize] != 0 && m.alive[v as usize] != 0 {
                 parked[v as usize] = 0;
-                for u in m.neighbors(v) {
-                    if opts.visual.is_none() || parked[u as usize] != 0 {
-                        pairs.push((v, u));
+                // Each neighbour once per shared triangle (`pairs` is
+                // deduplicated below).
+                for c in m.corners(v) {
+                    let (tri, k) = (m.tris[(c / 3) as usize], (c % 3) as usize);
+                    for u in [tri[(k + 1) % 3], tri[(k + 2) % 3]] {
+                        if opts.visual.is_none() || parked[u as usize] != 0 {
+                            pairs.push((v, u));
+                        }
                     }
                 }
             }
