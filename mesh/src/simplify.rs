@@ -943,7 +943,9 @@ impl Mesh {
     /// ones, so the two looks are the same and the original one is not
     /// searched for (both searches take the first of equally close
     /// triangles in index order).
-    fn looks(&self, c: &Candidate, original: &OriginalSurface, stamp: &[u32]) -> CollapseLooks {
+    /// Also the corners of the edge's triangles whose edge to the next
+    /// corner is the collapsed one (see `edge_hints`).
+    fn looks(&self, c: &Candidate, original: &OriginalSurface, stamp: &[u32]) -> (CollapseLooks, SmallVec<[usize; 2]>) {
         let (s, t) = (c.source, c.target);
         // The star's triangles ascending, as `star` lists them (a triangle
         // around `t` that holds `s` is also around `s`), in one pass: the
@@ -958,6 +960,7 @@ impl Mesh {
         let mut n = [0.0; 3];
         let mut ring: SmallVec<[[f64; 3]; 64]> = SmallVec::new();
         let mut best = (f64::INFINITY, [0u32; 3], [0.0; 3]);
+        let mut corners = SmallVec::new();
         for &f in &all {
             let tri = self.tris[f as usize];
             let before = tri.map(|v| self.unit[v as usize]);
@@ -966,6 +969,7 @@ impl Mesh {
                 best = (d, tri, w);
             }
             if tri.contains(&s) && tri.contains(&t) {
+                corners.extend((0..3).find(|&k| tri[k] != s && tri[k] != t).map(|k| 3 * f as usize + (k + 1) % 3));
                 continue;
             }
             let after = [0, 1, 2].map(|k| if tri[k] == s || tri[k] == t { c.place } else { before[k] });
@@ -992,7 +996,7 @@ impl Mesh {
         let previous = Look::blend(best.1.map(|v| &looks[v as usize]), best.2);
         let untouched = stamp[s as usize] == 0 && stamp[t as usize] == 0 && best.1.iter().all(|&v| stamp[v as usize] == 0);
         let original = if untouched { previous } else { original.look_at(c.place, [s, t], &self.norm) };
-        CollapseLooks { source: s, target: t, original, previous, new, radius }
+        (CollapseLooks { source: s, target: t, original, previous, new, radius }, corners)
     }
 
     /// Linear RGB of `v`'s first corner's wedge, white without colours.
@@ -1534,7 +1538,7 @@ pub fn simplify(
         if let (Some(visual), Some(original), Some(k)) = (opts.visual, original_surface.as_ref(), m.distance_factor) {
             // Each test's looks, and the corners of its edge (for the hints).
             let (looks, corners): (Vec<CollapseLooks>, Vec<SmallVec<[usize; 2]>>) =
-                tested.par_iter().filter(|(_, c, _)| c.known_split.is_none()).map(|(_, c, _)| (m.looks(c, original, &stamp), m.edge_corners(c.source, c.target).collect())).unzip();
+                tested.par_iter().filter(|(_, c, _)| c.known_split.is_none()).map(|(_, c, _)| m.looks(c, original, &stamp)).unzip();
             let seen = visual.collapse_distances(&looks);
             let (mut seen, mut corners) = (seen.into_iter(), corners.into_iter());
             let with_bound = bound.is_some();
