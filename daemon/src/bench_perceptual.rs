@@ -7,8 +7,9 @@
 //!    counts, labelled);
 //! 2. per input (stanford-bunny when present, generated noisy scans of
 //!    `--sizes`): geometric and perceptual simplification time to the
-//!    coarsest base, their ratio, collapse tests and comparisons, and the
-//!    comparisons per second inside simplification;
+//!    coarsest base (the faster of two runs each, alternating), their
+//!    ratio, collapse tests and comparisons, and the comparisons per second
+//!    inside simplification;
 //! 3. on the bunny, for viewers at 1, 3 and 10 diagonals: triangles a viewer
 //!    needs (`extract --distance`) with diffuse, glossy, and textured (low-
 //!    and high-frequency colours, as global masking sees them) materials,
@@ -109,24 +110,33 @@ fn simplify_once(pos: &[[f32; 3]], tris: &[[u32; 3]], model: Option<&PerceptualM
     Ok(t.elapsed().as_secs_f64())
 }
 
+/// Geometric and perceptual simplification of one mesh, each run twice,
+/// alternating, and the faster run of each kept (the machines are shared
+/// and their speed drifts); counts are of one perceptual run.
 fn timing(cfg: &Config, name: &str, pos: &[[f32; 3]], tris: &[[u32; 3]], work: &Path) -> Result<Value> {
-    eprintln!("bench: {name}: geometric and perceptual simplification of {} triangles …", tris.len());
-    reset_peak_rss();
-    let geometric = simplify_once(pos, tris, None, &work.join("g.jpm"))?;
-    let g_rss = peak_rss_bytes();
+    eprintln!("bench: {name}: geometric and perceptual simplification of {} triangles, twice each …", tris.len());
     let mut model = PerceptualModel::new(settings(cfg, DIFFUSE), Vec::new(), None);
     let t = Instant::now();
     if cfg.perceptual.masking_views > 0 {
         model.set_masking(global_masking(pos, tris, SurfaceColour::White, &DIFFUSE, cfg.perceptual.peak_luminance, cfg.perceptual.masking_views, cfg.perceptual.masking_resolution));
     }
     let masking = t.elapsed().as_secs_f64();
-    reset_peak_rss();
-    let perceptual = simplify_once(pos, tris, Some(&model), &work.join("p.jpm"))? + masking;
-    let c = model.counts();
+    let (mut geometric, mut perceptual) = (f64::INFINITY, f64::INFINITY);
+    let (mut g_rss, mut p_rss, mut counts) = (0, 0, None);
+    for _ in 0..2 {
+        reset_peak_rss();
+        geometric = geometric.min(simplify_once(pos, tris, None, &work.join("g.jpm"))?);
+        g_rss = g_rss.max(peak_rss_bytes());
+        reset_peak_rss();
+        perceptual = perceptual.min(simplify_once(pos, tris, Some(&model), &work.join("p.jpm"))? + masking);
+        p_rss = p_rss.max(peak_rss_bytes());
+        counts.get_or_insert(model.counts());
+    }
+    let c = counts.unwrap_or_else(|| model.counts());
     Ok(json!({
         "input": name, "triangles": tris.len(), "geometric_seconds": geometric, "perceptual_seconds": perceptual,
         "masking_seconds": masking, "ratio": perceptual / geometric, "collapse_tests": c.collapses, "comparisons": c.comparisons,
-        "test_seconds": c.seconds, "geometric_peak_rss_bytes": g_rss, "perceptual_peak_rss_bytes": peak_rss_bytes(),
+        "test_seconds": c.seconds, "geometric_peak_rss_bytes": g_rss, "perceptual_peak_rss_bytes": p_rss,
     }))
 }
 
