@@ -84,3 +84,15 @@ fn a_high_frequency_texture_allows_more_collapses_than_a_smooth_one() {
     }
     assert!(fewer >= 4, "the busy texture masks: fewer splits needed at most distances");
 }
+
+#[test]
+fn perceptual_simplification_is_the_same_on_one_thread_and_on_several() {
+    // Estimates queued from edge hints, the untouched-neighbourhood
+    // shortcut and the block's parallel tests must not make the result
+    // depend on scheduling.
+    let m = sphere(6_000);
+    let on = |threads: usize| rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap().install(|| run(&m, &model(GLOSSY)));
+    let (one, three) = (on(1), on(3));
+    assert!(one.collapses.len() > 2_000, "{}", one.collapses.len());
+    assert!(one == three, "one thread and three give different collapses");
+}
