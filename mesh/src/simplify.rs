@@ -528,13 +528,18 @@ impl Mesh {
         self.corners(v).map(|c| c / 3)
     }
 
+    /// The other two vertices of corner `c`'s triangle, in its order.
+    fn others(&self, c: u32) -> [u32; 2] {
+        let (tri, k) = (self.tris[(c / 3) as usize], (c % 3) as usize);
+        [tri[(k + 1) % 3], tri[(k + 2) % 3]]
+    }
+
     /// Vertices sharing a triangle with `v`, ascending.
     fn neighbors(&self, v: u32) -> Ring {
         let mut n = Ring::new();
         for c in self.corners(v) {
-            let (tri, k) = (self.tris[(c / 3) as usize], (c % 3) as usize);
             // Rings are small: a linear scan beats sorting duplicates away.
-            for u in [tri[(k + 1) % 3], tri[(k + 2) % 3]] {
+            for u in self.others(c) {
                 if !n.contains(&u) {
                     n.push(u);
                 }
@@ -773,9 +778,8 @@ impl Mesh {
             let mut tris: SmallVec<[(u32, [u32; 3]); 16]> = SmallVec::new();
             let mut ring = Ring::new();
             for c in self.corners(v) {
-                let (tri, k) = (self.tris[(c / 3) as usize], (c % 3) as usize);
-                tris.push((c / 3, tri));
-                for u in [tri[(k + 1) % 3], tri[(k + 2) % 3]] {
+                tris.push((c / 3, self.tris[(c / 3) as usize]));
+                for u in self.others(c) {
                     if !ring.contains(&u) {
                         ring.push(u);
                     }
@@ -936,15 +940,16 @@ impl Mesh {
     /// new vertex, the original surface's look at the closest point of the
     /// original triangles around the endpoints (`original`), the current
     /// mesh's at the closest point of the star, and its own on the new
-    /// star (colour interpolated along the edge). `stamp` is non-zero for
-    /// vertices whose 1-ring a collapse changed: where neither end's is,
-    /// the star is the original surface there, and where the closest
-    /// triangle's corners' are not either, their looks are the original
-    /// ones, so the two looks are the same and the original one is not
-    /// searched for (both searches take the first of equally close
-    /// triangles in index order).
-    /// Also the corners of the edge's triangles whose edge to the next
-    /// corner is the collapsed one (see `edge_hints`).
+    /// star (colour interpolated along the edge); with them the corners
+    /// of the edge's triangles whose edge to the next corner is the
+    /// collapsed one (see `edge_hints`).
+    ///
+    /// `stamp` is non-zero for vertices whose 1-ring a collapse changed:
+    /// where neither end's is, the star is the original surface there, and
+    /// where the closest triangle's corners' are not either, their looks
+    /// are the original ones, so the two looks are the same and the
+    /// original one is not searched for (both searches take the first of
+    /// equally close triangles in index order).
     fn looks(&self, c: &Candidate, original: &OriginalSurface, stamp: &[u32]) -> (CollapseLooks, SmallVec<[usize; 2]>) {
         let (s, t) = (c.source, c.target);
         // The star's triangles ascending, as `star` lists them (a triangle
@@ -1655,8 +1660,7 @@ pub fn simplify(
                 // Each neighbour once per shared triangle (`pairs` is
                 // deduplicated below).
                 for c in m.corners(v) {
-                    let (tri, k) = (m.tris[(c / 3) as usize], (c % 3) as usize);
-                    for u in [tri[(k + 1) % 3], tri[(k + 2) % 3]] {
+                    for u in m.others(c) {
                         if opts.visual.is_none() || parked[u as usize] != 0 {
                             pairs.push((v, u));
                         }
