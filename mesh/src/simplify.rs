@@ -440,6 +440,11 @@ fn unit_normal(p: [[f64; 3]; 3]) -> Option<[f64; 3]> {
     (l > 1e-300).then(|| n.map(|c| c / l))
 }
 
+/// The corner `k` of `tri` whose edge to the next corner is `a`–`b`.
+fn edge_corner(tri: [u32; 3], a: u32, b: u32) -> Option<usize> {
+    (0..3).find(|&k| (tri[k] == a && tri[(k + 1) % 3] == b) || (tri[k] == b && tri[(k + 1) % 3] == a))
+}
+
 /// The shape of triangle `p` given twice its area: 1 equilateral, 0 flat.
 fn quality(p: [[f64; 3]; 3], area2: f64) -> f64 {
     let l: f64 = (0..3).map(|k| { let e = sub(p[(k + 1) % 3], p[k]); dot(e, e) }).sum();
@@ -845,13 +850,20 @@ impl Mesh {
         Check::Valid
     }
 
+    /// The triangles around `s` or `t`, ascending (one around `t` that
+    /// holds `s` is also around `s`).
+    fn star_tris(&self, s: u32, t: u32) -> Ring {
+        let mut all: Ring = self.tris_around(s).collect();
+        all.extend(self.tris_around(t).filter(|&f| !self.tris[f as usize].contains(&s)));
+        all.sort_unstable();
+        all
+    }
+
     /// The triangles around the edge, the survivors, and the survivors'
     /// geometry once the collapse has moved its vertex to `c.place`.
     fn star(&self, c: &Candidate) -> (Ring, Ring, SmallVec<[[[f64; 3]; 3]; 32]>) {
         let (s, t) = (c.source, c.target);
-        let mut all: Ring = self.tris_around(s).chain(self.tris_around(t)).collect();
-        all.sort_unstable();
-        all.dedup();
+        let all = self.star_tris(s, t);
         let survivors: Ring = all.iter().copied().filter(|&f| { let tri = self.tris[f as usize]; !(tri.contains(&s) && tri.contains(&t)) }).collect();
         let geom = survivors
             .iter()
@@ -874,10 +886,7 @@ impl Mesh {
 
     /// The corners `3 f + k` whose edge to the next corner is `a`–`b`.
     fn edge_corners(&self, a: u32, b: u32) -> impl Iterator<Item = usize> + '_ {
-        self.edge_tris(a, b).filter_map(move |f| {
-            let tri = self.tris[f as usize];
-            (0..3).find(|&k| (tri[k] == a && tri[(k + 1) % 3] == b) || (tri[k] == b && tri[(k + 1) % 3] == a)).map(|k| 3 * f as usize + k)
-        })
+        self.edge_tris(a, b).filter_map(move |f| edge_corner(self.tris[f as usize], a, b).map(|k| 3 * f as usize + k))
     }
 
     /// The smaller tested split distance its triangles hold for edge
@@ -952,16 +961,9 @@ impl Mesh {
     /// equally close triangles in index order).
     fn looks(&self, c: &Candidate, original: &OriginalSurface, stamp: &[u32]) -> (CollapseLooks, SmallVec<[usize; 2]>) {
         let (s, t) = (c.source, c.target);
-        // The star's triangles ascending, as `star` lists them (a triangle
-        // around `t` that holds `s` is also around `s`), in one pass: the
-        // new star's normal and ring, and the closest point of the old star.
-        let mut all: Ring = self.tris_around(s).collect();
-        for f in self.tris_around(t) {
-            if !self.tris[f as usize].contains(&s) {
-                all.push(f);
-            }
-        }
-        all.sort_unstable();
+        // One pass over the star: the new star's normal and ring, and the
+        // closest point of the old star.
+        let all = self.star_tris(s, t);
         let mut n = [0.0; 3];
         let mut ring: SmallVec<[[f64; 3]; 64]> = SmallVec::new();
         let mut best = (f64::INFINITY, [0u32; 3], [0.0; 3]);
@@ -973,8 +975,8 @@ impl Mesh {
             if d < best.0 {
                 best = (d, tri, w);
             }
-            if tri.contains(&s) && tri.contains(&t) {
-                corners.extend((0..3).find(|&k| tri[k] != s && tri[k] != t).map(|k| 3 * f as usize + (k + 1) % 3));
+            if let Some(k) = edge_corner(tri, s, t) {
+                corners.push(3 * f as usize + k);
                 continue;
             }
             let after = [0, 1, 2].map(|k| if tri[k] == s || tri[k] == t { c.place } else { before[k] });
