@@ -921,6 +921,47 @@ impl Mesh {
         CollapseRecord { priority: priority as f32, target: c.target, source: c.source, generation: self.generation_of(c.source, c.target) }
     }
 
+    /// Perceptual metric: the records of edges not yet collapsed, each
+    /// tested on the spot (`candidates` in vertex order, so the tests' reads
+    /// of the mesh stay in cache, where the loop's blocks read scattered
+    /// vertices). A valid collapse's record carries its split distance and
+    /// the edge's generation, so it stands until the edge changes; an
+    /// invalid one (or one beyond the tracked bound) keeps its geometric
+    /// floor and is checked again when it comes up. The split distances go
+    /// into the edge hints, as the loop's tests do.
+    fn first_tests(&mut self, candidates: Vec<Candidate>, visual: &PerceptualModel, original: &OriginalSurface, bound: Option<&ErrorBound>, stamp: &[u32]) -> Vec<CollapseRecord> {
+        let k = self.distance_factor.expect("the perceptual metric has a distance factor");
+        let this = &*self;
+        let mut records: Vec<CollapseRecord> = candidates.par_iter().map(|c| this.record(c)).collect();
+        let tests: Vec<(usize, f64, CollapseLooks, SmallVec<[usize; 2]>)> = candidates
+            .par_iter()
+            .enumerate()
+            .filter_map(|(i, c)| {
+                if this.check(c) != Check::Valid {
+                    return None;
+                }
+                let deviation = match bound {
+                    Some(b) => this.within_bound(c, b)? / this.norm.scale,
+                    None => this.distance_bound(c),
+                };
+                let (looks, corners) = this.looks(c, original, stamp);
+                Some((i, k * deviation, looks, corners))
+            })
+            .collect();
+        let looks: Vec<CollapseLooks> = tests.iter().map(|t| t.2).collect();
+        let floors: Vec<f64> = tests.iter().map(|t| t.1).collect();
+        let splits = visual.collapse_distances(&looks, &floors);
+        let hints = self.edge_hints.as_mut().expect("the perceptual metric keeps edge hints");
+        for ((i, _, _, corners), split) in tests.into_iter().zip(splits) {
+            let split = split as f32;
+            records[i].priority = split;
+            for corner in corners {
+                hints[corner] = split;
+            }
+        }
+        records
+    }
+
     /// The look of live vertex `v` now (curvatures per object unit): the
     /// area-weighted normal of its live triangles, and each neighbour once
     /// per triangle it shares with `v` (curvatures are extremes over the
@@ -1384,15 +1425,23 @@ pub fn simplify(
     let windows = if opts.windows > 0 { opts.windows } else { window_count(n, tris.len(), opts.memory_budget) };
     let mut queue = WindowedQueue::create(scratch, windows, n)?;
     queue.shed_as_it_goes(opts.memory_budget.is_some());
-    for lo in (0..n).step_by(1 << 18) {
-        let hi = (lo + (1 << 18)).min(n);
-        let mut initial: Vec<CollapseRecord> = (lo as u32..hi as u32)
-            .into_par_iter()
-            .flat_map_iter(|a| {
-                let m = &m;
-                m.neighbors(a).into_iter().filter(move |&b| b > a).map(move |b| m.record(&m.price(a, b)))
-            })
-            .collect();
+    // With an error limit, the tracked Hausdorff bound decides what may collapse.
+    let mut bound = opts.max_error.is_finite().then(|| ErrorBound::new(&m.unit, tris, opts.max_error * m.norm.scale));
+    // Vertices whose 1-ring changed in block `stamp[v]`.
+    let mut stamp = ScratchVec::filled(scratch, "stamp.u32", n, 0u32)?;
+    // The perceptual metric tests each edge as its record is written, in
+    // smaller ranges (a test's looks take 200 bytes).
+    let range = if opts.visual.is_some() { 1 << 14 } else { 1 << 18 };
+    for lo in (0..n).step_by(range) {
+        let hi = (lo + range).min(n);
+        let edges = (lo as u32..hi as u32).into_par_iter().flat_map_iter(|a| {
+            let m = &m;
+            m.neighbors(a).into_iter().filter(move |&b| b > a).map(move |b| m.price(a, b))
+        });
+        let mut initial: Vec<CollapseRecord> = match (opts.visual, original_surface.as_ref()) {
+            (Some(visual), Some(original)) => m.first_tests(edges.collect(), visual, original, bound.as_ref(), &stamp),
+            _ => edges.map(|c| m.record(&c)).collect(),
+        };
         queue.push(&mut initial)?;
         if over_budget() {
             m.release();
@@ -1403,10 +1452,6 @@ pub fn simplify(
     let mut collapses: ScratchVec<Collapse> = ScratchVec::new(scratch, "collapses.log")?;
     let mut moved_pool: ScratchVec<u32> = ScratchVec::new(scratch, "moved.u32")?;
     let mut error_so_far: f64 = 0.0;
-    // With an error limit, the tracked Hausdorff bound decides what may collapse.
-    let mut bound = opts.max_error.is_finite().then(|| ErrorBound::new(&m.unit, tris, opts.max_error * m.norm.scale));
-    // Vertices whose 1-ring changed in block `stamp[v]`.
-    let mut stamp = ScratchVec::filled(scratch, "stamp.u32", n, 0u32)?;
     // Per vertex, the largest deviation of the collapses merged into it:
     // a collapse records the larger of its own and its two vertices', so
     // errors are local (a far, flat region keeps small ones however large
@@ -1544,18 +1589,19 @@ pub fn simplify(
         // in the next block to be tested again.
         if let (Some(visual), Some(original), Some(k)) = (opts.visual, original_surface.as_ref(), m.distance_factor) {
             // Each test's looks, and the corners of its edge (for the hints).
+            let with_bound = bound.is_some();
+            let deviation = |c: &Candidate, d: f64| if with_bound { d / m.norm.scale } else { m.distance_bound(c) };
             let (looks, corners): (Vec<CollapseLooks>, Vec<SmallVec<[usize; 2]>>) =
                 tested.par_iter().filter(|(_, c, _)| c.known_split.is_none()).map(|(_, c, _)| m.looks(c, original, &stamp)).unzip();
-            let seen = visual.collapse_distances(&looks);
+            let floors: Vec<f64> = tested.iter().filter(|(_, c, _)| c.known_split.is_none()).map(|(_, c, d)| k * deviation(c, *d)).collect();
+            let seen = visual.collapse_distances(&looks, &floors);
             let (mut seen, mut corners) = (seen.into_iter(), corners.into_iter());
-            let with_bound = bound.is_some();
             let mut found: Vec<(SmallVec<[usize; 2]>, f32)> = Vec::with_capacity(looks.len());
-            tested.retain_mut(|(r, c, d)| {
-                let deviation = if with_bound { *d / m.norm.scale } else { m.distance_bound(c) };
+            tested.retain_mut(|(r, c, _)| {
                 let split = match c.known_split {
                     Some(s) => s as f64,
                     None => {
-                        let split = seen.next().unwrap_or(0.0).max(k * deviation);
+                        let split = seen.next().unwrap_or(0.0);
                         found.push((corners.next().unwrap_or_default(), split as f32));
                         split
                     }

@@ -83,6 +83,13 @@ pub struct CollapseLooks {
     pub radius: f64,
 }
 
+/// A look with its opponent colour (JND units) and class.
+struct Lit {
+    look: Look,
+    opponent: [f64; 3],
+    class: u32,
+}
+
 /// One material class's spectrum and its ranked terms.
 struct Slot {
     data: Vec<f32>,
@@ -195,31 +202,43 @@ impl PerceptualModel {
 
     /// The comparison of look `a` against look `b` over a star of `radius`.
     pub fn comparison(&self, a: &Look, b: &Look, radius: f64) -> VisualComparison {
-        let ta = reference_tangent(a.normal);
-        let tb = carry_tangent(ta, b.normal);
-        let alpha = rotation_angles(a.normal, ta, b.normal, tb);
-        let lit = |l: &Look| {
-            let base = self.settings.materials.get(l.material as usize).copied().unwrap_or_default().base_colour;
-            color::opponent([0, 1, 2].map(|k| base[k] * l.colour[k] as f64), self.settings.peak_luminance)
-        };
-        let (oa, ob) = (lit(a), lit(b));
+        self.compare(&self.lit(a), &self.lit(b), radius)
+    }
+
+    /// What a look brings to each comparison it is in: its opponent
+    /// colour under its material and its class.
+    fn lit(&self, l: &Look) -> Lit {
+        let base = self.settings.materials.get(l.material as usize).copied().unwrap_or_default().base_colour;
+        let opponent = color::opponent([0, 1, 2].map(|k| base[k] * l.colour[k] as f64), self.settings.peak_luminance);
+        Lit { look: *l, opponent, class: self.class_of(l) }
+    }
+
+    fn compare(&self, a: &Lit, b: &Lit, radius: f64) -> VisualComparison {
+        let (la, lb) = (&a.look, &b.look);
+        let ta = reference_tangent(la.normal);
+        let tb = carry_tangent(ta, lb.normal);
+        let alpha = rotation_angles(la.normal, ta, lb.normal, tb);
         VisualComparison {
             alpha: alpha.map(|x| x as f32),
             f_pos: (1.0 / (2.0 * radius.max(1e-30))) as f32,
-            kappa: [a.kappa_lo.min(b.kappa_lo) as f32, a.kappa_hi.min(b.kappa_hi) as f32, a.torsion.min(b.torsion) as f32],
-            class_a: self.class_of(a),
-            dc_diff: [0, 1, 2].map(|k| (oa[k] - ob[k]).abs() as f32),
-            class_b: self.class_of(b),
+            kappa: [la.kappa_lo.min(lb.kappa_lo) as f32, la.kappa_hi.min(lb.kappa_hi) as f32, la.torsion.min(lb.torsion) as f32],
+            class_a: a.class,
+            dc_diff: [0, 1, 2].map(|k| (a.opponent[k] - b.opponent[k]).abs() as f32),
+            class_b: b.class,
             global_mask: [0.0; MASK_BANDS],
         }
     }
 
-    /// The comparisons of a collapse (the target's material throughout).
+    /// The comparisons of a collapse (the target's material throughout);
+    /// the new look is lit once, and where the mesh before the collapse is
+    /// the original there (the same look) the second is a copy.
     pub fn comparisons_of(&self, c: &CollapseLooks) -> [VisualComparison; COMPARISONS] {
         let mt = self.material_of_vertex(c.target);
-        let with = |l: &Look| Look { material: mt, ..*l };
+        let with = |l: &Look| self.lit(&Look { material: mt, ..*l });
         let new = with(&c.new);
-        let mut out = [self.comparison(&with(&c.original), &new, c.radius), self.comparison(&with(&c.previous), &new, c.radius)];
+        let first = self.compare(&with(&c.original), &new, c.radius);
+        let second = if c.previous == c.original { first } else { self.compare(&with(&c.previous), &new, c.radius) };
+        let mut out = [first, second];
         // The masking where both endpoints are masked (the smaller).
         if let (Some(a), Some(b)) = (self.masking.get(c.source as usize), self.masking.get(c.target as usize)) {
             let m: [f32; MASK_BANDS] = std::array::from_fn(|k| a[k].min(b[k]));
@@ -272,12 +291,16 @@ impl PerceptualModel {
         });
     }
 
-    /// Per collapse, the largest of its comparisons' distances
-    /// (object units): the GPU when open (the CPU twin if it fails), else the CPU.
-    pub fn collapse_distances(&self, collapses: &[CollapseLooks]) -> Vec<f64> {
+    /// Per collapse, its split distance (object units): the larger of
+    /// `floors[i]` (what the geometric bound of its deviation gives) and
+    /// its comparisons' distances: the GPU when open (the CPU twin if it
+    /// fails), else the CPU, which starts from the floor and so passes
+    /// over the terms that cannot reach past it.
+    pub fn collapse_distances(&self, collapses: &[CollapseLooks], floors: &[f64]) -> Vec<f64> {
         use std::sync::atomic::Ordering::Relaxed;
+        assert_eq!(collapses.len(), floors.len(), "one floor per collapse");
         let t = std::time::Instant::now();
-        let d = self.collapse_distances_timed(collapses);
+        let d = self.collapse_distances_timed(collapses, floors);
         self.tested.fetch_add(collapses.len() as u64, Relaxed);
         self.compared.fetch_add((COMPARISONS * collapses.len()) as u64, Relaxed);
         self.nanos.fetch_add(t.elapsed().as_nanos() as u64, Relaxed);
@@ -290,30 +313,42 @@ impl PerceptualModel {
         PerceptualCounts { collapses: self.tested.load(Relaxed), comparisons: self.compared.load(Relaxed), seconds: self.nanos.load(Relaxed) as f64 * 1e-9 }
     }
 
-    fn collapse_distances_timed(&self, collapses: &[CollapseLooks]) -> Vec<f64> {
+    fn collapse_distances_timed(&self, collapses: &[CollapseLooks], floors: &[f64]) -> Vec<f64> {
+        if self.gpu.is_none() {
+            return self.collapse_distances_cpu(collapses, floors);
+        }
         let comparisons: Vec<VisualComparison> = collapses.par_iter().flat_map_iter(|c| self.comparisons_of(c)).collect();
-        let d = match self.distances_gpu(&comparisons) {
-            Some(Ok(d)) => d,
+        match self.distances_gpu(&comparisons) {
+            Some(Ok(d)) => d.chunks(COMPARISONS).zip(floors).map(|(c, &floor)| (c.iter().copied().fold(0f32, f32::max) as f64).max(floor)).collect(),
             Some(Err(e)) => {
                 eprintln!("jnd: perceptual kernel failed ({e}); using the CPU twin");
-                return self.collapse_distances_cpu(&comparisons);
+                self.collapse_distances_cpu(collapses, floors)
             }
-            None => return self.collapse_distances_cpu(&comparisons),
-        };
-        d.chunks(COMPARISONS).map(|c| c.iter().copied().fold(0f32, f32::max) as f64).collect()
+            None => self.collapse_distances_cpu(collapses, floors),
+        }
     }
 
     /// The CPU twin per collapse: its comparisons share the best distance
-    /// so far, so the later ones stop early, and one the same as the one
-    /// before it (an untouched neighbourhood: the mesh before the collapse
-    /// is the original there) is not evaluated again.
-    fn collapse_distances_cpu(&self, comparisons: &[VisualComparison]) -> Vec<f64> {
-        self.prepare_slots(comparisons);
+    /// so far, starting from the floor, so the later ones stop early, and
+    /// one the same as the one before it (an untouched neighbourhood: the
+    /// mesh before the collapse is the original there) is not evaluated
+    /// again. Exact: `distance_ranked` gives the larger of its start and
+    /// the comparison's distance, and it starts from the largest f32 not
+    /// above the floor, so the result is the same as from 0. The
+    /// comparisons are made where they are used, and a slot not yet
+    /// computed on first use (on one thread: a spectrum uses no rayon,
+    /// which inside `get_or_init` could re-enter it).
+    fn collapse_distances_cpu(&self, collapses: &[CollapseLooks], floors: &[f64]) -> Vec<f64> {
         let vd = VisualDistance::new(self.params, &self.omegas);
-        comparisons
-            .par_chunks(COMPARISONS)
-            .map(|these| {
-                let mut best = 0f32;
+        collapses
+            .par_iter()
+            .zip(floors)
+            .map(|(collapse, &floor)| {
+                let these = self.comparisons_of(collapse);
+                let mut best = floor as f32;
+                if best as f64 > floor {
+                    best = best.next_down();
+                }
                 for (i, c) in these.iter().enumerate() {
                     if i > 0 && these[i - 1] == *c {
                         continue;
@@ -321,7 +356,7 @@ impl PerceptualModel {
                     let (a, b) = (self.slot_ranked(c.class_a), self.slot_ranked(c.class_b));
                     best = vd.distance_ranked(c, &a.data, &b.data, &a.rank, &b.rank, best);
                 }
-                best as f64
+                (best as f64).max(floor)
             })
             .collect()
     }
@@ -350,7 +385,7 @@ mod tests {
             l.kappa_lo = 0.0;
             l.kappa_hi = 0.0;
         }
-        assert_eq!(model.collapse_distances(&[c]), vec![0.0]);
+        assert_eq!(model.collapse_distances(&[c], &[0.0]), vec![0.0]);
     }
 
     #[test]
@@ -359,7 +394,7 @@ mod tests {
         let glossy = PerceptualModel::new(PerceptualSettings { materials: vec![Material { roughness: 0.15, metallic: 1.0, base_colour: [0.9; 3], anisotropy: 0.0 }], ..Default::default() }, vec![], None);
         // A small turn (0.004 rad): the highlight's difference is the larger.
         let c = collapse([0.0, 0.0, 1.0], [0.004, 0.0, 1.0], [[0.8; 3]; 2], 0.01);
-        let (d, g) = (diffuse.collapse_distances(&[c])[0], glossy.collapse_distances(&[c])[0]);
+        let (d, g) = (diffuse.collapse_distances(&[c], &[0.0])[0], glossy.collapse_distances(&[c], &[0.0])[0]);
         assert!(g > 1.3 * d && d > 0.0, "glossy {g} diffuse {d}");
     }
 
@@ -369,14 +404,14 @@ mod tests {
         let mut last = 0.0;
         for i in 0..12 {
             let t = 0.02 * i as f64;
-            let d = model.collapse_distances(&[collapse([0.0, 0.0, 1.0], [t.sin(), 0.0, t.cos()], [[0.5; 3]; 2], 0.01)])[0];
+            let d = model.collapse_distances(&[collapse([0.0, 0.0, 1.0], [t.sin(), 0.0, t.cos()], [[0.5; 3]; 2], 0.01)], &[0.0])[0];
             assert!(d >= last, "turn {t}: {d} < {last}");
             last = d;
         }
         assert!(last > 0.0);
         // A colour change is seen from farther than none.
-        let same = model.collapse_distances(&[collapse([0.0, 0.0, 1.0], [0.0, 0.0, 1.0], [[0.5; 3], [0.5; 3]], 0.01)])[0];
-        let changed = model.collapse_distances(&[collapse([0.0, 0.0, 1.0], [0.0, 0.0, 1.0], [[0.5; 3], [0.3, 0.5, 0.5]], 0.01)])[0];
+        let same = model.collapse_distances(&[collapse([0.0, 0.0, 1.0], [0.0, 0.0, 1.0], [[0.5; 3], [0.5; 3]], 0.01)], &[0.0])[0];
+        let changed = model.collapse_distances(&[collapse([0.0, 0.0, 1.0], [0.0, 0.0, 1.0], [[0.5; 3], [0.3, 0.5, 0.5]], 0.01)], &[0.0])[0];
         assert!(changed > same, "{changed} vs {same}");
     }
 
@@ -415,7 +450,13 @@ mod tests {
         let every = model.distances_cpu_all_terms(&comparisons);
         assert_eq!(model.distances_cpu(&comparisons), every);
         let per_collapse: Vec<f64> = every.chunks(COMPARISONS).map(|c| c.iter().copied().fold(0f32, f32::max) as f64).collect();
-        assert_eq!(model.collapse_distances(&collapses), per_collapse);
+        assert_eq!(model.collapse_distances(&collapses, &vec![0.0; collapses.len()]), per_collapse);
+        // Started from a floor, the CPU twin gives the larger of the floor
+        // and the distance from 0 (floors around the distances, as f64
+        // values between f32 steps).
+        let floors: Vec<f64> = per_collapse.iter().enumerate().map(|(i, &d)| if i % 3 == 0 { 0.0 } else { d * (0.5 + next()) + 1e-9 * next() }).collect();
+        let from_floors: Vec<f64> = per_collapse.iter().zip(&floors).map(|(&d, &f)| d.max(f)).collect();
+        assert_eq!(model.collapse_distances(&collapses, &floors), from_floors);
         let visible = every.iter().filter(|&&d| d > 0.0).count();
         assert!(visible > every.len() / 10 && visible < every.len(), "a mix of visible and invisible: {visible}");
     }
