@@ -358,18 +358,24 @@ impl OriginalSurface<'_> {
     /// around `near` to `p` (unit coordinates); of equally close triangles
     /// the first in index order, as [`Mesh::looks`] chooses on the star.
     fn look_at(&self, p: [f64; 3], near: [u32; 2], norm: &Normalizer) -> Look {
-        let mut best = (f64::INFINITY, u32::MAX, [0u32; 3], [1.0, 0.0, 0.0]);
+        // The triangles, then their corners, read before any is measured:
+        // the reads of one step do not wait for each other.
+        let mut around: SmallVec<[(u32, [u32; 3]); 24]> = SmallVec::new();
         for (i, v) in near.into_iter().enumerate() {
             for &f in &self.corner_tri[self.first[v as usize] as usize..self.first[v as usize + 1] as usize] {
                 let tri = self.tris[f as usize];
                 // A triangle around both was measured with the first.
-                if i == 1 && tri.contains(&near[0]) {
-                    continue;
+                if i == 0 || !tri.contains(&near[0]) {
+                    around.push((f, tri));
                 }
-                let (w, d) = point_triangle_closest(p, tri.map(|u| norm.to_unit(self.positions[u as usize])));
-                if d < best.0 || (d == best.0 && f < best.1) {
-                    best = (d, f, tri, w);
-                }
+            }
+        }
+        let at: SmallVec<[[[f32; 3]; 3]; 24]> = around.iter().map(|(_, tri)| tri.map(|u| self.positions[u as usize])).collect();
+        let mut best = (f64::INFINITY, u32::MAX, [0u32; 3], [1.0, 0.0, 0.0]);
+        for (&(f, tri), q) in around.iter().zip(&at) {
+            let (w, d) = point_triangle_closest(p, q.map(|x| norm.to_unit(x)));
+            if d < best.0 || (d == best.0 && f < best.1) {
+                best = (d, f, tri, w);
             }
         }
         let l = best.2.map(|u| &self.looks[u as usize]);
@@ -1009,9 +1015,15 @@ impl Mesh {
         let mut ring: SmallVec<[[f64; 3]; 64]> = SmallVec::new();
         let mut best = (f64::INFINITY, [0u32; 3], [0.0; 3]);
         let mut corners = SmallVec::new();
-        for &f in &all {
-            let tri = self.tris[f as usize];
-            let before = tri.map(|v| self.unit[v as usize]);
+        // (Read first, measured after, as in `look_at`.)
+        let geometry: SmallVec<[([u32; 3], [[f64; 3]; 3]); 24]> = all
+            .iter()
+            .map(|&f| {
+                let tri = self.tris[f as usize];
+                (tri, tri.map(|v| self.unit[v as usize]))
+            })
+            .collect();
+        for (&f, &(tri, before)) in all.iter().zip(&geometry) {
             let (w, d) = point_triangle_closest(c.place, before);
             if d < best.0 {
                 best = (d, tri, w);
