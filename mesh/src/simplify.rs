@@ -18,8 +18,9 @@
 //! Applying is sequential and every order total, so the same input and
 //! settings give the same collapses. With the perceptual test
 //! (`SimplifyOptions::visual`, `perceptual`) priorities are split
-//! distances, and a collapse whose tested distance exceeds the block is
-//! postponed with it (thesis ch. 10 §1.1).
+//! distances, every edge is tested as its record is written (in vertex
+//! order, `Mesh::first_tests`), and a collapse whose tested distance
+//! exceeds the block is postponed with it (thesis ch. 10 §1.1).
 //!
 //! A collapse is valid when it keeps the mesh manifold where it was
 //! (link condition: the endpoints share exactly the one or two vertices
@@ -1609,9 +1610,11 @@ pub fn simplify(
             let seen = visual.collapse_distances(&looks, &floors);
             let (mut seen, mut corners) = (seen.into_iter(), corners.into_iter());
             let mut found: Vec<(SmallVec<[usize; 2]>, f32)> = Vec::with_capacity(looks.len());
-            tested.retain_mut(|(r, c, _)| {
+            tested.retain_mut(|(r, c, d)| {
                 let split = match c.known_split {
-                    Some(s) => s as f64,
+                    // The tracked bound's distance may have grown since
+                    // (without it, a known split lies above the floor).
+                    Some(s) => (s as f64).max(k * deviation(c, *d)),
                     None => {
                         let split = seen.next().unwrap_or(0.0);
                         found.push((corners.next().unwrap_or_default(), split as f32));

@@ -96,3 +96,21 @@ fn perceptual_simplification_is_the_same_on_one_thread_and_on_several() {
     assert!(one.collapses.len() > 2_000, "{}", one.collapses.len());
     assert!(one == three, "one thread and three give different collapses");
 }
+
+#[test]
+fn with_an_error_limit_the_bound_holds_and_no_split_is_nearer_than_its_deviation_allows() {
+    // The first tests take the tracked bound's distance for their floor,
+    // as the loop's tests do.
+    let m = sphere(4_000);
+    let dir = tempfile::tempdir().unwrap();
+    let bbox = jnd_storage::store::bbox_of(m.positions.iter().copied());
+    let limit = 0.01 * jnd_storage::store::bbox_diagonal(bbox) as f64;
+    let model = model(DIFFUSE);
+    let r = simplify(&m.positions, &m.triangles, bbox, &SimplifyOptions { visual: Some(&model), max_error: limit, ..Default::default() }, None, dir.path()).unwrap();
+    assert!(r.collapses.len() > 500, "{} collapses", r.collapses.len());
+    assert!(r.largest_error <= limit, "{} > {limit}", r.largest_error);
+    let k = model.distance_per_deviation();
+    for c in r.collapses.iter() {
+        assert!(c.distance >= k * c.error * (1.0 - 1e-6), "split distance {} below {k} × deviation {}", c.distance, c.error);
+    }
+}
