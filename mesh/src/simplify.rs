@@ -344,6 +344,9 @@ struct Mesh {
     edge_hints: Option<ScratchVec<f32>>,
 }
 
+/// The corners `3 f + k` that name a tested edge (see `Mesh::edge_hints`).
+type EdgeCorners = SmallVec<[usize; 2]>;
+
 /// The input surface as the perceptual test reads it: every vertex's look
 /// before any collapse and its triangles (CSR), in scratch files.
 struct OriginalSurface<'a> {
@@ -940,7 +943,7 @@ impl Mesh {
         let k = self.distance_factor.expect("the perceptual metric has a distance factor");
         let this = &*self;
         let mut records: Vec<CollapseRecord> = candidates.par_iter().map(|c| this.record(c)).collect();
-        let tests: Vec<(usize, f64, CollapseLooks, SmallVec<[usize; 2]>)> = candidates
+        let (tests, looks): (Vec<(usize, f64, EdgeCorners)>, Vec<CollapseLooks>) = candidates
             .par_iter()
             .enumerate()
             .filter_map(|(i, c)| {
@@ -952,21 +955,30 @@ impl Mesh {
                     None => this.distance_bound(c),
                 };
                 let (looks, corners) = this.looks(c, original, stamp);
-                Some((i, k * deviation, looks, corners))
+                Some(((i, k * deviation, corners), looks))
             })
-            .collect();
-        let looks: Vec<CollapseLooks> = tests.iter().map(|t| t.2).collect();
+            .unzip();
         let floors: Vec<f64> = tests.iter().map(|t| t.1).collect();
         let splits = visual.collapse_distances(&looks, &floors);
-        let hints = self.edge_hints.as_mut().expect("the perceptual metric keeps edge hints");
-        for ((i, _, _, corners), split) in tests.into_iter().zip(splits) {
-            let split = split as f32;
-            records[i].priority = split;
-            for corner in corners {
-                hints[corner] = split;
+        let mut found = Vec::with_capacity(tests.len());
+        for ((i, _, corners), split) in tests.into_iter().zip(splits) {
+            records[i].priority = split as f32;
+            found.push((corners, split as f32));
+        }
+        self.note_splits(found);
+        records
+    }
+
+    /// Perceptual metric: each tested edge's split distance into the
+    /// corners that name it (see `edge_hints`).
+    fn note_splits(&mut self, found: Vec<(EdgeCorners, f32)>) {
+        if let Some(hints) = self.edge_hints.as_mut() {
+            for (at, split) in found {
+                for corner in at {
+                    hints[corner] = split;
+                }
             }
         }
-        records
     }
 
     /// The look of live vertex `v` now (curvatures per object unit): the
@@ -1007,7 +1019,7 @@ impl Mesh {
     /// are the original ones, so the two looks are the same and the
     /// original one is not searched for (both searches take the first of
     /// equally close triangles in index order).
-    fn looks(&self, c: &Candidate, original: &OriginalSurface, stamp: &[u32]) -> (CollapseLooks, SmallVec<[usize; 2]>) {
+    fn looks(&self, c: &Candidate, original: &OriginalSurface, stamp: &[u32]) -> (CollapseLooks, EdgeCorners) {
         let (s, t) = (c.source, c.target);
         // One pass over the star: the new star's normal and ring, and the
         // closest point of the old star.
@@ -1604,12 +1616,12 @@ pub fn simplify(
             // Each test's looks, and the corners of its edge (for the hints).
             let with_bound = bound.is_some();
             let deviation = |c: &Candidate, d: f64| if with_bound { d / m.norm.scale } else { m.distance_bound(c) };
-            let (looks, corners): (Vec<CollapseLooks>, Vec<SmallVec<[usize; 2]>>) =
+            let (looks, corners): (Vec<CollapseLooks>, Vec<EdgeCorners>) =
                 tested.par_iter().filter(|(_, c, _)| c.known_split.is_none()).map(|(_, c, _)| m.looks(c, original, &stamp)).unzip();
             let floors: Vec<f64> = tested.iter().filter(|(_, c, _)| c.known_split.is_none()).map(|(_, c, d)| k * deviation(c, *d)).collect();
             let seen = visual.collapse_distances(&looks, &floors);
             let (mut seen, mut corners) = (seen.into_iter(), corners.into_iter());
-            let mut found: Vec<(SmallVec<[usize; 2]>, f32)> = Vec::with_capacity(looks.len());
+            let mut found: Vec<(EdgeCorners, f32)> = Vec::with_capacity(looks.len());
             tested.retain_mut(|(r, c, d)| {
                 let split = match c.known_split {
                     // The tracked bound's distance may have grown since
@@ -1629,13 +1641,7 @@ pub fn simplify(
                 c.error = split;
                 true
             });
-            if let Some(hints) = m.edge_hints.as_mut() {
-                for (at, split) in found {
-                    for corner in at {
-                        hints[corner] = split;
-                    }
-                }
-            }
+            m.note_splits(found);
             tested.sort_unstable_by(by_priority);
             // Those whose neighbourhood a nearer one changes go back with
             // their split distance.
