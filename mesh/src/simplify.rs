@@ -115,6 +115,31 @@ pub struct SimplifyOptions<'a> {
 const BLOCK_SHARE: usize = 32;
 const MIN_BLOCK: usize = 64;
 
+/// Perceptual metric: an edge found invalid for now (a flip, the link
+/// condition) that a change of its 1-ring revives comes back no nearer
+/// than this many times the block's threshold, so the ring has time to
+/// change further before it is checked again; it is tested when it comes
+/// up. Revived at its hint or floor it came back in the next block and
+/// was mostly still invalid. Measured on the 1.31 M-triangle noisy scan
+/// (`jnd simplify --metric perceptual`), 1 → 1.2: checks failing so 913 k
+/// → 393 k, records taken from the queue 7.54 M → 6.52 M, perceptual tests
+/// 4.51 M → 4.26 M; triangles for viewers at 11 and 37 units (3 and 10
+/// diagonals) +0.01 % and +0.16 %. 1.5 and 2 saved 3 % and 5 % more tests
+/// at +0.9 % and +2.8 % triangles at 37 units.
+const REVIVE_BACKOFF: f32 = 1.2;
+
+/// A revived edge's record (`REVIVE_BACKOFF`), at priority `least` or
+/// above; raised, it holds the complement of the edge's generation `now`,
+/// so the loop tests it when it comes up instead of trusting the priority
+/// as a tested distance.
+fn backed_off(mut r: CollapseRecord, least: f32, now: u32) -> CollapseRecord {
+    if r.priority < least {
+        r.priority = least;
+        r.generation = !now;
+    }
+    r
+}
+
 /// Records to take in the next block: `most`, or fewer on a small live mesh.
 fn block_size(most: usize, live_triangles: usize) -> usize {
     most.min((live_triangles / BLOCK_SHARE).max(MIN_BLOCK))
@@ -1493,6 +1518,8 @@ pub fn simplify(
     // Edges to price at the end of the block.
     let mut pairs: Vec<(u32, u32)> = Vec::new();
     let mut touched: Vec<u32> = Vec::new();
+    // Perceptual: revived edges not among `pairs` (`REVIVE_BACKOFF`).
+    let mut revived: Vec<(u32, u32)> = Vec::new();
     // Scratch marks for the target's ring (`mark[v] == mark_no`).
     let mut mark = ScratchVec::filled(scratch, "mark.u32", n, 0u32)?;
     let mut mark_no = 0u32;
@@ -1722,7 +1749,8 @@ pub fn simplify(
         // a perceptual test (stanford-bunny: 444 532 valid collapses tested
         // instead of 820 518); the geometric metric re-prices them all, which keeps
         // their priorities fresh for little (fandisk at 2 %: max 0.33 %
-        // of the diagonal, 0.47 % with the filter).
+        // of the diagonal, 0.47 % with the filter). Perceptual ones come
+        // back later (`REVIVE_BACKOFF`).
         for &v in &touched {
             if parked[v as usize] != 0 && m.alive[v as usize] != 0 {
                 parked[v as usize] = 0;
@@ -1730,8 +1758,10 @@ pub fn simplify(
                 // deduplicated below).
                 for c in m.corners(v) {
                     for u in m.others(c) {
-                        if opts.visual.is_none() || parked[u as usize] != 0 {
+                        if opts.visual.is_none() {
                             pairs.push((v, u));
+                        } else if parked[u as usize] != 0 {
+                            revived.push((v.min(u), v.max(u)));
                         }
                     }
                 }
@@ -1753,6 +1783,12 @@ pub fn simplify(
         pairs.dedup();
         pairs.retain(|&(a, b)| m.alive[a as usize] != 0 && m.alive[b as usize] != 0);
         requeue.par_extend(pairs.par_iter().map(|&(a, b)| m.fresh_record(a, b)));
+        revived.sort_unstable();
+        revived.dedup();
+        revived.retain(|&(a, b)| m.alive[a as usize] != 0 && m.alive[b as usize] != 0 && pairs.binary_search(&(a, b)).is_err());
+        let least = threshold * REVIVE_BACKOFF;
+        requeue.par_extend(revived.par_iter().map(|&(a, b)| backed_off(m.fresh_record(a, b), least, m.generation_of(a, b))));
+        revived.clear();
         pairs.clear();
         queue.push(&mut requeue)?;
         shed_if_over_budget!();
@@ -1770,6 +1806,19 @@ mod tests {
         let dir = tempfile::tempdir().unwrap();
         let bbox = jnd_storage::store::bbox_of(positions.iter().copied());
         simplify(positions, tris, bbox, &opts, None, dir.path()).unwrap()
+    }
+
+    #[test]
+    fn a_revived_record_comes_back_later_and_is_tested_then() {
+        let r = CollapseRecord { priority: 0.5, target: 1, source: 2, generation: 7 };
+        let later = backed_off(r, 2.0, 7);
+        assert_eq!(later.priority, 2.0);
+        // The loop trusts a record's priority only while its generation
+        // is the edge's.
+        assert_ne!(later.generation, 7);
+        // One already as far keeps its priority and generation.
+        let far = CollapseRecord { priority: 3.0, ..r };
+        assert_eq!(backed_off(far, 2.0, 7), far);
     }
 
     #[test]
