@@ -128,10 +128,10 @@ const MIN_BLOCK: usize = 64;
 /// at +0.9 % and +2.8 % triangles at 37 units.
 const REVIVE_BACKOFF: f32 = 1.2;
 
-/// A revived edge's record (`REVIVE_BACKOFF`), at priority `least` or
-/// above; raised, it holds the complement of the edge's generation `now`,
-/// so the loop tests it when it comes up instead of trusting the priority
-/// as a tested distance.
+/// A record at priority `least` or above (an edge hint, `REVIVE_BACKOFF`);
+/// raised, it holds the complement of the edge's generation `now`, so the
+/// loop tests it when it comes up instead of trusting the priority as a
+/// tested distance.
 fn backed_off(mut r: CollapseRecord, least: f32, now: u32) -> CollapseRecord {
     if r.priority < least {
         r.priority = least;
@@ -937,15 +937,11 @@ impl Mesh {
     /// trusted (the distance of a changed edge is no bound: like a record
     /// whose edge changed, it may come up late).
     fn fresh_record(&self, a: u32, b: u32) -> CollapseRecord {
-        let mut r = self.record(&self.price(a, b));
-        if let Some(h) = &self.edge_hints {
-            let hint = self.edge_hint(h, a, b);
-            if hint > r.priority {
-                r.priority = hint;
-                r.generation = !r.generation;
-            }
+        let r = self.record(&self.price(a, b));
+        match &self.edge_hints {
+            Some(h) => backed_off(r, self.edge_hint(h, a, b), r.generation),
+            None => r,
         }
-        r
     }
 
     fn record(&self, c: &Candidate) -> CollapseRecord {
