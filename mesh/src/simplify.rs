@@ -128,6 +128,17 @@ const MIN_BLOCK: usize = 64;
 /// at +0.9 % and +2.8 % triangles at 37 units.
 const REVIVE_BACKOFF: f32 = 1.2;
 
+/// Perceptual metric: an edge whose neighbourhood changed is queued at this
+/// share of its estimate, the split distance per star radius it was last
+/// tested at times its star's radius now (`Mesh::edge_hints`), so that it
+/// comes up no later than its distance nearly always. Measured on the
+/// 1.31 M-triangle noisy scan (`jnd simplify --metric perceptual`) against
+/// the tested distance itself as the estimate (4.26 M perceptual tests;
+/// triangles for viewers at 11 / 37 / 110 units 895 152 / 137 234 /
+/// 14 914): share 0.8 4.07 M tests, 895 308 / 134 972 / 14 564; 0.9 3.80 M,
+/// 896 858 / 136 978 / 14 736; 1 3.59 M, 898 032 / 139 644 / 14 892.
+const HINT_SHARE: f64 = 0.9;
+
 /// A record at priority `least` or above (an edge hint, `REVIVE_BACKOFF`);
 /// raised, it holds the complement of the edge's generation `now`, so the
 /// loop tests it when it comes up instead of trusting the priority as a
@@ -138,6 +149,18 @@ fn backed_off(mut r: CollapseRecord, least: f32, now: u32) -> CollapseRecord {
         r.generation = !now;
     }
     r
+}
+
+/// A split distance per unit of its star's radius, the edge hint a test
+/// leaves (0, no hint, for a star of no extent).
+fn per_radius(split: f64, radius: f64) -> f32 {
+    if radius > 0.0 { (split / radius) as f32 } else { 0.0 }
+}
+
+/// The split distance to queue an edge at from its hint (a distance per
+/// star radius) and its star's radius now.
+fn estimate_from_hint(per_radius: f32, radius: f64) -> f64 {
+    HINT_SHARE * per_radius as f64 * radius
 }
 
 /// Records to take in the next block: `most`, or fewer on a small live mesh.
@@ -362,10 +385,12 @@ struct Mesh {
     /// corners' looks instead of computing them.
     current_looks: Option<ScratchVec<Look>>,
     /// Perceptual metric: per corner `3 f + k`, the split distance last
-    /// tested for the edge from that corner to the next of its triangle
-    /// (0 before any test), object units. A collapse renames the source in
-    /// its surviving triangles, so an edge the target gains from the source
-    /// inherits the distance of the edge it continues.
+    /// tested for the edge from that corner to the next of its triangle,
+    /// per unit of that collapse's star radius (0 before any test; a split
+    /// distance grows with the star it is seen over, `docs/perceptual.md`).
+    /// A collapse renames the source in its surviving triangles, so an edge
+    /// the target gains from the source inherits the ratio of the edge it
+    /// continues.
     edge_hints: Option<ScratchVec<f32>>,
 }
 
@@ -924,22 +949,43 @@ impl Mesh {
         self.edge_tris(a, b).filter_map(move |f| edge_corner(self.tris[f as usize], a, b).map(|k| 3 * f as usize + k))
     }
 
-    /// The smaller tested split distance its triangles hold for edge
-    /// `a`–`b` (0 when one holds none).
+    /// The largest distance from `place` to a neighbour of `s` or `t`
+    /// (their collapse's star radius), object units.
+    fn star_radius(&self, s: u32, t: u32, place: [f64; 3]) -> f64 {
+        let mut r: f64 = 0.0;
+        for v in [s, t] {
+            for c in self.corners(v) {
+                for u in self.others(c) {
+                    if u != s && u != t {
+                        r = r.max(norm(sub(self.unit[u as usize], place)));
+                    }
+                }
+            }
+        }
+        r / self.norm.scale
+    }
+
+    /// The smaller tested split distance per star radius its triangles
+    /// hold for edge `a`–`b` (0 when one holds none).
     fn edge_hint(&self, hints: &[f32], a: u32, b: u32) -> f32 {
         self.edge_corners(a, b).map(|c| hints[c]).reduce(f32::min).unwrap_or(0.0)
     }
 
     /// The record to queue for edge `a`–`b`. Perceptual metric: where its
-    /// triangles hold a tested distance above the geometric floor, the
-    /// record carries that distance as an estimate and the complement of
-    /// the edge's generation, so it is tested when it comes up, not
-    /// trusted (the distance of a changed edge is no bound: like a record
-    /// whose edge changed, it may come up late).
+    /// triangles hold a tested distance, and its estimate from it
+    /// (`HINT_SHARE`) lies above the geometric floor, the record carries
+    /// the estimate and the complement of the edge's generation, so it is
+    /// tested when it comes up, not trusted (the estimate is no bound:
+    /// like a record whose edge changed, it may come up late).
     fn fresh_record(&self, a: u32, b: u32) -> CollapseRecord {
-        let r = self.record(&self.price(a, b));
+        let c = self.price(a, b);
+        let r = self.record(&c);
         match &self.edge_hints {
-            Some(h) => backed_off(r, self.edge_hint(h, a, b), r.generation),
+            Some(h) => {
+                let hint = self.edge_hint(h, a, b);
+                let estimate = if hint > 0.0 { estimate_from_hint(hint, self.star_radius(a, b, c.place)) } else { 0.0 };
+                backed_off(r, estimate as f32, r.generation)
+            }
             None => r,
         }
     }
@@ -982,21 +1028,21 @@ impl Mesh {
         let floors: Vec<f64> = tests.iter().map(|t| t.1).collect();
         let splits = visual.collapse_distances(&looks, &floors);
         let mut found = Vec::with_capacity(tests.len());
-        for ((i, _, corners), split) in tests.into_iter().zip(splits) {
+        for (((i, _, corners), split), l) in tests.into_iter().zip(splits).zip(&looks) {
             records[i].priority = split as f32;
-            found.push((corners, split as f32));
+            found.push((corners, per_radius(split, l.radius)));
         }
         self.note_splits(found);
         records
     }
 
-    /// Perceptual metric: each tested edge's split distance into the
-    /// corners that name it (see `edge_hints`).
+    /// Perceptual metric: each tested edge's split distance per star
+    /// radius into the corners that name it (see `edge_hints`).
     fn note_splits(&mut self, found: Vec<(EdgeCorners, f32)>) {
         if let Some(hints) = self.edge_hints.as_mut() {
-            for (at, split) in found {
+            for (at, ratio) in found {
                 for corner in at {
-                    hints[corner] = split;
+                    hints[corner] = ratio;
                 }
             }
         }
@@ -1643,7 +1689,7 @@ pub fn simplify(
                 tested.par_iter().filter(|(_, c, _)| c.known_split.is_none()).map(|(_, c, _)| m.looks(c, original, &stamp)).unzip();
             let floors: Vec<f64> = tested.iter().filter(|(_, c, _)| c.known_split.is_none()).map(|(_, c, d)| k * deviation(c, *d)).collect();
             let seen = visual.collapse_distances(&looks, &floors);
-            let (mut seen, mut corners) = (seen.into_iter(), corners.into_iter());
+            let (mut seen, mut corners, mut radii) = (seen.into_iter(), corners.into_iter(), looks.iter().map(|l| l.radius));
             let mut found: Vec<(EdgeCorners, f32)> = Vec::with_capacity(looks.len());
             tested.retain_mut(|(r, c, d)| {
                 let split = match c.known_split {
@@ -1652,7 +1698,7 @@ pub fn simplify(
                     Some(s) => (s as f64).max(k * deviation(c, *d)),
                     None => {
                         let split = seen.next().unwrap_or(0.0);
-                        found.push((corners.next().unwrap_or_default(), split as f32));
+                        found.push((corners.next().unwrap_or_default(), per_radius(split, radii.next().unwrap_or(0.0))));
                         split
                     }
                 };
@@ -1802,6 +1848,19 @@ mod tests {
         let dir = tempfile::tempdir().unwrap();
         let bbox = jnd_storage::store::bbox_of(positions.iter().copied());
         simplify(positions, tris, bbox, &opts, None, dir.path()).unwrap()
+    }
+
+    #[test]
+    fn an_edge_hint_scales_with_the_star_and_comes_up_before_its_distance() {
+        let (split, radius) = (3.0, 0.25);
+        let hint = per_radius(split, radius);
+        // The same star: queued nearer than the distance tested for it.
+        let same = estimate_from_hint(hint, radius);
+        assert!(same < split && same >= 0.85 * split, "{same}");
+        // A star grown to twice its radius: twice as far.
+        assert!((estimate_from_hint(hint, 2.0 * radius) - 2.0 * same).abs() < 1e-9);
+        // A star of no extent leaves no hint.
+        assert_eq!(per_radius(split, 0.0), 0.0);
     }
 
     #[test]
