@@ -128,15 +128,17 @@ const MIN_BLOCK: usize = 64;
 /// at +0.9 % and +2.8 % triangles at 37 units.
 const REVIVE_BACKOFF: f32 = 1.2;
 
-/// Perceptual metric: an edge whose neighbourhood changed is queued at this
-/// share of its estimate, the split distance per star radius it was last
-/// tested at times its star's radius now (`Mesh::edge_hints`), so that it
-/// comes up no later than its distance nearly always. Measured on the
-/// 1.31 M-triangle noisy scan (`jnd simplify --metric perceptual`) against
-/// the tested distance itself as the estimate (4.26 M perceptual tests;
-/// triangles for viewers at 11 / 37 / 110 units 895 152 / 137 234 /
-/// 14 914): share 0.8 4.07 M tests, 895 308 / 134 972 / 14 564; 0.9 3.80 M,
-/// 896 858 / 136 978 / 14 736; 1 3.59 M, 898 032 / 139 644 / 14 892.
+/// Perceptual metric: an edge whose neighbourhood changed is queued (and a
+/// stale record of it sent back) at this share of its estimate, the split
+/// distance per star radius it was last tested at times its star's radius
+/// now (`Mesh::edge_hints`), so that it comes up no later than its
+/// distance nearly always. Measured on the 1.31 M-triangle noisy scan
+/// (`jnd simplify --metric perceptual`) against the tested distance itself
+/// as the estimate of a new edge and the floor as a stale record's (4.26 M
+/// perceptual tests; triangles for viewers at 11 / 37 / 110 units 895 152 /
+/// 137 234 / 14 914): share 0.8 3.61 M tests, 897 300 / 133 666 / 14 294;
+/// 0.9 3.16 M, 900 542 / 136 732 / 14 872; 1 2.87 M, 903 856 / 144 204 /
+/// 15 474.
 const HINT_SHARE: f64 = 0.9;
 
 /// A record at priority `least` or above (an edge hint, `REVIVE_BACKOFF`);
@@ -971,19 +973,23 @@ impl Mesh {
         self.edge_corners(a, b).map(|c| hints[c]).reduce(f32::min).unwrap_or(0.0)
     }
 
-    /// The record to queue for edge `a`–`b`. Perceptual metric: where its
-    /// triangles hold a tested distance, and its estimate from it
-    /// (`HINT_SHARE`) lies above the geometric floor, the record carries
+    /// The record to queue for edge `a`–`b` (see `hinted`).
+    fn fresh_record(&self, a: u32, b: u32) -> CollapseRecord {
+        let c = self.price(a, b);
+        self.hinted(self.record(&c), &c)
+    }
+
+    /// Record `r` of candidate `c`, priced now. Perceptual metric: where
+    /// the edge's triangles hold a tested distance, and its estimate from
+    /// it (`HINT_SHARE`) lies above the geometric floor, the record carries
     /// the estimate and the complement of the edge's generation, so it is
     /// tested when it comes up, not trusted (the estimate is no bound:
     /// like a record whose edge changed, it may come up late).
-    fn fresh_record(&self, a: u32, b: u32) -> CollapseRecord {
-        let c = self.price(a, b);
-        let r = self.record(&c);
+    fn hinted(&self, r: CollapseRecord, c: &Candidate) -> CollapseRecord {
         match &self.edge_hints {
             Some(h) => {
-                let hint = self.edge_hint(h, a, b);
-                let estimate = if hint > 0.0 { estimate_from_hint(hint, self.star_radius(a, b, c.place)) } else { 0.0 };
+                let hint = self.edge_hint(h, c.source, c.target);
+                let estimate = if hint > 0.0 { estimate_from_hint(hint, self.star_radius(c.source, c.target, c.place)) } else { 0.0 };
                 backed_off(r, estimate as f32, r.generation)
             }
             None => r,
@@ -1597,8 +1603,9 @@ pub fn simplify(
         }
         let threshold = block.last().map_or(f32::INFINITY, |r| r.priority);
         // Records are re-priced lazily (thesis ch. 10 §3.1): one whose edge
-        // changed since goes back with its actual error unless that still
-        // falls within this block. Tested in parallel, in target order.
+        // changed since goes back with its actual error (perceptual: its
+        // estimate) unless that still falls within this block. Tested in
+        // parallel, in target order.
         block.sort_unstable_by_key(|r| (r.target, r.source));
         let popped: Vec<Popped> = block
             .par_iter()
@@ -1608,8 +1615,11 @@ pub fn simplify(
                 }
                 let mut c = m.price(r.source, r.target);
                 let mut now = m.record(&c);
-                if now.generation != r.generation && now.priority > threshold {
-                    return Popped::Back(now);
+                if now.generation != r.generation {
+                    let later = m.hinted(now, &c);
+                    if later.priority > threshold {
+                        return Popped::Back(later);
+                    }
                 }
                 // Perceptual: a record above its geometric floor carries the
                 // split distance a test found; while the edge's generation
