@@ -125,7 +125,10 @@ const MIN_BLOCK: usize = 64;
 /// → 393 k, records taken from the queue 7.54 M → 6.52 M, perceptual tests
 /// 4.51 M → 4.26 M; triangles for viewers at 11 and 37 units (3 and 10
 /// diagonals) +0.01 % and +0.16 %. 1.5 and 2 saved 3 % and 5 % more tests
-/// at +0.9 % and +2.8 % triangles at 37 units.
+/// at +0.9 % and +2.8 % triangles at 37 units. With the estimates per
+/// star radius (`HINT_SHARE`) it matters less: 1 / 1.2 / 1.5 gave 3.17 /
+/// 3.16 / 3.15 M tests, 182 k / 116 k / 99 k checks failing for now, and
+/// 136 632 / 136 732 / 137 630 triangles at 37 units.
 const REVIVE_BACKOFF: f32 = 1.2;
 
 /// Perceptual metric: an edge whose neighbourhood changed is queued (and a
