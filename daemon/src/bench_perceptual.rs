@@ -103,10 +103,11 @@ fn throughput(cfg: &Config) -> (String, Value) {
     (table, json!(rows))
 }
 
-fn simplify_once(pos: &[[f32; 3]], tris: &[[u32; 3]], model: Option<&PerceptualModel>, out: &Path) -> Result<f64> {
+fn simplify_once(cfg: &Config, pos: &[[f32; 3]], tris: &[[u32; 3]], model: Option<&PerceptualModel>, out: &Path) -> Result<f64> {
     let bbox = jnd_storage::store::bbox_of(pos.iter().copied());
     let t = Instant::now();
-    crate::cmd_pm::simplify_to_jpm(pos, tris, bbox, &SimplifyOptions { visual: model, ..Default::default() }, None, out, None)?;
+    let opts = SimplifyOptions { visual: model, double_buffered: cfg.perceptual.double_buffer, ..Default::default() };
+    crate::cmd_pm::simplify_to_jpm(pos, tris, bbox, &opts, None, out, None)?;
     Ok(t.elapsed().as_secs_f64())
 }
 
@@ -125,10 +126,10 @@ fn timing(cfg: &Config, name: &str, pos: &[[f32; 3]], tris: &[[u32; 3]], work: &
     let (mut g_rss, mut p_rss, mut counts) = (0, 0, None);
     for _ in 0..2 {
         reset_peak_rss();
-        geometric = geometric.min(simplify_once(pos, tris, None, &work.join("g.jpm"))?);
+        geometric = geometric.min(simplify_once(cfg, pos, tris, None, &work.join("g.jpm"))?);
         g_rss = g_rss.max(peak_rss_bytes());
         reset_peak_rss();
-        perceptual = perceptual.min(simplify_once(pos, tris, Some(&model), &work.join("p.jpm"))? + masking);
+        perceptual = perceptual.min(simplify_once(cfg, pos, tris, Some(&model), &work.join("p.jpm"))? + masking);
         p_rss = p_rss.max(peak_rss_bytes());
         counts.get_or_insert(model.counts());
     }
@@ -202,11 +203,11 @@ fn materials(cfg: &Config, pos: &[[f32; 3]], tris: &[[u32; 3]], work: &Path) -> 
             model.set_masking(global_masking(pos, tris, colours.map_or(SurfaceColour::White, SurfaceColour::PerVertex), mat, p.peak_luminance, p.masking_views, p.masking_resolution));
         }
         let file = work.join("m.jpm");
-        simplify_once(pos, tris, Some(&model), &file)?;
+        simplify_once(cfg, pos, tris, Some(&model), &file)?;
         measure(label, &file, &mut rows, false)?;
     }
     let file = work.join("g.jpm");
-    simplify_once(pos, tris, None, &file)?;
+    simplify_once(cfg, pos, tris, None, &file)?;
     measure("geometric only (error = D·tan 1/30°)", &file, &mut rows, true)?;
     let mut table = format!("{:<40} {:>10} {:>10} {:>12} {:>14}\n", "bunny, viewer at D", "diagonals", "triangles", "mean |ΔRGB|", "pixels Δ > 8");
     for r in &rows {

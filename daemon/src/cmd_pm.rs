@@ -132,6 +132,7 @@ pub fn simplify_store(store: &MeshStore, request: &SimplifyRequest, cfg: &Config
         max_error: request.error.map_or(f64::INFINITY, |e| e * bbox_diagonal(store.meta.bbox)),
         memory_budget: Some(budget),
         visual: model.as_ref(),
+        double_buffered: cfg.perceptual.double_buffer,
         ..SimplifyOptions::default()
     };
     let names = wedges.as_ref().map_or(vec![], |w| attribute_names(w.layout));

@@ -65,6 +65,9 @@ pub struct PerceptualConfig {
     /// Global masking: renders over the sphere (0: off) and their size.
     pub masking_views: usize,
     pub masking_resolution: usize,
+    /// Test the next block of the collapse queue while the current one is
+    /// applied (`SimplifyOptions::double_buffered`).
+    pub double_buffer: bool,
 }
 
 #[derive(Debug, Clone, Deserialize, Serialize)]

@@ -20,7 +20,10 @@
 //! (`SimplifyOptions::visual`, `perceptual`) priorities are split
 //! distances, every edge is tested as its record is written (in vertex
 //! order, `Mesh::first_tests`), and a collapse whose tested distance
-//! exceeds the block is postponed with it (thesis ch. 10 §1.1).
+//! exceeds the block is postponed with it (thesis ch. 10 §1.1). Its
+//! blocks are double-buffered on a large live mesh: the next block's
+//! split distances are found while the current one is applied
+//! (`BlockRun`).
 //!
 //! A collapse is valid when it keeps the mesh manifold where it was
 //! (link condition: the endpoints share exactly the one or two vertices
@@ -98,6 +101,10 @@ pub struct SimplifyOptions<'a> {
     /// and postponed by their split distance, the larger of the visual
     /// distance and the geometric-projection bound; `None`: geometric.
     pub visual: Option<&'a PerceptualModel>,
+    /// Perceptual, one window, no tracked bound: take and test the next
+    /// block before the current one is applied, and find its split
+    /// distances while it is (`BlockRun`); `false`: one block at a time.
+    pub double_buffered: bool,
 }
 
 /// A block takes at most one record per `BLOCK_SHARE` live triangles (and
@@ -114,6 +121,16 @@ pub struct SimplifyOptions<'a> {
 /// `--metric perceptual` 11.7 / 9.8 → 21.4 / 20.4 s).
 const BLOCK_SHARE: usize = 32;
 const MIN_BLOCK: usize = 64;
+
+/// Blocks are double-buffered (`BlockRun`) while more than this many
+/// blocks' worth of triangles are live. On a small live mesh the
+/// neighbourhoods of one block's collapses cover much of it, so most of
+/// the next block would go back untested, and applying out of the greedy
+/// order raises split distances: on the 1.31 M noisy scan, double-buffered
+/// to the end, the level for a viewer at 110 units had 17 888 triangles
+/// instead of 14 872 (11 and 37 units: +0.01 %, +0.25 %); with 32 and 8
+/// here, 14 866 and 14 758.
+const DOUBLE_BUFFER_SHARE: usize = 8;
 
 /// Perceptual metric: an edge found invalid for now (a flip, the link
 /// condition) that a change of its 1-ring revives comes back no nearer
@@ -175,7 +192,7 @@ fn block_size(most: usize, live_triangles: usize) -> usize {
 
 impl Default for SimplifyOptions<'_> {
     fn default() -> Self {
-        SimplifyOptions { target_triangles: 0, max_error: f64::INFINITY, block: 16384, memory_budget: None, windows: 0, attribute_weights: AttributeWeights::default(), visual: None }
+        SimplifyOptions { target_triangles: 0, max_error: f64::INFINITY, block: 16384, memory_budget: None, windows: 0, attribute_weights: AttributeWeights::default(), visual: None, double_buffered: true }
     }
 }
 
@@ -1527,9 +1544,9 @@ pub fn simplify(
     let mut queue = WindowedQueue::create(scratch, windows, n)?;
     queue.shed_as_it_goes(opts.memory_budget.is_some());
     // With an error limit, the tracked Hausdorff bound decides what may collapse.
-    let mut bound = opts.max_error.is_finite().then(|| ErrorBound::new(&m.unit, tris, opts.max_error * m.norm.scale));
+    let bound = opts.max_error.is_finite().then(|| ErrorBound::new(&m.unit, tris, opts.max_error * m.norm.scale));
     // Vertices whose 1-ring changed in block `stamp[v]`.
-    let mut stamp = ScratchVec::filled(scratch, "stamp.u32", n, 0u32)?;
+    let stamp = ScratchVec::filled(scratch, "stamp.u32", n, 0u32)?;
     // The perceptual metric tests each edge as its record is written, in
     // smaller ranges (a test's looks take 200 bytes).
     let range = if opts.visual.is_some() { 1 << 14 } else { 1 << 18 };
@@ -1549,72 +1566,201 @@ pub fn simplify(
             queue.release();
         }
     }
-    let mut live_tris = tris.len();
-    let mut collapses: ScratchVec<Collapse> = ScratchVec::new(scratch, "collapses.log")?;
-    let mut moved_pool: ScratchVec<u32> = ScratchVec::new(scratch, "moved.u32")?;
-    let mut error_so_far: f64 = 0.0;
-    // Per vertex, the largest deviation of the collapses merged into it:
-    // a collapse records the larger of its own and its two vertices', so
-    // errors are local (a far, flat region keeps small ones however large
-    // they are elsewhere) and never smaller than those of the collapses
-    // beneath them.
-    let mut vertex_error = ScratchVec::filled(scratch, "vertex_error.f64", n, 0f64)?;
-    // The same for split distances.
-    let mut vertex_distance = ScratchVec::filled(scratch, "vertex_distance.f64", n, 0f64)?;
-    let mut block_no = 0u32;
-    // Vertices with an edge found invalid that a change nearby may revive:
-    // their edges are queued again when their 1-ring changes.
-    let mut parked = ScratchVec::filled(scratch, "parked.u8", n, 0u8)?;
-    let mut requeue: Vec<CollapseRecord> = Vec::new();
-    // Edges to price at the end of the block.
-    let mut pairs: Vec<(u32, u32)> = Vec::new();
-    let mut touched: Vec<u32> = Vec::new();
-    // Perceptual: revived edges not among `pairs` (`REVIVE_BACKOFF`).
-    let mut revived: Vec<(u32, u32)> = Vec::new();
-    // Scratch marks for the target's ring (`mark[v] == mark_no`).
-    let mut mark = ScratchVec::filled(scratch, "mark.u32", n, 0u32)?;
-    let mut mark_no = 0u32;
-    // Under a budget, drop every mapped page of the loop's state (a macro:
-    // the arrays are written between the calls).
-    macro_rules! shed_if_over_budget {
-        () => {
-            if over_budget() {
-                m.release();
-                queue.release();
-                collapses.release();
-                moved_pool.release();
-                stamp.release();
-                vertex_error.release();
-                vertex_distance.release();
-                if let Some(o) = &original_surface {
-                    o.release();
+    // With the perceptual test and one window (no tracked bound), blocks
+    // are double-buffered (`BlockRun`).
+    let double_buffered = opts.double_buffered && opts.visual.is_some() && bound.is_none() && windows == 1;
+    let mut run = BlockRun {
+        live_tris: tris.len(),
+        collapses: ScratchVec::new(scratch, "collapses.log")?,
+        moved_pool: ScratchVec::new(scratch, "moved.u32")?,
+        error_so_far: 0.0,
+        vertex_error: ScratchVec::filled(scratch, "vertex_error.f64", n, 0f64)?,
+        vertex_distance: ScratchVec::filled(scratch, "vertex_distance.f64", n, 0f64)?,
+        block_no: 0,
+        parked: ScratchVec::filled(scratch, "parked.u8", n, 0u8)?,
+        pairs: Vec::new(),
+        touched: Vec::new(),
+        revived: Vec::new(),
+        mark: ScratchVec::filled(scratch, "mark.u32", n, 0u32)?,
+        mark_no: 0,
+        m,
+        opts: *opts,
+        original: original_surface,
+        bound,
+        queue,
+        stamp,
+    };
+    // A block tested (and, perceptual, its split distances) while the one
+    // before it is applied.
+    let mut ahead: Option<(TestedBlock, Vec<f64>)> = None;
+    while run.live_tris > opts.target_triangles {
+        let (mut current, seen) = match ahead.take() {
+            Some(x) => x,
+            None => match run.take_block(None)? {
+                Taken::QueueEmpty => break,
+                Taken::WindowDone => {
+                    // A window is done at this level: a chance to shed its pages.
+                    run.shed_if_over_budget();
+                    continue;
                 }
-                parked.release();
-                mark.release();
+                Taken::Block(b) => {
+                    let seen = run.distances(&b);
+                    (b, seen)
+                }
+            },
+        };
+        let selected = run.select(&mut current, seen);
+        let next = match double_buffered && run.live_tris > DOUBLE_BUFFER_SHARE * opts.block {
+            true => match run.take_block(Some(selected))? {
+                Taken::Block(b) => Some(b),
+                _ => None,
+            },
+            false => None,
+        };
+        let reached = match next {
+            None => run.apply_block(current)?,
+            Some(next) => {
+                let visual = run.opts.visual;
+                let (seen_next, reached) = rayon::join(|| visual.map_or_else(Vec::new, |v| v.collapse_distances(&next.looks, &next.floors)), || run.apply_block(current));
+                ahead = Some((next, seen_next));
+                reached?
             }
         };
+        if reached {
+            break;
+        }
     }
-    // The tracked bound and the perceptual test keep whole blocks (see
-    // `block_size`).
-    let costly_test = bound.is_some() || opts.visual.is_some();
-    'outer: while live_tris > opts.target_triangles {
-        let Some(mut block) = queue.next_block(if costly_test { opts.block } else { block_size(opts.block, live_tris) })? else { break };
+    let BlockRun { mut m, collapses, moved_pool, live_tris, error_so_far, .. } = run;
+    let wedges = m.attrs.take().map(|a| WedgeLog { layout: a.quadrics.layout(), pool: a.pool, values: a.values, corners: a.wedge });
+    Ok(SimplifyResult { collapses, moved: moved_pool, remaining_triangles: live_tris, largest_error: error_so_far, wedges, closed })
+}
+
+/// A block taken from the queue and tested against the mesh, to be applied
+/// by [`BlockRun::finish`].
+#[derive(Default)]
+struct TestedBlock {
+    /// The block's last priority: what it covers.
+    threshold: f32,
+    /// Its valid collapses: the record now, the candidate, and the tracked
+    /// bound's distance (0 without the bound).
+    tested: Vec<(CollapseRecord, Candidate, f64)>,
+    /// Records going back untested (changed edges beyond the block).
+    requeue: Vec<CollapseRecord>,
+    /// Perceptual: what the test compares for each tested collapse without
+    /// a known split distance (in `tested` order), the corners of its edge
+    /// and its geometric floor.
+    looks: Vec<CollapseLooks>,
+    corners: Vec<EdgeCorners>,
+    floors: Vec<f64>,
+}
+
+/// What taking a block gave.
+enum Taken {
+    QueueEmpty,
+    /// The current window is done at this level (`WindowedQueue::next_block`).
+    WindowDone,
+    Block(TestedBlock),
+}
+
+/// The collapse loop's state: the mesh, the queue and what the blocks
+/// write. Each block is taken and tested (`take_block`, reading the mesh),
+/// its split distances found (`distances`, reading neither), the
+/// collapses to apply chosen (`select`) and applied (`apply_block`).
+///
+/// Double-buffered (the issue's "CPU applies block k while the GPU tests
+/// block k+1"): once block k's collapses are chosen, block k+1 is taken and
+/// tested, then its distances are found while block k is applied. A record
+/// of block k+1 with a vertex of its star in the neighbourhood of a
+/// collapse chosen in block k goes back untested (`take_block`'s `avoid`):
+/// the others' stars, looks and validity are what they are after block k,
+/// so their tests are those the sequential order would make. What changes
+/// is the order: block k's postponed records enter the queue after block
+/// k+1 is taken, and the ones sent back come up a block or two later.
+struct BlockRun<'v, 'o> {
+    m: Mesh,
+    opts: SimplifyOptions<'v>,
+    original: Option<OriginalSurface<'o>>,
+    bound: Option<ErrorBound>,
+    queue: WindowedQueue,
+    live_tris: usize,
+    collapses: ScratchVec<Collapse>,
+    moved_pool: ScratchVec<u32>,
+    error_so_far: f64,
+    /// Per vertex, the largest deviation of the collapses merged into it:
+    /// a collapse records the larger of its own and its two vertices', so
+    /// errors are local (a far, flat region keeps small ones however large
+    /// they are elsewhere) and never smaller than those of the collapses
+    /// beneath them.
+    vertex_error: ScratchVec<f64>,
+    /// The same for split distances.
+    vertex_distance: ScratchVec<f64>,
+    /// Vertices whose 1-ring changed in block `stamp[v]`.
+    stamp: ScratchVec<u32>,
+    block_no: u32,
+    /// Vertices with an edge found invalid that a change nearby may revive:
+    /// their edges are queued again when their 1-ring changes.
+    parked: ScratchVec<u8>,
+    /// Edges to price at the end of the block.
+    pairs: Vec<(u32, u32)>,
+    touched: Vec<u32>,
+    /// Perceptual: revived edges not among `pairs` (`REVIVE_BACKOFF`).
+    revived: Vec<(u32, u32)>,
+    /// Scratch marks for the target's ring (`mark[v] == mark_no`).
+    mark: ScratchVec<u32>,
+    mark_no: u32,
+}
+
+impl BlockRun<'_, '_> {
+    /// Under a budget, drop every mapped page of the loop's state.
+    fn shed_if_over_budget(&self) {
+        if over_budget(self.opts.memory_budget) {
+            self.m.release();
+            self.queue.release();
+            self.collapses.release();
+            self.moved_pool.release();
+            self.stamp.release();
+            self.vertex_error.release();
+            self.vertex_distance.release();
+            if let Some(o) = &self.original {
+                o.release();
+            }
+            self.parked.release();
+            self.mark.release();
+        }
+    }
+
+    /// Take the next block and test it against the mesh (which this only
+    /// reads, but for `parked`): records are re-priced lazily (thesis ch. 10
+    /// §3.1): one whose edge changed since goes back with its actual error
+    /// (perceptual: its estimate) unless that still falls within this
+    /// block. Tested in parallel, in target order; then the tracked bound,
+    /// and the perceptual test's looks.
+    ///
+    /// `avoid`: the mark (`mark`) of the neighbourhoods of the collapses a
+    /// block about to be applied chose; a record with an end or a
+    /// neighbour of an end so marked goes back as it is.
+    fn take_block(&mut self, avoid: Option<u32>) -> Result<Taken, StoreError> {
+        let (m, opts, mark) = (&self.m, &self.opts, &self.mark);
+        // The tracked bound and the perceptual test keep whole blocks (see
+        // `block_size`).
+        let costly_test = self.bound.is_some() || opts.visual.is_some();
+        let Some(mut block) = self.queue.next_block(if costly_test { opts.block } else { block_size(opts.block, self.live_tris) })? else { return Ok(Taken::QueueEmpty) };
         if block.is_empty() {
-            // A window is done at this level: a chance to shed its pages.
-            shed_if_over_budget!();
-            continue;
+            return Ok(Taken::WindowDone);
         }
         let threshold = block.last().map_or(f32::INFINITY, |r| r.priority);
-        // Records are re-priced lazily (thesis ch. 10 §3.1): one whose edge
-        // changed since goes back with its actual error (perceptual: its
-        // estimate) unless that still falls within this block. Tested in
-        // parallel, in target order.
         block.sort_unstable_by_key(|r| (r.target, r.source));
         let popped: Vec<Popped> = block
             .par_iter()
             .map(|r| {
                 if m.alive[r.source as usize] == 0 || m.alive[r.target as usize] == 0 {
                     return Popped::Gone;
+                }
+                if let Some(no) = avoid {
+                    let near = |v: u32| mark[v as usize] == no || m.corners(v).any(|c| m.others(c).iter().any(|&u| mark[u as usize] == no));
+                    if near(r.source) || near(r.target) {
+                        return Popped::Back(*r);
+                    }
                 }
                 let mut c = m.price(r.source, r.target);
                 let mut now = m.record(&c);
@@ -1639,16 +1785,15 @@ pub fn simplify(
                 })
             })
             .collect();
-        requeue.clear();
-        let mut tested: Vec<(CollapseRecord, Candidate, f64)> = Vec::with_capacity(popped.len());
+        let mut b = TestedBlock { threshold, tested: Vec::with_capacity(popped.len()), ..TestedBlock::default() };
         for p in popped {
             match p {
                 Popped::Gone => {}
-                Popped::Back(r) => requeue.push(r),
-                Popped::Tested(r, c, Ok(d)) => tested.push((r, c, d)),
+                Popped::Back(r) => b.requeue.push(r),
+                Popped::Tested(r, c, Ok(d)) => b.tested.push((r, c, d)),
                 Popped::Tested(r, _, Err(Check::Retry)) => {
-                    parked[r.source as usize] = 1;
-                    parked[r.target as usize] = 1;
+                    self.parked[r.source as usize] = 1;
+                    self.parked[r.target as usize] = 1;
                 }
                 Popped::Tested(_, _, Err(_)) => {}
             }
@@ -1656,23 +1801,23 @@ pub fn simplify(
         // Apply accepted ones by priority. The perceptual test sorts them
         // once it has their distances; until then they stay in target
         // order, which keeps its reads of the mesh local.
-        let by_priority = |a: &(CollapseRecord, Candidate, f64), b: &(CollapseRecord, Candidate, f64)| a.0.priority.total_cmp(&b.0.priority).then(a.0.target.cmp(&b.0.target)).then(a.0.source.cmp(&b.0.source));
         if opts.visual.is_none() {
-            tested.sort_unstable_by(by_priority);
+            b.tested.sort_unstable_by(by_priority);
         }
-        if bound.is_some() && opts.visual.is_none() {
+        if self.bound.is_some() && opts.visual.is_none() {
             // The tracked bound costs far more than the checks above, so it
             // is paid only where the collapse could be applied: the
             // collapses of this block whose neighbourhoods no earlier one
             // (in priority order, assuming each is applied) would change.
-            // The others are postponed, as the loop below would postpone
-            // them; they are priced again at the end of the block.
-            pairs.extend(keep_independent(&m, &mut tested, &mut mark, &mut mark_no).into_iter().map(|(_, c)| (c.source, c.target)));
+            // The others are postponed, as `finish` would postpone them;
+            // they are priced again at the end of the block.
+            self.pairs.extend(keep_independent(m, &mut b.tested, &mut self.mark, &mut self.mark_no).into_iter().map(|(_, c)| (c.source, c.target)));
         }
-        if let Some(b) = bound.as_ref() {
-            let distances: Vec<Option<f64>> = tested.par_iter().map(|(_, c, _)| m.within_bound(c, b)).collect();
+        if let Some(bound) = self.bound.as_ref() {
+            let distances: Vec<Option<f64>> = b.tested.par_iter().map(|(_, c, _)| m.within_bound(c, bound)).collect();
             let mut kept = distances.iter();
-            tested.retain_mut(|(r, _, d)| match kept.next().copied().flatten() {
+            let parked = &mut self.parked;
+            b.tested.retain_mut(|(r, _, d)| match kept.next().copied().flatten() {
                 Some(dist) => {
                     *d = dist;
                     true
@@ -1684,6 +1829,40 @@ pub fn simplify(
                 }
             });
         }
+        // Each perceptual test's looks, and the corners of its edge (for
+        // the hints).
+        if let (Some(original), Some(k)) = (self.original.as_ref(), m.distance_factor) {
+            let stamp = &self.stamp;
+            (b.looks, b.corners) = b.tested.par_iter().filter(|(_, c, _)| c.known_split.is_none()).map(|(_, c, _)| m.looks(c, original, stamp)).unzip();
+            b.floors = b.tested.iter().filter(|(_, c, _)| c.known_split.is_none()).map(|(_, c, d)| k * self.deviation(c, *d)).collect();
+        }
+        Ok(Taken::Block(b))
+    }
+
+    /// The deviation a perceptual floor is made of, object units: the
+    /// tracked bound's distance `d` when there is one, else the geometric
+    /// bound of the collapse.
+    fn deviation(&self, c: &Candidate, d: f64) -> f64 {
+        if self.bound.is_some() {
+            d / self.m.norm.scale
+        } else {
+            self.m.distance_bound(c)
+        }
+    }
+
+    /// The perceptual test's split distances of a block's looks (empty
+    /// with the geometric metric).
+    fn distances(&self, b: &TestedBlock) -> Vec<f64> {
+        self.opts.visual.map_or_else(Vec::new, |v| v.collapse_distances(&b.looks, &b.floors))
+    }
+
+    /// Choose the collapses of tested block `b` to apply, given its split
+    /// distances `seen` (perceptual; the geometric metric applies all it
+    /// tested, in priority order). Returns the mark (`mark`) of their
+    /// neighbourhoods (perceptual; 0 otherwise).
+    fn select(&mut self, b: &mut TestedBlock, seen: Vec<f64>) -> u32 {
+        let opts = self.opts;
+        let (threshold, tested, requeue) = (b.threshold, &mut b.tested, &mut b.requeue);
         // The perceptual test (thesis ch. 10 §1.1): a collapse whose split
         // distance — the larger of its visual distance and the geometric
         // bound of its deviation — exceeds what this block covers is
@@ -1694,21 +1873,16 @@ pub fn simplify(
         // split distance, so most tests postpone, and a postponed record
         // must come back with its distance, not its floor, or it returns
         // in the next block to be tested again.
-        if let (Some(visual), Some(original), Some(k)) = (opts.visual, original_surface.as_ref(), m.distance_factor) {
-            // Each test's looks, and the corners of its edge (for the hints).
-            let with_bound = bound.is_some();
-            let deviation = |c: &Candidate, d: f64| if with_bound { d / m.norm.scale } else { m.distance_bound(c) };
-            let (looks, corners): (Vec<CollapseLooks>, Vec<EdgeCorners>) =
-                tested.par_iter().filter(|(_, c, _)| c.known_split.is_none()).map(|(_, c, _)| m.looks(c, original, &stamp)).unzip();
-            let floors: Vec<f64> = tested.iter().filter(|(_, c, _)| c.known_split.is_none()).map(|(_, c, d)| k * deviation(c, *d)).collect();
-            let seen = visual.collapse_distances(&looks, &floors);
-            let (mut seen, mut corners, mut radii) = (seen.into_iter(), corners.into_iter(), looks.iter().map(|l| l.radius));
+        if let Some(k) = self.m.distance_factor.filter(|_| opts.visual.is_some()) {
+            let looks = std::mem::take(&mut b.looks);
+            let (mut seen, mut corners, mut radii) = (seen.into_iter(), std::mem::take(&mut b.corners).into_iter(), looks.iter().map(|l| l.radius));
             let mut found: Vec<(EdgeCorners, f32)> = Vec::with_capacity(looks.len());
+            let this = &*self;
             tested.retain_mut(|(r, c, d)| {
                 let split = match c.known_split {
                     // The tracked bound's distance may have grown since
                     // (without it, a known split lies above the floor).
-                    Some(s) => (s as f64).max(k * deviation(c, *d)),
+                    Some(s) => (s as f64).max(k * this.deviation(c, *d)),
                     None => {
                         let split = seen.next().unwrap_or(0.0);
                         found.push((corners.next().unwrap_or_default(), per_radius(split, radii.next().unwrap_or(0.0))));
@@ -1723,16 +1897,29 @@ pub fn simplify(
                 c.error = split;
                 true
             });
-            m.note_splits(found);
+            self.m.note_splits(found);
             tested.sort_unstable_by(by_priority);
             // Those whose neighbourhood a nearer one changes go back with
             // their split distance.
-            requeue.extend(keep_independent(&m, &mut tested, &mut mark, &mut mark_no).into_iter().map(|(r, _)| r));
+            requeue.extend(keep_independent(&self.m, tested, &mut self.mark, &mut self.mark_no).into_iter().map(|(r, _)| r));
+            return self.mark_no;
         }
-        block_no += 1;
+        0
+    }
+
+    /// Apply the chosen collapses of block `b`, queue what goes back and
+    /// what the collapses changed. True when the target (or the error
+    /// limit) is reached.
+    fn apply_block(&mut self, b: TestedBlock) -> Result<bool, StoreError> {
+        let TestedBlock { threshold, tested, mut requeue, .. } = b;
+        let opts = self.opts;
+        self.block_no += 1;
+        let block_no = self.block_no;
+        let m = &mut self.m;
+        let (stamp, mark, pairs, touched) = (&mut self.stamp, &mut self.mark, &mut self.pairs, &mut self.touched);
         for (r, c, d) in tested {
-            if live_tris <= opts.target_triangles {
-                break 'outer;
+            if self.live_tris <= opts.target_triangles {
+                return Ok(true);
             }
             // An earlier collapse of this block may have changed the
             // neighbourhood: then one of the endpoints is in its 1-ring.
@@ -1745,7 +1932,7 @@ pub fn simplify(
                 pairs.push((c.source, c.target));
                 continue;
             }
-            let step = match &mut bound {
+            let step = match &mut self.bound {
                 // The tracked bound decides; the collapse is within it.
                 Some(b) => {
                     let (all, survivors, geom) = m.star(&c);
@@ -1754,22 +1941,24 @@ pub fn simplify(
                 }
                 None => {
                     let estimate = m.distance_bound(&c);
-                    if estimate.max(error_so_far) > opts.max_error {
-                        break 'outer;
+                    if estimate.max(self.error_so_far) > opts.max_error {
+                        return Ok(true);
                     }
                     estimate
                 }
             };
+            let (vertex_error, vertex_distance) = (&mut self.vertex_error, &mut self.vertex_distance);
             let local = step.max(vertex_error[c.source as usize]).max(vertex_error[c.target as usize]);
             vertex_error[c.target as usize] = local;
-            error_so_far = error_so_far.max(local);
+            self.error_so_far = self.error_so_far.max(local);
             // Perceptual: the split distance found above (in `c.error`).
             let own_distance = if opts.visual.is_some() { c.error } else { geometric_split_distance(step) };
             let distance = own_distance.max(vertex_distance[c.source as usize]).max(vertex_distance[c.target as usize]);
             vertex_distance[c.target as usize] = distance;
             // Edges the target gains from the source need records of their
             // own; the target's other edges keep theirs (re-priced lazily).
-            mark_no += 1;
+            self.mark_no += 1;
+            let mark_no = self.mark_no;
             mark[c.target as usize] = mark_no;
             for f in m.tris_around(c.target) {
                 for v in m.tris[f as usize] {
@@ -1784,8 +1973,8 @@ pub fn simplify(
                     }
                 }
             }
-            let col = m.apply(&c, local, distance, &mut moved_pool)?;
-            live_tris -= col.removed_len as usize;
+            let col = m.apply(&c, local, distance, &mut self.moved_pool)?;
+            self.live_tris -= col.removed_len as usize;
             stamp[col.source as usize] = block_no;
             for c in m.corners(col.target) {
                 for v in m.tris[(c / 3) as usize] {
@@ -1795,7 +1984,7 @@ pub fn simplify(
                     }
                 }
             }
-            collapses.push(col)?;
+            self.collapses.push(col)?;
         }
         // Parked vertices whose 1-ring changed get their edges back. With
         // the perceptual test only those to parked neighbours: an invalid
@@ -1806,7 +1995,8 @@ pub fn simplify(
         // their priorities fresh for little (fandisk at 2 %: max 0.33 %
         // of the diagonal, 0.47 % with the filter). Perceptual ones come
         // back later (`REVIVE_BACKOFF`).
-        for &v in &touched {
+        let (parked, revived) = (&mut self.parked, &mut self.revived);
+        for &v in touched.iter() {
             if parked[v as usize] != 0 && m.alive[v as usize] != 0 {
                 parked[v as usize] = 0;
                 // Each neighbour once per shared triangle (`pairs` is
@@ -1836,6 +2026,7 @@ pub fn simplify(
         }
         pairs.sort_unstable();
         pairs.dedup();
+        let m = &self.m;
         pairs.retain(|&(a, b)| m.alive[a as usize] != 0 && m.alive[b as usize] != 0);
         requeue.par_extend(pairs.par_iter().map(|&(a, b)| m.fresh_record(a, b)));
         revived.sort_unstable();
@@ -1845,11 +2036,16 @@ pub fn simplify(
         requeue.par_extend(revived.par_iter().map(|&(a, b)| backed_off(m.fresh_record(a, b), least, m.generation_of(a, b))));
         revived.clear();
         pairs.clear();
-        queue.push(&mut requeue)?;
-        shed_if_over_budget!();
+        self.queue.push(&mut requeue)?;
+        self.shed_if_over_budget();
+        Ok(false)
     }
-    let wedges = m.attrs.take().map(|a| WedgeLog { layout: a.quadrics.layout(), pool: a.pool, values: a.values, corners: a.wedge });
-    Ok(SimplifyResult { collapses, moved: moved_pool, remaining_triangles: live_tris, largest_error: error_so_far, wedges, closed })
+}
+
+/// The order accepted collapses are applied in: priority, then target and
+/// source (a total order).
+fn by_priority(a: &(CollapseRecord, Candidate, f64), b: &(CollapseRecord, Candidate, f64)) -> std::cmp::Ordering {
+    a.0.priority.total_cmp(&b.0.priority).then(a.0.target.cmp(&b.0.target)).then(a.0.source.cmp(&b.0.source))
 }
 
 #[cfg(test)]
@@ -1887,6 +2083,33 @@ mod tests {
         // One already as far keeps its priority and generation.
         let far = CollapseRecord { priority: 3.0, ..r };
         assert_eq!(backed_off(far, 2.0, 7), far);
+    }
+
+    #[test]
+    fn double_buffered_blocks_are_deterministic_and_test_as_many() {
+        let m = noisy_scan(5_120);
+        let model = PerceptualModel::new(crate::perceptual::PerceptualSettings::default(), vec![], None);
+        // Small blocks, so that most of the run is double-buffered.
+        let once = |double_buffered| {
+            let before = model.counts().collapses;
+            let r = run(&m.positions, &m.triangles, SimplifyOptions { visual: Some(&model), block: 64, double_buffered, ..Default::default() });
+            (r, model.counts().collapses - before)
+        };
+        let (one, one_tests) = once(false);
+        let (two, two_tests) = once(true);
+        let (again, _) = once(true);
+        assert!(two.collapses.iter().eq(again.collapses.iter()), "the same input gives the same collapses");
+        assert!(two.collapses.iter().ne(one.collapses.iter()), "the order is not one block at a time");
+        // The records sent back are tested once, later: no test is wasted.
+        assert!(two_tests as f64 <= 1.05 * one_tests as f64, "{two_tests} tests against {one_tests}");
+        // The same mesh at the end, and split distances that never fall
+        // below those of the collapses merged into their vertices.
+        assert_eq!(two.remaining_triangles, one.remaining_triangles);
+        let mut beneath = vec![0f64; m.positions.len()];
+        for c in two.collapses.iter() {
+            assert!(c.distance >= beneath[c.source as usize] && c.distance >= beneath[c.target as usize]);
+            beneath[c.target as usize] = c.distance;
+        }
     }
 
     #[test]
