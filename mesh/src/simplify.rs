@@ -974,17 +974,19 @@ impl Mesh {
     /// The largest distance from `place` to a neighbour of `s` or `t`
     /// (their collapse's star radius), object units.
     fn star_radius(&self, s: u32, t: u32, place: [f64; 3]) -> f64 {
-        let mut r: f64 = 0.0;
+        // The largest squared distance, one root (the same value).
+        let mut r2: f64 = 0.0;
         for v in [s, t] {
             for c in self.corners(v) {
                 for u in self.others(c) {
                     if u != s && u != t {
-                        r = r.max(norm(sub(self.unit[u as usize], place)));
+                        let d = sub(self.unit[u as usize], place);
+                        r2 = r2.max(dot(d, d));
                     }
                 }
             }
         }
-        r / self.norm.scale
+        r2.sqrt() / self.norm.scale
     }
 
     /// The smaller tested split distance per star radius its triangles
