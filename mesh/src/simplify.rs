@@ -1638,7 +1638,7 @@ pub fn simplify(
 }
 
 /// A block taken from the queue and tested against the mesh, to be applied
-/// by [`BlockRun::finish`].
+/// by [`BlockRun::apply_block`].
 #[derive(Default)]
 struct TestedBlock {
     /// The block's last priority: what it covers.
@@ -1811,7 +1811,7 @@ impl BlockRun<'_, '_> {
             // is paid only where the collapse could be applied: the
             // collapses of this block whose neighbourhoods no earlier one
             // (in priority order, assuming each is applied) would change.
-            // The others are postponed, as `finish` would postpone them;
+            // The others are postponed, as `apply_block` would postpone them;
             // they are priced again at the end of the block.
             self.pairs.extend(keep_independent(m, &mut b.tested, &mut self.mark, &mut self.mark_no).into_iter().map(|(_, c)| (c.source, c.target)));
         }
