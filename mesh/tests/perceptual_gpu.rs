@@ -1,7 +1,8 @@
 //! The perceptual kernel (`shaders/visual_distance.wgsl`) against its CPU
-//! twin on 10 000 random collapses: within 1e-3 relative (DESIGN §6). Runs
-//! on llvmpipe in CI; without any Vulkan driver it says so, and fails when
-//! `CI` or `JND_REQUIRE_GPU` is set.
+//! twin on 10 000 random collapses: within 1e-3 relative (DESIGN §6); and
+//! double-buffered simplification with the kernel. Runs on llvmpipe in CI;
+//! without any Vulkan driver it says so, and fails when `CI` or
+//! `JND_REQUIRE_GPU` is set.
 
 use jnd_gpu::GpuContext;
 use jnd_mesh::perceptual::frame::{normalize, Look};
@@ -88,4 +89,37 @@ fn gpu_kernel_matches_the_cpu_twin_on_random_collapses() {
     }
     eprintln!("{} comparisons, {visible} visible, worst relative difference {worst:.2e}", cpu.len());
     assert!(visible > cpu.len() / 10 && visible < cpu.len(), "a mix of visible and invisible comparisons: {visible}");
+}
+
+/// Double-buffered blocks with the kernel (`BlockRun`): the next block's
+/// distances come from the device while the current one is applied. Small
+/// blocks, so that most of the run is double-buffered.
+#[test]
+fn double_buffered_simplification_runs_the_kernel_beside_the_apply() {
+    let Ok(ctx) = GpuContext::new() else {
+        if std::env::var_os("CI").is_some() || std::env::var_os("JND_REQUIRE_GPU").is_some() {
+            panic!("GPU test required but no adapter");
+        }
+        eprintln!("SKIPPED double-buffered GPU simplification: no adapter");
+        return;
+    };
+    let model = PerceptualModel::new(PerceptualSettings::default(), vec![], Some(ctx));
+    let m = jnd_mesh::generate::noisy_scan(5_120);
+    let bbox = jnd_storage::store::bbox_of(m.positions.iter().copied());
+    let once = |double_buffered| {
+        let dir = tempfile::tempdir().unwrap();
+        let before = model.counts().collapses;
+        let opts = jnd_mesh::simplify::SimplifyOptions { visual: Some(&model), block: 64, double_buffered, ..Default::default() };
+        let r = jnd_mesh::simplify::simplify(&m.positions, &m.triangles, bbox, &opts, None, dir.path()).unwrap();
+        let log: Vec<_> = r.collapses.iter().copied().collect();
+        (log, r.remaining_triangles, model.counts().collapses - before)
+    };
+    let (one, one_left, one_tests) = once(false);
+    let (two, two_left, two_tests) = once(true);
+    let (again, _, _) = once(true);
+    assert_ne!(model.device(), "CPU", "the distances came from the device");
+    assert_eq!(two, again, "the same input gives the same collapses");
+    assert_ne!(two, one, "the order is not one block at a time");
+    assert_eq!(two_left, one_left);
+    assert!(two_tests as f64 <= 1.05 * one_tests as f64, "{two_tests} tests against {one_tests}");
 }
