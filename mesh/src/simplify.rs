@@ -1606,7 +1606,7 @@ pub fn simplify(
                     continue;
                 }
                 Taken::Block(b) => {
-                    let seen = run.distances(&b);
+                    let seen = b.distances(run.opts.visual);
                     (b, seen)
                 }
             },
@@ -1623,7 +1623,7 @@ pub fn simplify(
             None => run.apply_block(current)?,
             Some(next) => {
                 let visual = run.opts.visual;
-                let (seen_next, reached) = rayon::join(|| visual.map_or_else(Vec::new, |v| v.collapse_distances(&next.looks, &next.floors)), || run.apply_block(current));
+                let (seen_next, reached) = rayon::join(|| next.distances(visual), || run.apply_block(current));
                 ahead = Some((next, seen_next));
                 reached?
             }
@@ -1656,6 +1656,14 @@ struct TestedBlock {
     floors: Vec<f64>,
 }
 
+impl TestedBlock {
+    /// The perceptual test's split distances of its looks (empty with the
+    /// geometric metric); reads neither the mesh nor the queue.
+    fn distances(&self, visual: Option<&PerceptualModel>) -> Vec<f64> {
+        visual.map_or_else(Vec::new, |v| v.collapse_distances(&self.looks, &self.floors))
+    }
+}
+
 /// What taking a block gave.
 enum Taken {
     QueueEmpty,
@@ -1666,7 +1674,7 @@ enum Taken {
 
 /// The collapse loop's state: the mesh, the queue and what the blocks
 /// write. Each block is taken and tested (`take_block`, reading the mesh),
-/// its split distances found (`distances`, reading neither), the
+/// its split distances found (`TestedBlock::distances`), the
 /// collapses to apply chosen (`select`) and applied (`apply_block`).
 ///
 /// Double-buffered (the issue's "CPU applies block k while the GPU tests
@@ -1850,12 +1858,6 @@ impl BlockRun<'_, '_> {
         } else {
             self.m.distance_bound(c)
         }
-    }
-
-    /// The perceptual test's split distances of a block's looks (empty
-    /// with the geometric metric).
-    fn distances(&self, b: &TestedBlock) -> Vec<f64> {
-        self.opts.visual.map_or_else(Vec::new, |v| v.collapse_distances(&b.looks, &b.floors))
     }
 
     /// Choose the collapses of tested block `b` to apply, given its split
