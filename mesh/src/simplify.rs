@@ -30,7 +30,9 @@
 //! opposite their edge), collapses boundaries and seams only along
 //! themselves, flips no triangle (normals turn by less than
 //! `MAX_NORMAL_TURN_COS`), and creates no sliver (`quality ≥ MIN_QUALITY` or
-//! no worse than before).
+//! no worse than before). Geometric metric: an interior edge whose place
+//! flips or slivers is tried again with the survivor where it is
+//! (`Mesh::placed_elsewhere`).
 //!
 //! Attributes (`wedges`): each corner names a wedge; a collapse merges the
 //! source's wedges into the target's across the removed triangles, and
@@ -573,6 +575,9 @@ enum Check {
     Valid,
     /// Invalid now; a collapse nearby may change that.
     Retry,
+    /// Its place flips or slivers a triangle; another place may not
+    /// (`Mesh::placed_elsewhere`), else as `Retry`.
+    Placement,
     /// Invalid for good (a boundary rule, a closed piece at its minimum).
     Never,
 }
@@ -784,12 +789,36 @@ impl Mesh {
             let p = q.placement(pa, pb).0;
             (hi, lo, p, attr(hi, lo, p))
         };
+        self.priced(&q, source, target, place, attr_error)
+    }
+
+    /// The candidate merging `source` into `target` at `place`, `q` their
+    /// quadric sum and `attr_error` the attribute error there.
+    fn priced(&self, q: &Quadric, source: u32, target: u32, place: [f64; 3], attr_error: f64) -> Candidate {
         // A mean squared distance (quadric error over its weight), so
         // small and large triangles compete on distance.
         let e = q.error(place);
-        let (error, geometric) = if q.w() > 0.0 { ((e + attr_error) / q.w(), self.deviation(e, q.w(), a, b, place)) } else { (0.0, 0.0) };
+        let (error, geometric) = if q.w() > 0.0 { ((e + attr_error) / q.w(), self.deviation(e, q.w(), source, target, place)) } else { (0.0, 0.0) };
         let flap = self.flap_error(source, target, place, error);
         Candidate { source, target, place, error: error.max(flap), geometric: geometric.max(flap), known_split: None }
+    }
+
+    /// Where `c`'s optimal place flips or slivers a triangle
+    /// (`Check::Placement`): the collapse of an interior edge with the
+    /// survivor left where it is, if that passes the check. (Of the
+    /// fallbacks measured on the shared scans, docs/simplification.md, the
+    /// only one that made no row miss a goal it had met.) Edges onto or
+    /// along a boundary or seam already sit at an endpoint.
+    fn placed_elsewhere(&self, c: &Candidate) -> Option<Candidate> {
+        let (s, t) = (c.source, c.target);
+        let fixed = self.is_boundary_vertex(s) || self.is_boundary_vertex(t) || self.is_seam_vertex(s) || self.is_seam_vertex(t);
+        let place = self.unit[t as usize];
+        if fixed || place == c.place {
+            return None;
+        }
+        let q = self.quadric[s as usize].sum(&self.quadric[t as usize]);
+        let other = self.priced(&q, s, t, place, self.attribute_error(s, t, place));
+        (self.check(&other) == Check::Valid).then_some(other)
     }
 
     /// The mean squared deviation (unit cube) merging `a` and `b` at `p`
@@ -917,16 +946,16 @@ impl Mesh {
             let n1 = cross(sub(after[1], after[0]), sub(after[2], after[0]));
             let (l0, l1) = (dot(n0, n0).sqrt(), dot(n1, n1).sqrt());
             if l1 <= 1e-14 * (1.0 + l0) {
-                return Check::Retry;
+                return Check::Placement;
             }
             if l0 > 0.0 && dot(n0, n1) < MAX_NORMAL_TURN_COS * l0 * l1 {
-                return Check::Retry;
+                return Check::Placement;
             }
             // (`l0`, `l1` are twice the areas; the old shape only matters
             // for a new sliver.)
             let q1 = quality(after, l1);
             if q1 < MIN_QUALITY && q1 < quality(before, l0) {
-                return Check::Retry;
+                return Check::Placement;
             }
         }
         Check::Valid
@@ -1789,7 +1818,24 @@ impl BlockRun<'_, '_> {
                 }
                 // The bound is tested later (geometric metric: only for
                 // collapses that can be applied).
-                Popped::Tested(now, c, match m.check(&c) {
+                let verdict = match m.check(&c) {
+                    Check::Placement if opts.visual.is_none() => match m.placed_elsewhere(&c) {
+                        Some(other) => {
+                            // Dearer than its record said: back unless
+                            // still within the block.
+                            let r = m.record(&other);
+                            if r.priority > threshold {
+                                return Popped::Back(r);
+                            }
+                            (c, now) = (other, r);
+                            Check::Valid
+                        }
+                        None => Check::Retry,
+                    },
+                    Check::Placement => Check::Retry,
+                    v => v,
+                };
+                Popped::Tested(now, c, match verdict {
                     Check::Valid => Ok(0.0),
                     no => Err(no),
                 })
