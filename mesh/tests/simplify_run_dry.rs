@@ -7,19 +7,10 @@
 
 use jnd_mesh::generate::{noisy_scan, GeneratedMesh};
 use jnd_mesh::simplify::{simplify, SimplifyOptions, MAX_NORMAL_TURN_COS, MIN_QUALITY};
+use jnd_mesh::vec3::{cross, dot, sub};
 
 mod common;
 use common::shared_scan;
-
-fn sub(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
-    [a[0] - b[0], a[1] - b[1], a[2] - b[2]]
-}
-fn cross(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
-    [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
-}
-fn dot(a: [f64; 3], b: [f64; 3]) -> f64 {
-    a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
-}
 
 /// Interior edges of the run-dry mesh whose collapse, the higher index
 /// into the lower at the lower's place, clearly passes the check; and the
