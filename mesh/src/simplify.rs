@@ -77,6 +77,11 @@ pub const MAX_NORMAL_TURN_COS: f64 = 0.7;
 /// Triangle quality `4√3·A / Σl²` (1 for equilateral) below which a new
 /// triangle counts as a sliver.
 pub const MIN_QUALITY: f64 = 0.02;
+/// Share of an endpoint's own mean squared distance a collapse's priority
+/// is at least (`Mesh::priced`): the merged mean alone lets a large, flat
+/// region dilute the error of a small one moved far (a thin tip). Chosen
+/// by `jnd bench simplify` among 0.3–1 (docs/simplification.md).
+pub const OWN_REGION_SHARE: f64 = 0.5;
 
 #[derive(Debug, Clone, Copy)]
 pub struct SimplifyOptions<'a> {
@@ -796,11 +801,28 @@ impl Mesh {
     /// quadric sum and `attr_error` the attribute error there.
     fn priced(&self, q: &Quadric, source: u32, target: u32, place: [f64; 3], attr_error: f64) -> Candidate {
         // A mean squared distance (quadric error over its weight), so
-        // small and large triangles compete on distance.
+        // small and large triangles compete on distance; and at least a
+        // share of either endpoint's own, so a large region merged in does
+        // not hide a small one moved far.
         let e = q.error(place);
         let (error, geometric) = if q.w() > 0.0 { ((e + attr_error) / q.w(), self.deviation(e, q.w(), source, target, place)) } else { (0.0, 0.0) };
+        let own = self.own_error(source, place).max(self.own_error(target, place));
+        let error = if q.w() > 0.0 { error.max(OWN_REGION_SHARE * own + attr_error / q.w()) } else { error };
         let flap = self.flap_error(source, target, place, error);
         Candidate { source, target, place, error: error.max(flap), geometric: geometric.max(flap), known_split: None }
+    }
+
+    /// The mean squared distance (unit cube) from `p` to the face planes
+    /// merged into `v` alone, its boundary lines' constraints left out
+    /// (they have no area; 0 for a vertex with none).
+    fn own_error(&self, v: u32, p: [f64; 3]) -> f64 {
+        let q = &self.quadric[v as usize];
+        if q.w() <= 0.0 {
+            return 0.0;
+        }
+        let slot = self.line_slot[v as usize];
+        let along = if slot == NONE { 0.0 } else { self.lines[slot as usize].error(p) };
+        (q.error(p) - along).max(0.0) / q.w()
     }
 
     /// Where `c`'s optimal place flips or slivers a triangle

@@ -35,12 +35,15 @@ fn both(m: &GeneratedMesh, ratio: f64) -> ([f64; 2], [f64; 2], usize) {
 /// blocks shrank with the live mesh (`simplify::block_size`), fandisk at
 /// 50 % had 5.5× meshopt's max and bunny10k at 10 % 2.0×; before the
 /// boundary weight came down to 1 (`quadric::BOUNDARY_WEIGHT`), wuson at
-/// 10 % had 1.15× meshopt's RMS.
+/// 10 % had 1.15× meshopt's RMS; before a collapse's priority held a share
+/// of either endpoint's own error (`simplify::OWN_REGION_SHARE`),
+/// bunny10k_textured at 2 % had 1.24× meshopt's max and
+/// chinese-dragon-10kv at 2 % 1.14×.
 #[test]
 fn max_and_rms_error_are_within_meshopts_at_equal_triangles() {
     let mut cases: Vec<(String, GeneratedMesh, Vec<f64>)> =
         vec![("sphere".into(), sphere(10_000), vec![0.5, 0.1]), ("torus".into(), torus(10_000), vec![0.5, 0.1])];
-    for (name, ratios) in [("fandisk.off", vec![0.5, 0.1, 0.02]), ("bunny10k_textured.obj", vec![0.5, 0.1]), ("chinese-dragon-10kv.off", vec![0.5, 0.1]), ("wuson.ply", vec![0.5, 0.1])] {
+    for (name, ratios) in [("fandisk.off", vec![0.5, 0.1, 0.02]), ("bunny10k_textured.obj", vec![0.5, 0.1, 0.02]), ("chinese-dragon-10kv.off", vec![0.5, 0.1, 0.02]), ("wuson.ply", vec![0.5, 0.1])] {
         if let Some(m) = shared_scan(name) {
             cases.push((name.into(), m, ratios));
         }
