@@ -521,6 +521,20 @@ mod tests {
         // Through the file format too.
         let back = jnd_storage::jpm::JpmReader::new(&pm.to_bytes(4096)).unwrap().read_all().unwrap();
         assert_eq!(back, pm);
+        // Small open pieces beside it vanish (their vertices stay in the
+        // base, without triangles) and come back exactly.
+        let mut pieces = terrain(500);
+        for k in 0..5u32 {
+            let n = pieces.positions.len() as u32;
+            let (x, s) = (2.0 + k as f32, 0.01 * (k + 1) as f32);
+            pieces.positions.extend([[x, 0.0, 0.0], [x + s, 0.0, 0.0], [x, s, 0.0], [x + s, s, 0.3 * s]]);
+            pieces.triangles.extend([[n, n + 1, n + 2], [n + 1, n + 3, n + 2]]);
+        }
+        let pm = pm_of(&pieces, SimplifyOptions::default());
+        assert_eq!(pm.base_triangles.len(), 1);
+        check_exact(&pieces, &pm);
+        let back = jnd_storage::jpm::JpmReader::new(&pm.to_bytes(4096)).unwrap().read_all().unwrap();
+        assert_eq!(back, pm);
     }
 
     /// Apply the splits one by one, checking the stats of every prefix.

@@ -950,10 +950,13 @@ impl Mesh {
         if !boundary_edge && self.is_boundary_vertex(s) {
             return Check::Never;
         }
-        // A tetrahedron or smaller closed piece, or a lone triangle, must
-        // not collapse further. (A boundary vertex with two neighbours is
-        // an ear: collapsing it along the boundary removes its triangle.)
-        let too_small = if boundary_edge { ns.len() <= 2 && nt.len() <= 2 } else { ns.len() <= 2 || nt.len() <= 2 || (ns.len() == 3 && nt.len() == 3) };
+        // A tetrahedron or smaller closed piece must not collapse further.
+        // (A boundary vertex with two neighbours is an ear: collapsing it
+        // along the boundary removes its triangle. An open piece can so
+        // shrink to nothing, its lone triangle's collapse leaving two
+        // vertices without triangles; the mesh's last triangle stays,
+        // `BlockRun::apply_block`.)
+        let too_small = !boundary_edge && (ns.len() <= 2 || nt.len() <= 2 || (ns.len() == 3 && nt.len() == 3));
         if too_small {
             return Check::Never;
         }
@@ -2004,6 +2007,10 @@ impl BlockRun<'_, '_> {
                 pairs.push((c.source, c.target));
                 continue;
             }
+            // A mesh never simplifies to nothing: the last triangle stays.
+            if self.live_tris <= 1 {
+                continue;
+            }
             let step = match &mut self.bound {
                 // The tracked bound decides; the collapse is within it.
                 Some(b) => {
@@ -2221,7 +2228,7 @@ mod tests {
     }
 
     #[test]
-    fn ears_collapse_and_a_lone_triangle_stays() {
+    fn ears_collapse_open_pieces_vanish_and_the_last_triangle_stays() {
         // A flat strip of 20 triangles: every vertex is on the boundary, and
         // the two ends are ears (one triangle each). The strip goes down to
         // one triangle; a lone triangle is left alone.
@@ -2231,6 +2238,17 @@ mod tests {
         assert_eq!(r.remaining_triangles, 1);
         let r = run(&positions[..3], &tris[..1], SimplifyOptions::default());
         assert_eq!((r.remaining_triangles, r.collapses.len()), (1, 0));
+        // Two lone triangles: one goes away, the last stays.
+        let two = [positions[0], positions[1], positions[2], [0.0, 5.0, 0.0], [1.0, 5.0, 0.0], [0.0, 6.0, 0.0]];
+        let r = run(&two, &[[0, 1, 2], [3, 4, 5]], SimplifyOptions::default());
+        assert_eq!((r.remaining_triangles, r.collapses.len()), (1, 1));
+        // The strip beside a small open piece: both shrink, to one triangle.
+        let mut more = positions.clone();
+        more.extend([[0.0, 5.0, 0.0], [0.01, 5.0, 0.0], [0.0, 5.01, 0.0], [0.01, 5.01, 0.0]]);
+        let mut with_piece = tris.clone();
+        with_piece.extend([[22, 23, 24], [23, 25, 24]]);
+        let r = run(&more, &with_piece, SimplifyOptions::default());
+        assert_eq!(r.remaining_triangles, 1);
     }
 
     #[test]
