@@ -805,9 +805,12 @@ impl Mesh {
         // share of either endpoint's own, so a large region merged in does
         // not hide a small one moved far.
         let e = q.error(place);
-        let (error, geometric) = if q.w() > 0.0 { ((e + attr_error) / q.w(), self.deviation(e, q.w(), source, target, place)) } else { (0.0, 0.0) };
-        let own = self.own_error(source, place).max(self.own_error(target, place));
-        let error = if q.w() > 0.0 { error.max(OWN_REGION_SHARE * own + attr_error / q.w()) } else { error };
+        let (error, geometric) = if q.w() > 0.0 {
+            let own = self.own_error(source, place).max(self.own_error(target, place));
+            (((e + attr_error) / q.w()).max(OWN_REGION_SHARE * own + attr_error / q.w()), self.deviation(e, q.w(), source, target, place))
+        } else {
+            (0.0, 0.0)
+        };
         let flap = self.flap_error(source, target, place, error);
         Candidate { source, target, place, error: error.max(flap), geometric: geometric.max(flap), known_split: None }
     }
