@@ -32,7 +32,8 @@
 //! `MAX_NORMAL_TURN_COS`), and creates no sliver (`quality ≥ MIN_QUALITY` or
 //! no worse than before). Geometric metric: an interior edge whose place
 //! flips or slivers is tried again with the survivor where it is
-//! (`Mesh::placed_elsewhere`).
+//! (`Mesh::placed_elsewhere`). A closed piece stops at a tetrahedron; an
+//! open one may shrink to nothing, but the mesh keeps its last triangle.
 //!
 //! Attributes (`wedges`): each corner names a wedge; a collapse merges the
 //! source's wedges into the target's across the removed triangles, and
@@ -2234,7 +2235,7 @@ mod tests {
     fn ears_collapse_open_pieces_vanish_and_the_last_triangle_stays() {
         // A flat strip of 20 triangles: every vertex is on the boundary, and
         // the two ends are ears (one triangle each). The strip goes down to
-        // one triangle; a lone triangle is left alone.
+        // one triangle; a lone triangle, the mesh's last, is left alone.
         let positions: Vec<[f32; 3]> = (0..22).map(|i| [(i / 2) as f32, (i % 2) as f32, 0.0]).collect();
         let tris: Vec<[u32; 3]> = (0..20u32).map(|i| if i % 2 == 0 { [i, i + 1, i + 2] } else { [i, i + 2, i + 1] }).collect();
         let r = run(&positions, &tris, SimplifyOptions::default());
