@@ -959,8 +959,11 @@ impl Mesh {
         // along the boundary removes its triangle. An open piece can so
         // shrink to nothing, its lone triangle's collapse leaving two
         // vertices without triangles; the mesh's last triangle stays,
-        // `BlockRun::apply_block`.)
-        let too_small = !boundary_edge && (ns.len() <= 2 || nt.len() <= 2 || (ns.len() == 3 && nt.len() == 3));
+        // `BlockRun::apply_block`. Two ends of three neighbours each make a
+        // tetrahedron only off the boundary: an interior vertex of three
+        // triangles merges into a boundary one, leaving one triangle.)
+        let tetrahedron = ns.len() == 3 && nt.len() == 3 && !self.is_boundary_vertex(t);
+        let too_small = !boundary_edge && (ns.len() <= 2 || nt.len() <= 2 || tetrahedron);
         if too_small {
             return Check::Never;
         }
@@ -2253,6 +2256,12 @@ mod tests {
         with_piece.extend([[22, 23, 24], [23, 25, 24]]);
         let r = run(&more, &with_piece, SimplifyOptions::default());
         assert_eq!(r.remaining_triangles, 1);
+        // A fan of three triangles round an interior vertex (not a
+        // tetrahedron, though both ends of an edge have three neighbours):
+        // the centre merges into a corner, one triangle is left.
+        let fan = [[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.3, 0.3, 0.05]];
+        let r = run(&fan, &[[0, 1, 3], [1, 2, 3], [2, 0, 3]], SimplifyOptions::default());
+        assert_eq!((r.remaining_triangles, r.collapses.len()), (1, 1));
     }
 
     #[test]
