@@ -444,7 +444,7 @@ fn simplify_store(store: &Path, output: &Path, cfg: &Config, budget: u64) -> Res
     let t = Instant::now();
     let bounded = cfg.simplify.error > 0.0;
     let store = MeshStore::open(store)?;
-    let request = crate::cmd_pm::SimplifyRequest { error: bounded.then_some(cfg.simplify.error), triangles: cfg.simplify.triangles, attributes: cfg.simplify.attributes, perceptual: cfg.simplify.metric == "perceptual" };
+    let request = crate::cmd_pm::SimplifyRequest { error: bounded.then_some(cfg.simplify.error), triangles: cfg.simplify.triangles, attributes: cfg.simplify.attributes, perceptual: cfg.simplify.metric == "perceptual", close_holes: cfg.simplify.close_holes };
     let (pm, _) = crate::cmd_pm::simplify_store(&store, &request, cfg, budget, output)?;
     Ok(Lod {
         seconds: t.elapsed().as_secs_f64(),

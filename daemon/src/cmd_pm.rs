@@ -51,6 +51,12 @@ pub struct SimplifyArgs {
     /// keeping their seams and merging their values.
     #[arg(long)]
     pub no_attributes: bool,
+    /// Keep every boundary loop open, down to three edges each, instead of
+    /// letting one shrunk to three edges close (the Euler characteristic
+    /// of every piece is kept). Default: `simplify.close_holes` of the
+    /// config.
+    #[arg(long)]
+    pub keep_holes: bool,
     #[arg(long)]
     pub memory_budget: Option<String>,
     #[arg(long)]
@@ -72,7 +78,7 @@ pub fn simplify(a: &SimplifyArgs, cfg: &Config) -> Result<Value> {
     let (pos, tris) = (store.positions(), store.triangles());
     let diag = bbox_diagonal(store.meta.bbox);
     let metric = a.metric.clone().unwrap_or_else(|| cfg.simplify.metric.clone());
-    let request = SimplifyRequest { error: a.error, triangles: a.triangles.unwrap_or(0), attributes: !a.no_attributes, perceptual: metric == "perceptual" };
+    let request = SimplifyRequest { error: a.error, triangles: a.triangles.unwrap_or(0), attributes: !a.no_attributes, perceptual: metric == "perceptual", close_holes: cfg.simplify.close_holes && !a.keep_holes };
     let (pm, attributes) = simplify_store(&store, &request, cfg, budget, &a.output)?;
     let seconds = t.elapsed().as_secs_f64();
     let error_bound = pm.error;
@@ -120,6 +126,8 @@ pub struct SimplifyRequest {
     pub attributes: bool,
     /// The perceptual metric (`[perceptual]` of the config), else geometric.
     pub perceptual: bool,
+    /// Boundary loops shrunk to three edges may close.
+    pub close_holes: bool,
 }
 
 /// A store to a `.jpm` at `output` within `budget`. Also the names of the
@@ -133,6 +141,7 @@ pub fn simplify_store(store: &MeshStore, request: &SimplifyRequest, cfg: &Config
         memory_budget: Some(budget),
         visual: model.as_ref(),
         double_buffered: cfg.perceptual.double_buffer,
+        close_holes: request.close_holes,
         ..SimplifyOptions::default()
     };
     let names = wedges.as_ref().map_or(vec![], |w| attribute_names(w.layout));

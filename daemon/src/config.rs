@@ -42,6 +42,9 @@ pub struct SimplifyConfig {
     pub triangles: usize,
     /// Keep normals, uv and colours (seams, merged values).
     pub attributes: bool,
+    /// Let a boundary loop shrunk to three edges close
+    /// (`SimplifyOptions::close_holes`).
+    pub close_holes: bool,
     /// "perceptual" or "geometric".
     pub metric: String,
 }

@@ -558,12 +558,39 @@ mod tests {
 
     #[test]
     fn every_prefix_of_an_open_surface_is_manifold_with_one_boundary_loop_count() {
-        let pm = pm_of(&terrain(2_000), SimplifyOptions::default());
+        let pm = pm_of(&terrain(2_000), SimplifyOptions { close_holes: false, ..Default::default() });
         // A disc: χ = 1 throughout.
         each_prefix(&pm, |k, st| {
             assert_eq!(st.non_manifold_edges, 0, "after split {k}");
             assert_eq!(st.vertices as i64 - st.edges as i64 + st.triangles as i64, 1, "Euler characteristic after split {k}");
         });
+    }
+
+    #[test]
+    fn a_hole_shrunk_to_three_edges_closes_and_every_prefix_stays_manifold() {
+        // A disc with a hole of one triangle in the middle: χ = 0.
+        let mut m = terrain(2_000);
+        m.triangles.remove(m.triangles.len() / 2 + 16);
+        let euler = |st: &crate::stats::MeshStats| (st.vertices - st.isolated_vertices) as i64 - st.edges as i64 + st.triangles as i64;
+        let bbox = jnd_storage::store::bbox_of(m.positions.iter().copied());
+        assert_eq!(euler(&crate::stats::mesh_stats(&m.positions, &m.triangles, bbox)), 0);
+        let pm = pm_of(&m, SimplifyOptions::default());
+        check_exact(&m, &pm);
+        // Coarse to fine, a split reopens at most one loop, and every
+        // prefix is manifold.
+        let base = crate::stats::mesh_stats(&pm.base_positions, &pm.base_triangles, bbox);
+        assert!(euler(&base) >= 1, "the hole closed: χ {}", euler(&base));
+        let last = std::cell::Cell::new(euler(&base));
+        each_prefix(&pm, |k, st| {
+            assert_eq!((st.non_manifold_edges, st.degenerate_triangles, st.duplicate_triangles), (0, 0, 0), "after split {k}");
+            let chi = euler(st);
+            assert!(chi == last.get() || chi == last.get() - 1, "Euler characteristic {chi} after split {k}, {} before", last.get());
+            last.set(chi);
+        });
+        assert_eq!(last.get(), 0);
+        // Without it the hole stays open: χ = 0 throughout.
+        let kept = pm_of(&m, SimplifyOptions { close_holes: false, ..Default::default() });
+        each_prefix(&kept, |k, st| assert_eq!(euler(st), 0, "after split {k}"));
     }
 
     /// Apply the splits `chosen` (file order) to the base mesh as a

@@ -34,6 +34,10 @@
 //! flips or slivers is tried again with the survivor where it is
 //! (`Mesh::placed_elsewhere`). A closed piece stops at a tetrahedron; an
 //! open one may shrink to nothing, but the mesh keeps its last triangle.
+//! A boundary loop shrunk to three edges may close
+//! (`SimplifyOptions::close_holes`, `Mesh::closes_hole`): the one change of
+//! topology allowed, which removes the loop and keeps the mesh manifold;
+//! its two other vertices leave the boundary unless on another loop.
 //!
 //! Attributes (`wedges`): each corner names a wedge; a collapse merges the
 //! source's wedges into the target's across the removed triangles, and
@@ -113,6 +117,10 @@ pub struct SimplifyOptions<'a> {
     /// block before the current one is applied, and find its split
     /// distances while it is (`BlockRun`); `false`: one block at a time.
     pub double_buffered: bool,
+    /// A boundary loop of three edges may close, by a collapse along one of
+    /// them (`Mesh::closes_hole`); `false`: every boundary loop stays
+    /// (the Euler characteristic of every piece is kept).
+    pub close_holes: bool,
 }
 
 /// A block takes at most one record per `BLOCK_SHARE` live triangles (and
@@ -200,7 +208,7 @@ fn block_size(most: usize, live_triangles: usize) -> usize {
 
 impl Default for SimplifyOptions<'_> {
     fn default() -> Self {
-        SimplifyOptions { target_triangles: 0, max_error: f64::INFINITY, block: 16384, memory_budget: None, windows: 0, attribute_weights: AttributeWeights::default(), visual: None, double_buffered: true }
+        SimplifyOptions { target_triangles: 0, max_error: f64::INFINITY, block: 16384, memory_budget: None, windows: 0, attribute_weights: AttributeWeights::default(), visual: None, double_buffered: true, close_holes: true }
     }
 }
 
@@ -397,9 +405,13 @@ struct Mesh {
     generation: ScratchVec<u32>,
     /// `BOUNDARY` for vertices on a boundary edge, `SEAM` for those on two
     /// or more sides of seams (classes of alike wedges). Valid collapses
-    /// never change them: a boundary (seam) vertex only merges along a
-    /// boundary (seam) into another.
+    /// never set them: a boundary (seam) vertex only merges along a
+    /// boundary (seam) into another. A closed hole clears the boundary flag
+    /// of the vertices it leaves on no boundary edge, and their edges are
+    /// queued afresh (`Mesh::left_the_boundary`).
     flags: ScratchVec<u8>,
+    /// `SimplifyOptions::close_holes`.
+    close_holes: bool,
     norm: Normalizer,
     attrs: Option<Attrs>,
     /// The original triangles within two rings of a boundary (unit cube),
@@ -935,9 +947,10 @@ impl Mesh {
             return Check::Retry;
         }
         // Link condition: the endpoints' only common neighbours are the
-        // vertices opposite their edge.
+        // vertices opposite their edge (or, closing a hole, that and the
+        // hole's third vertex).
         let common = ns.iter().filter(|u| nt.contains(u)).count();
-        if common != shared.len() {
+        if common != shared.len() && !(common == 2 && shared.len() == 1 && self.closes_hole(s, t, c.place, shared[0], (&ts, &ns), (&tt, &nt))) {
             return Check::Retry;
         }
         // Seams only along themselves (seam flags never change either).
@@ -950,7 +963,8 @@ impl Mesh {
         }
         // Boundaries only along themselves.
         let boundary_edge = shared.len() == 1;
-        // (Boundary flags never change, so neither does this verdict.)
+        // (A boundary flag is only ever cleared, and then the vertex's
+        // edges are queued afresh, so this verdict stands.)
         if !boundary_edge && self.is_boundary_vertex(s) {
             return Check::Never;
         }
@@ -991,6 +1005,75 @@ impl Mesh {
             }
         }
         Check::Valid
+    }
+
+    /// Whether the boundary edge `s`–`t` (its triangle `shared`) closes a
+    /// hole: with a third vertex `c` it makes a boundary loop of three
+    /// edges, `s` and `t` are on no other boundary edge, no two triangles
+    /// after the collapse (to `place`) have the same corners, and the two
+    /// that come to share the new edge do not fold onto each other. Then
+    /// `s`–`c` and `t`–`c` become one interior edge, the loop is gone and
+    /// the mesh stays manifold (a tube's end, shrunk to a triangle, closes
+    /// into a cap; the Euler characteristic rises by one). The stars are
+    /// each end's triangles and neighbours, as `check` read them.
+    fn closes_hole(&self, s: u32, t: u32, place: [f64; 3], shared: u32, (ts, ns): (&[(u32, [u32; 3])], &[u32]), (tt, nt): (&[(u32, [u32; 3])], &[u32])) -> bool {
+        if !self.close_holes {
+            return false;
+        }
+        let opposite = self.tris[shared as usize].into_iter().find(|&v| v != s && v != t);
+        let Some(&c) = ns.iter().find(|&&u| Some(u) != opposite && nt.contains(&u)) else { return false };
+        let boundary_edges = |v: u32, ring: &[u32]| ring.iter().filter(|&&u| self.is_boundary_edge(v, u)).count();
+        if !self.is_boundary_edge(s, c) || !self.is_boundary_edge(t, c) || boundary_edges(s, ns) != 2 || boundary_edges(t, nt) != 2 {
+            return false;
+        }
+        // A duplicate would fold a piece flat onto itself (a fan of three
+        // triangles round the hole closes into two back to back).
+        let mut after: SmallVec<[[u32; 3]; 32]> = ts
+            .iter()
+            .chain(tt.iter().filter(|(_, tri)| !tri.contains(&s)))
+            .filter(|&&(f, _)| f != shared)
+            .map(|&(_, tri)| {
+                let mut k = tri.map(|v| if v == s { t } else { v });
+                k.sort_unstable();
+                k
+            })
+            .collect();
+        let n = after.len();
+        after.sort_unstable();
+        after.dedup();
+        if after.len() != n {
+            return false;
+        }
+        // The triangles on `s`–`c` and `t`–`c`, with `t` at `place`: their
+        // normals may not turn towards each other by more than a flip
+        // allows (a flat disc closed would lie on itself).
+        let normal_on = |star: &[(u32, [u32; 3])], v: u32| {
+            star.iter().find(|(_, tri)| tri.contains(&v) && tri.contains(&c)).map(|&(_, tri)| {
+                let p = tri.map(|u| if u == s || u == t { place } else { self.unit[u as usize] });
+                cross(sub(p[1], p[0]), sub(p[2], p[0]))
+            })
+        };
+        match (normal_on(ts, s), normal_on(tt, t)) {
+            (Some(a), Some(b)) => dot(a, b) >= -MAX_NORMAL_TURN_COS * dot(a, a).sqrt() * dot(b, b).sqrt(),
+            _ => false,
+        }
+    }
+
+    /// After a collapse into `t` along a boundary: `t` and those of its
+    /// neighbours on no boundary edge any more (a hole closed) lose their
+    /// boundary flag and are returned, their edges to be queued afresh
+    /// (their verdicts and places depended on the flag).
+    fn left_the_boundary(&mut self, t: u32) -> SmallVec<[u32; 4]> {
+        let mut left = SmallVec::new();
+        let mut near = self.neighbors(t);
+        near.push(t);
+        for v in near {
+            if self.is_boundary_vertex(v) && !self.neighbors(v).into_iter().any(|u| self.is_boundary_edge(v, u)) {
+                self.flags[v as usize] &= !BOUNDARY;
+                left.push(v);
+            }
+        }
+        left
     }
 
     /// The triangles around `s` or `t`, ascending (one around `t` that
@@ -1510,6 +1593,7 @@ pub fn simplify(
         generation: ScratchVec::filled(scratch, "generation.u32", n, 0)?,
         flags: ScratchVec::filled(scratch, "flags.u8", n, 0)?,
         norm,
+        close_holes: opts.close_holes,
         attrs: None,
         rim: None,
         distance_factor: opts.visual.map(|v| v.distance_per_deviation()),
@@ -2059,8 +2143,14 @@ impl BlockRun<'_, '_> {
                     }
                 }
             }
+            let along_boundary = m.is_boundary_vertex(c.source);
             let col = m.apply(&c, local, distance, &mut self.moved_pool)?;
             self.live_tris -= col.removed_len as usize;
+            if along_boundary && m.close_holes {
+                for v in m.left_the_boundary(c.target) {
+                    pairs.extend(m.neighbors(v).into_iter().map(|u| (v, u)));
+                }
+            }
             stamp[col.source as usize] = block_no;
             for c in m.corners(col.target) {
                 for v in m.tris[(c / 3) as usize] {

@@ -39,12 +39,16 @@ fn both(m: &GeneratedMesh, ratio: f64) -> ([f64; 2], [f64; 2], usize) {
 /// of either endpoint's own error (`simplify::OWN_REGION_SHARE`),
 /// bunny10k_textured at 2 % had 1.24× meshopt's max and
 /// chinese-dragon-10kv at 2 % 1.14×; before open pieces could vanish,
-/// wuson at 2 % had 1.52× meshopt's RMS.
+/// wuson at 2 % had 1.52× meshopt's RMS; before holes shrunk to three
+/// edges could close (`SimplifyOptions::close_holes`),
+/// two-cylinder-engine at 10 % had 1.56× meshopt's max and 1.41× its RMS
+/// (its 1 045 boundary loops held it above 10 182 triangles). At 2 % it
+/// stops short of the target, as meshopt does.
 #[test]
 fn max_and_rms_error_are_within_meshopts_at_equal_triangles() {
     let mut cases: Vec<(String, GeneratedMesh, Vec<f64>)> =
         vec![("sphere".into(), sphere(10_000), vec![0.5, 0.1]), ("torus".into(), torus(10_000), vec![0.5, 0.1])];
-    for (name, ratios) in [("fandisk.off", vec![0.5, 0.1, 0.02]), ("bunny10k_textured.obj", vec![0.5, 0.1, 0.02]), ("chinese-dragon-10kv.off", vec![0.5, 0.1, 0.02]), ("wuson.ply", vec![0.5, 0.1, 0.02])] {
+    for (name, ratios) in [("fandisk.off", vec![0.5, 0.1, 0.02]), ("bunny10k_textured.obj", vec![0.5, 0.1, 0.02]), ("chinese-dragon-10kv.off", vec![0.5, 0.1, 0.02]), ("wuson.ply", vec![0.5, 0.1, 0.02]), ("two-cylinder-engine.glb", vec![0.5, 0.1])] {
         if let Some(m) = shared_scan(name) {
             cases.push((name.into(), m, ratios));
         }
