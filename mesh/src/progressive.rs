@@ -652,8 +652,20 @@ mod tests {
     /// same topology however they are chosen, and need far from every page.
     #[test]
     fn wanted_splits_with_what_they_need_give_a_valid_mesh() {
-        for (mesh, euler) in [(noisy_scan(20_000), 2), (terrain(12_000), 1)] {
+        // The third, a terrain with 40 holes of one triangle: the holes
+        // that closed reopen with the splits that need it, so χ lies
+        // between the base's and the input's.
+        let mut holed = terrain(12_000);
+        for k in (0..40).rev() {
+            holed.triangles.remove(holed.triangles.len() / 2 + 97 * k);
+        }
+        let euler_of = |pos: &[[f32; 3]], tris: &[[u32; 3]]| {
+            let st = crate::stats::mesh_stats(pos, tris, jnd_storage::store::bbox_of(pos.iter().copied()));
+            (st.vertices - st.isolated_vertices) as i64 - st.edges as i64 + st.triangles as i64
+        };
+        for mesh in [noisy_scan(20_000), terrain(12_000), holed] {
             let pm = pm_of(&mesh, SimplifyOptions::default());
+            let (input, base) = (euler_of(&mesh.positions, &mesh.triangles), euler_of(&pm.base_positions, &pm.base_triangles));
             let bytes = pm.to_bytes(2 << 10);
             let r = jnd_storage::jpm::JpmReader::new(&bytes).unwrap();
             let n = r.pages.len();
@@ -681,11 +693,12 @@ mod tests {
                 let (pos, tris) = apply_splits(&r, &chosen);
                 let st = crate::stats::mesh_stats(&pos, &tris, jnd_storage::store::bbox_of(pos.iter().copied()));
                 assert_eq!((st.non_manifold_edges, st.degenerate_triangles, st.duplicate_triangles), (0, 0, 0), "{what}");
-                assert_eq!(st.vertices as i64 - st.edges as i64 + st.triangles as i64, euler, "{what}: Euler characteristic");
-                if euler == 2 {
+                let euler = euler_of(&pos, &tris);
+                assert!((input.min(base)..=input.max(base)).contains(&euler), "{what}: Euler characteristic {euler}, input {input}, base {base}");
+                if input == 2 {
                     assert_eq!(st.boundary_edges, 0, "{what}: closed");
                 }
-                eprintln!("{what}: {} wanted, {} splits of {} needed, on {pages} of {n} pages", wanted.len(), chosen.len(), r.splits);
+                eprintln!("{what}: {} wanted, {} splits of {} needed, on {pages} of {n} pages, χ {euler} (input {input}, base {base})", wanted.len(), chosen.len(), r.splits);
                 if what == "one split" {
                     assert!(pages * 4 < n, "one split needs {pages} of {n} pages");
                 }
