@@ -585,6 +585,17 @@ struct Candidate {
     /// Perceptual: the split distance its record carries from an earlier
     /// test, the edge's generation unchanged since (not tested again).
     known_split: Option<f32>,
+    /// Once found valid in a block: what its split records of the star
+    /// (`Mesh::star_shape`), found in the block's parallel test.
+    shape: Option<StarShape>,
+}
+
+/// The cone of the normals a collapse changes, before and after it, and
+/// its star's radius about the target's old place (object units).
+#[derive(Clone, Copy)]
+struct StarShape {
+    cone: NormalCone,
+    radius: f64,
 }
 
 /// The verdict on a collapse.
@@ -825,7 +836,7 @@ impl Mesh {
             (0.0, 0.0)
         };
         let flap = self.flap_error(source, target, place, error);
-        Candidate { source, target, place, error: error.max(flap), geometric: geometric.max(flap), known_split: None }
+        Candidate { source, target, place, error: error.max(flap), geometric: geometric.max(flap), known_split: None, shape: None }
     }
 
     /// The mean squared distance (unit cube) from `p` to the face planes
@@ -1074,6 +1085,34 @@ impl Mesh {
             }
         }
         left
+    }
+
+    /// `c`'s [`StarShape`], read from the mesh before the collapse: the
+    /// normals of the triangles around either end, then of the target's
+    /// after it (the source's first, as `apply` splices them), and the
+    /// farthest of their corners. A collapse applied before it in its block
+    /// leaves both as they are: it changes nothing within one ring of `c`'s
+    /// ends (`keep_independent`, the stamps of `BlockRun::apply_block`,
+    /// the marks a double-buffered block avoids).
+    fn star_shape(&self, c: &Candidate) -> StarShape {
+        let (s, t) = (c.source, c.target);
+        let from = self.unit[t as usize];
+        let mut normals: SmallVec<[[f64; 3]; 32]> = SmallVec::new();
+        let mut radius: f64 = 0.0;
+        for after in [false, true] {
+            for f in self.tris_around(s).chain(self.tris_around(t)) {
+                let tri = self.tris[f as usize];
+                if after && tri.contains(&s) && tri.contains(&t) {
+                    continue;
+                }
+                let p = tri.map(|v| if after && (v == s || v == t) { c.place } else { self.unit[v as usize] });
+                normals.extend(unit_normal(p));
+                for q in p {
+                    radius = radius.max(dot(sub(q, from), sub(q, from)));
+                }
+            }
+        }
+        StarShape { cone: NormalCone::bounding(&normals), radius: radius.sqrt() / self.norm.scale }
     }
 
     /// The triangles around `s` or `t`, ascending (one around `t` that
@@ -1361,17 +1400,7 @@ impl Mesh {
     /// are appended to `moved_pool`.
     fn apply(&mut self, c: &Candidate, error: f64, distance: f64, moved_pool: &mut ScratchVec<u32>) -> Result<Collapse, StoreError> {
         let (s, t) = (c.source, c.target);
-        // The changed triangles before the collapse: the stars of both ends.
-        let from_unit = self.unit[t as usize];
-        let mut normals: SmallVec<[[f64; 3]; 32]> = SmallVec::new();
-        let mut radius: f64 = 0.0;
-        for f in self.tris_around(s).chain(self.tris_around(t)) {
-            let tri = self.tris[f as usize].map(|v| self.unit[v as usize]);
-            normals.extend(unit_normal(tri));
-            for p in tri {
-                radius = radius.max(dot(sub(p, from_unit), sub(p, from_unit)));
-            }
-        }
+        let shape = c.shape.unwrap_or_else(|| self.star_shape(c));
         let mut removed = [NONE; 2];
         let mut removed_tris = [[NONE; 3]; 2];
         let mut removed_wedges = [[NONE; 3]; 2];
@@ -1466,15 +1495,6 @@ impl Mesh {
         }
         self.generation[s as usize] = self.generation[s as usize].wrapping_add(1);
         self.generation[t as usize] = self.generation[t as usize].wrapping_add(1);
-        // And after: the target's star at its new place.
-        for f in self.tris_around(t) {
-            let tri = self.tris[f as usize].map(|v| self.unit[v as usize]);
-            normals.extend(unit_normal(tri));
-            for p in tri {
-                radius = radius.max(dot(sub(p, from_unit), sub(p, from_unit)));
-            }
-        }
-        let cone = NormalCone::bounding(&normals);
         Ok(Collapse {
             source: s,
             target: t,
@@ -1489,10 +1509,10 @@ impl Mesh {
             moved_len: moved_len as u32,
             ring_len: ring_len as u32,
             error,
-            radius: radius.sqrt() / self.norm.scale,
+            radius: shape.radius,
             distance,
-            normal_axis: cone.axis,
-            normal_half_angle: cone.half_angle,
+            normal_axis: shape.cone.axis,
+            normal_half_angle: shape.cone.half_angle,
         })
     }
 
@@ -1951,6 +1971,9 @@ impl BlockRun<'_, '_> {
                     Check::Placement => Check::Retry,
                     v => v,
                 };
+                if verdict == Check::Valid {
+                    c.shape = Some(m.star_shape(&c));
+                }
                 Popped::Tested(now, c, match verdict {
                     Check::Valid => Ok(0.0),
                     no => Err(no),
