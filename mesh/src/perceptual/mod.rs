@@ -428,7 +428,7 @@ mod tests {
             state ^= state << 17;
             (state >> 11) as f64 / (1u64 << 53) as f64
         };
-        let mut random_look = |turn: f64, next: &mut dyn FnMut() -> f64| {
+        let random_look = |turn: f64, next: &mut dyn FnMut() -> f64| {
             let k = 10f64.powf(2.0 * next() - 1.0);
             let n = [turn * (next() - 0.5), turn * (next() - 0.5), 1.0];
             Look { kappa_lo: k * next(), torsion: 0.5 * k * next(), ..look(n, k, [next() as f32, next() as f32, next() as f32]) }
