@@ -30,6 +30,8 @@ use std::fs::File;
 use std::io::{BufWriter, Write};
 use std::path::Path;
 
+use rayon::prelude::*;
+
 use crate::error::StoreError;
 pub use crate::normal_cone::NormalCone;
 
@@ -45,6 +47,9 @@ pub const SPLIT_FIXED_BYTES: usize = 4 + 2 + 2 + 2 + 2 + 12 + 12 + 4 + 4 + 4 + 4
 
 /// `previous` of a split record for a vertex not split before.
 const NO_SPLIT: u32 = u32::MAX;
+/// Where `previous` sits in a split record: after the vertex, the four
+/// counts, two positions, error, distance and radius.
+const PREVIOUS_AT: usize = 4 + 2 + 2 + 2 + 2 + 12 + 12 + 4 + 4 + 4;
 
 /// The previous split of each vertex, along the file's split order.
 pub struct PreviousSplits {
@@ -212,7 +217,8 @@ fn put_f32(w: &mut Vec<u8>, v: f32) {
 }
 
 /// Where a writer takes split records from, in file order.
-pub trait SplitSource {
+/// `Sync`: the writer reads splits from several threads at once.
+pub trait SplitSource: Sync {
     fn len(&self) -> usize;
     /// Split `i`, written into `out` (its lists reused).
     fn split(&self, i: usize, out: &mut Split);
@@ -286,10 +292,9 @@ fn page_index(splits: &dyn SplitSource, page_bytes: usize, base_triangles: u64, 
         *offset += size as u64;
         page.clear();
     };
-    let mut s = Split::default();
-    for i in 0..splits.len() {
-        splits.split(i, &mut s);
-        let b = s.bytes();
+    let meta = |s: &Split| PageMeta { bytes: s.bytes(), new_triangles: s.new_triangles.len(), new_wedge_values: s.new_wedges.len(), split_distance: s.split_distance, error: s.error, vertex_at: s.vertex_at, radius: s.radius, normals: s.normals };
+    for (i, s) in in_chunks(splits, meta).enumerate() {
+        let b = s.bytes;
         if size > 0 && size + b > page_bytes {
             close(start, &mut page, size, max_d, max_e, &mut offset, first);
             start = i;
@@ -298,20 +303,52 @@ fn page_index(splits: &dyn SplitSource, page_bytes: usize, base_triangles: u64, 
             max_e = 0.0;
             first = (tris, wedges);
         }
-        tris += s.new_triangles.len() as u64;
+        tris += s.new_triangles as u64;
         if k > 0 {
-            wedges += (s.new_wedges.len() / k) as u64;
+            wedges += (s.new_wedge_values / k) as u64;
         }
         size += b;
         max_d = max_d.max(s.split_distance);
         max_e = max_e.max(s.error);
-        wedge_values += s.new_wedges.len() as u64;
+        wedge_values += s.new_wedge_values as u64;
         page.push((s.vertex_at, s.radius, s.normals));
     }
     if !page.is_empty() {
         close(start, &mut page, size, max_d, max_e, &mut offset, first);
     }
     Index { entries, wedge_values }
+}
+
+/// What the page index needs of a split.
+struct PageMeta {
+    bytes: usize,
+    new_triangles: usize,
+    new_wedge_values: usize,
+    split_distance: f32,
+    error: f32,
+    vertex_at: [f32; 3],
+    radius: f32,
+    normals: NormalCone,
+}
+
+/// Splits read this many at a time, in parallel, by the writer's passes:
+/// what it holds at once (a chunk's records) stays bounded.
+const WRITE_CHUNK: usize = 4096;
+
+/// `f` of every split, in order: each chunk of `WRITE_CHUNK` splits read
+/// and mapped in parallel (one `Split` buffer per thread), then yielded.
+fn in_chunks<'a, T: Send + 'a>(splits: &'a dyn SplitSource, f: impl Fn(&Split) -> T + Sync + 'a) -> impl Iterator<Item = T> + 'a {
+    (0..splits.len()).step_by(WRITE_CHUNK).flat_map(move |start| {
+        let end = (start + WRITE_CHUNK).min(splits.len());
+        let chunk: Vec<T> = (start..end)
+            .into_par_iter()
+            .map_init(Split::default, |s, i| {
+                splits.split(i, s);
+                f(s)
+            })
+            .collect();
+        chunk
+    })
 }
 
 fn u16_count(n: usize, what: &str) -> std::io::Result<[u8; 2]> {
@@ -391,25 +428,22 @@ pub fn write_jpm(w: &mut impl Write, parts: &JpmParts, splits: &dyn SplitSource,
     w.write_all(bytemuck::cast_slice(parts.base_corner_wedges))?;
     w.write_all(bytemuck::cast_slice(parts.vertex_order))?;
     w.write_all(bytemuck::cast_slice(parts.triangle_order))?;
-    let mut s = Split::default();
-    let mut body = Vec::new();
-    let mut prev = PreviousSplits::new(parts.base_positions.len());
-    for i in 0..splits.len() {
-        splits.split(i, &mut s);
-        body.clear();
-        let previous = prev.next(i as u32, s.vertex).unwrap_or(NO_SPLIT);
+    // Records are encoded in parallel, `previous` left open; it follows
+    // from the order and is filled in as they are written.
+    let encode = |s: &Split| -> Result<(u32, Vec<u8>), String> {
+        let mut body = Vec::with_capacity(s.bytes());
         put_u32(&mut body, s.vertex);
-        body.extend_from_slice(&u16_count(s.moved.len(), "moved triangles")?);
-        body.extend_from_slice(&u16_count(s.new_triangles.len(), "new triangles")?);
-        body.extend_from_slice(&u16_count(s.ring.len(), "ring triangles")?);
-        body.extend_from_slice(&u16_count(if k == 0 { 0 } else { s.new_wedges.len() / k }, "new wedges")?);
+        for (n, what) in [(s.moved.len(), "moved triangles"), (s.new_triangles.len(), "new triangles"), (s.ring.len(), "ring triangles"), (if k == 0 { 0 } else { s.new_wedges.len() / k }, "new wedges")] {
+            body.extend_from_slice(&u16_count(n, what).map_err(|e| e.to_string())?);
+        }
         for v in s.vertex_at.iter().chain(s.new_at.iter()) {
             put_f32(&mut body, *v);
         }
         put_f32(&mut body, s.error);
         put_f32(&mut body, s.split_distance);
         put_f32(&mut body, s.radius);
-        put_u32(&mut body, previous);
+        debug_assert_eq!(body.len(), PREVIOUS_AT);
+        put_u32(&mut body, NO_SPLIT);
         body.extend_from_slice(&s.normals.to_bytes());
         let with_wedges = k > 0;
         let consistent = if with_wedges {
@@ -418,7 +452,7 @@ pub fn write_jpm(w: &mut impl Write, parts: &JpmParts, splits: &dyn SplitSource,
             s.new_wedges.is_empty() && s.moved_wedges.is_empty() && s.ring_wedges.is_empty() && s.new_triangle_wedges.is_empty()
         };
         if !consistent {
-            return Err(invalid(format!("split {i}: its wedge lists do not match its triangle lists and the layout")));
+            return Err("its wedge lists do not match its triangle lists and the layout".into());
         }
         let lists = s.moved.iter().chain(s.new_triangles.iter().flatten()).chain(s.ring.iter());
         for &v in lists {
@@ -431,6 +465,13 @@ pub fn write_jpm(w: &mut impl Write, parts: &JpmParts, splits: &dyn SplitSource,
             put_u32(&mut body, v);
         }
         debug_assert_eq!(body.len(), s.bytes());
+        Ok((s.vertex, body))
+    };
+    let mut prev = PreviousSplits::new(parts.base_positions.len());
+    for (i, record) in in_chunks(splits, encode).enumerate() {
+        let (vertex, mut body) = record.map_err(|m| invalid(format!("split {i}: {m}")))?;
+        let previous = prev.next(i as u32, vertex).unwrap_or(NO_SPLIT);
+        body[PREVIOUS_AT..PREVIOUS_AT + 4].copy_from_slice(&previous.to_le_bytes());
         w.write_all(&body)?;
     }
     Ok(())

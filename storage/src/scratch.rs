@@ -216,14 +216,14 @@ pub fn resident_bytes() -> u64 {
 /// the next check.
 pub struct Residency {
     budget: Option<u64>,
-    ticks: std::cell::Cell<u32>,
+    ticks: std::sync::atomic::AtomicU32,
 }
 
 impl Residency {
     pub const CHECK_EVERY: u32 = 1 << 12;
 
     pub fn new(budget: Option<u64>) -> Residency {
-        Residency { budget, ticks: std::cell::Cell::new(0) }
+        Residency { budget, ticks: std::sync::atomic::AtomicU32::new(0) }
     }
 
     pub fn over(&self) -> bool {
@@ -234,8 +234,7 @@ impl Residency {
         if self.budget.is_none() {
             return;
         }
-        let t = self.ticks.get().wrapping_add(1);
-        self.ticks.set(t);
+        let t = self.ticks.fetch_add(1, std::sync::atomic::Ordering::Relaxed).wrapping_add(1);
         if t % Self::CHECK_EVERY == 0 && self.over() {
             release();
         }
