@@ -152,3 +152,58 @@ fn collapses_never_merge_two_charts() {
         }
     }
 }
+
+/// Holes that close (`SimplifyOptions::close_holes`) on a mesh with a uv
+/// seam: a terrain with 30 one-triangle holes, some of them beside the
+/// seam down its middle (u jumps by 1 across x = ½), simplified to 1 000
+/// triangles and as far as it goes. The holes close (the base's Euler characteristic rises above
+/// the input's), the base mesh is manifold, no base triangle spans the
+/// seam, and every corner's uv still comes back exactly from the file.
+#[test]
+fn closed_holes_beside_a_seam_give_every_corner_back_exactly() {
+    let mut m = terrain(6_000);
+    for k in (0..30).rev() {
+        m.triangles.remove(m.triangles.len() / 2 + 61 * k);
+    }
+    let (lo, hi) = {
+        let b = jnd_storage::store::bbox_of(m.positions.iter().copied());
+        (b[0], b[1])
+    };
+    let mid = (lo[0] + hi[0]) / 2.0;
+    let mut values = Vec::new();
+    for t in &m.triangles {
+        let cx = t.iter().map(|&v| m.positions[v as usize][0]).sum::<f32>() / 3.0;
+        let chart = if cx > mid { 1.0 } else { 0.0 };
+        for &v in t {
+            let p = m.positions[v as usize];
+            values.extend([chart + (p[0] - lo[0]) / (hi[0] - lo[0]), (p[1] - lo[1]) / (hi[1] - lo[1])]);
+        }
+    }
+    let w = Wedges::from_corner_values(m.positions.len(), &m.triangles, AttributeLayout(AttributeLayout::UV), &values);
+    for target in [1_000, 0] {
+        let pm = simplified(&m, &w, target);
+        let bbox = pm.bbox;
+        let euler = |pos: &[[f32; 3]], tris: &[[u32; 3]]| {
+            let st = jnd_mesh::stats::mesh_stats(pos, tris, bbox);
+            assert_eq!((st.non_manifold_edges, st.duplicate_triangles), (0, 0));
+            (st.vertices - st.isolated_vertices) as i64 - st.edges as i64 + st.triangles as i64
+        };
+        let (input, base) = (euler(&m.positions, &m.triangles), euler(&pm.base_positions, &pm.base_triangles));
+        assert!(base > input, "{target}: holes closed: χ {input} → {base}");
+        // No base triangle spans the seam (chart 0 has u ≤ ½, chart 1 u ≥ 1½).
+        let coarse = pm.refined(0);
+        for t in 0..coarse.triangles.len() {
+            let charts: Vec<bool> = (0..3).map(|c| coarse.corner(t, c)[0] >= 1.0).collect();
+            assert!(charts.iter().all(|&c| c == charts[0]), "{target}: base triangle {t} spans the seam");
+        }
+        let back = JpmReader::new(&pm.to_bytes(4096)).unwrap().read_all().unwrap();
+        assert_eq!(back, pm, "through the file format");
+        let full = pm.refined(pm.splits.len());
+        for (ft, &it) in pm.triangle_order.iter().enumerate() {
+            for k in 0..3 {
+                let want = w.value(w.corners[it as usize][k]);
+                assert_eq!(full.corner(ft, k).iter().map(|x| x.to_bits()).collect::<Vec<_>>(), want.iter().map(|x| x.to_bits()).collect::<Vec<_>>(), "triangle {it} corner {k}");
+            }
+        }
+    }
+}
