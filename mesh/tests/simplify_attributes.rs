@@ -48,13 +48,9 @@ fn simplified(m: &GeneratedMesh, w: &Wedges, target: usize) -> ProgressiveMesh {
     build(&m.positions, &m.triangles, &r, bbox, dir.path()).unwrap()
 }
 
-#[test]
-fn every_corner_comes_back_exactly() {
-    let (m, w) = uv_sphere(4_000);
-    let pm = simplified(&m, &w, 400);
-    assert!(pm.base_triangles.len() <= 400, "{}", pm.base_triangles.len());
-    let back = JpmReader::new(&pm.to_bytes(4096)).unwrap().read_all().unwrap();
-    assert_eq!(back, pm, "through the file format");
+/// All of `pm`'s splits applied give every corner of the input the
+/// attributes `w` gave it, bit for bit.
+fn every_corner_exact(pm: &ProgressiveMesh, w: &Wedges) {
     let full = pm.refined(pm.splits.len());
     for (ft, &it) in pm.triangle_order.iter().enumerate() {
         for k in 0..3 {
@@ -62,6 +58,16 @@ fn every_corner_comes_back_exactly() {
             assert_eq!(full.corner(ft, k).iter().map(|x| x.to_bits()).collect::<Vec<_>>(), want.iter().map(|x| x.to_bits()).collect::<Vec<_>>(), "triangle {it} corner {k}");
         }
     }
+}
+
+#[test]
+fn every_corner_comes_back_exactly() {
+    let (m, w) = uv_sphere(4_000);
+    let pm = simplified(&m, &w, 400);
+    assert!(pm.base_triangles.len() <= 400, "{}", pm.base_triangles.len());
+    let back = JpmReader::new(&pm.to_bytes(4096)).unwrap().read_all().unwrap();
+    assert_eq!(back, pm, "through the file format");
+    every_corner_exact(&pm, &w);
 }
 
 #[test]
@@ -198,12 +204,6 @@ fn closed_holes_beside_a_seam_give_every_corner_back_exactly() {
         }
         let back = JpmReader::new(&pm.to_bytes(4096)).unwrap().read_all().unwrap();
         assert_eq!(back, pm, "through the file format");
-        let full = pm.refined(pm.splits.len());
-        for (ft, &it) in pm.triangle_order.iter().enumerate() {
-            for k in 0..3 {
-                let want = w.value(w.corners[it as usize][k]);
-                assert_eq!(full.corner(ft, k).iter().map(|x| x.to_bits()).collect::<Vec<_>>(), want.iter().map(|x| x.to_bits()).collect::<Vec<_>>(), "triangle {it} corner {k}");
-            }
-        }
+        every_corner_exact(&pm, &w);
     }
 }
