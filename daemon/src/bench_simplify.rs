@@ -11,7 +11,10 @@
 //! 6 up to 2 M input triangles, 2 above, so that 16 M stays tractable) and
 //! reported as % of the bounding-box diagonal. Peak RSS is reset before
 //! each run (Linux `clear_refs`) and reported above what was resident
-//! before it (the input arrays themselves are already resident).
+//! before it (the input arrays themselves are already resident). Each
+//! result's non-manifold edges and duplicate triangles are counted
+//! (`jnd_mesh::stats`): jnd keeps a manifold input manifold, meshopt
+//! does not promise to, which is what its coarsest results spend.
 
 use std::path::Path;
 use std::time::Instant;
@@ -40,6 +43,8 @@ struct Row {
     d: Distance,
     per_edge: usize,
     diag: f64,
+    /// Non-manifold edges and duplicate triangles of the result.
+    defects: (u64, u64),
 }
 
 fn sampling_for(triangles: usize) -> usize {
@@ -65,8 +70,12 @@ fn measure(name: &str, pos: &[[f32; 3]], tris: &[[u32; 3]], work: &Path, memory_
         let (bp, bt) = (pm.base_positions, pm.base_triangles);
         let _ = std::fs::remove_file(&out);
         let d = symmetric_with(pos, tris, &bp, &bt, per_edge);
-        let row = |tool, triangles, seconds, rss, d| Row { input: name.into(), input_triangles: tris.len(), ratio, tool, triangles, seconds, rss, d, per_edge, diag };
-        rows.push(row("jnd", bt.len(), seconds, rss, d));
+        let defects = |p: &[[f32; 3]], t: &[[u32; 3]]| {
+            let st = jnd_mesh::stats::mesh_stats(p, t, bbox);
+            (st.non_manifold_edges, st.duplicate_triangles)
+        };
+        let row = |tool, triangles, seconds, rss, d, defects| Row { input: name.into(), input_triangles: tris.len(), ratio, tool, triangles, seconds, rss, d, per_edge, diag, defects };
+        rows.push(row("jnd", bt.len(), seconds, rss, d, defects(&bp, &bt)));
         drop((bp, bt));
         reset_peak_rss();
         let base = peak_rss_bytes();
@@ -76,7 +85,7 @@ fn measure(name: &str, pos: &[[f32; 3]], tris: &[[u32; 3]], work: &Path, memory_
         let rss = peak_rss_bytes().saturating_sub(base);
         let mt: Vec<[u32; 3]> = simplified.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect();
         let d = symmetric_with(pos, tris, pos, &mt, per_edge);
-        rows.push(row("meshopt", mt.len(), seconds, rss, d));
+        rows.push(row("meshopt", mt.len(), seconds, rss, d, defects(pos, &mt)));
     }
     Ok(())
 }
@@ -105,14 +114,14 @@ pub fn run(a: &BenchArgs, inputs: &[(std::path::PathBuf, String)], work: &Path, 
         machine(), a.memory_budget.as_deref().unwrap_or("none")
     );
     table += &format!(
-        "{:<30} {:>6} {:<8} {:>10} {:>9} {:>10} {:>9} {:>9} {:>9} {:>9} {:>5}\n",
-        "input", "target", "tool", "triangles", "seconds", "Mtri/s in", "RSS MiB", "max %", "mean %", "RMS %", "grid"
+        "{:<30} {:>6} {:<8} {:>10} {:>9} {:>10} {:>9} {:>9} {:>9} {:>9} {:>5} {:>9} {:>9}\n",
+        "input", "target", "tool", "triangles", "seconds", "Mtri/s in", "RSS MiB", "max %", "mean %", "RMS %", "grid", "non-man.", "dup. tri"
     );
     for r in &rows {
         table += &format!(
-            "{:<30} {:>5.0}% {:<8} {:>10} {:>9.3} {:>10.2} {:>9.1} {:>9.4} {:>9.4} {:>9.4} {:>5}\n",
+            "{:<30} {:>5.0}% {:<8} {:>10} {:>9.3} {:>10.2} {:>9.1} {:>9.4} {:>9.4} {:>9.4} {:>5} {:>9} {:>9}\n",
             r.input, r.ratio * 100.0, r.tool, r.triangles, r.seconds, r.input_triangles as f64 / 1e6 / r.seconds, mib(r.rss),
-            100.0 * r.d.max / r.diag, 100.0 * r.d.mean / r.diag, 100.0 * r.d.rms / r.diag, r.per_edge
+            100.0 * r.d.max / r.diag, 100.0 * r.d.mean / r.diag, 100.0 * r.d.rms / r.diag, r.per_edge, r.defects.0, r.defects.1
         );
     }
     print_table(a.json, &table);
@@ -123,6 +132,7 @@ pub fn run(a: &BenchArgs, inputs: &[(std::path::PathBuf, String)], work: &Path, 
             "triangles": r.triangles, "seconds": r.seconds, "input_triangles_per_second": r.input_triangles as f64 / r.seconds,
             "peak_rss_bytes": r.rss, "samples_per_edge": r.per_edge, "samples": r.d.samples,
             "hausdorff_max_fraction": r.d.max / r.diag, "hausdorff_mean_fraction": r.d.mean / r.diag, "hausdorff_rms_fraction": r.d.rms / r.diag,
+            "non_manifold_edges": r.defects.0, "duplicate_triangles": r.defects.1,
         })).collect::<Vec<_>>(),
     }))
 }
