@@ -43,13 +43,13 @@ pub const PAGE_ENTRY_BYTES: usize = 64;
 pub const DEFAULT_PAGE_BYTES: usize = 64 << 10;
 /// Fixed part of a split record: vertex, four counts, two positions,
 /// error, distance, radius, previous split, normal cone.
-pub const SPLIT_FIXED_BYTES: usize = 4 + 2 + 2 + 2 + 2 + 12 + 12 + 4 + 4 + 4 + 4 + 8;
-
-/// `previous` of a split record for a vertex not split before.
-const NO_SPLIT: u32 = u32::MAX;
+pub const SPLIT_FIXED_BYTES: usize = PREVIOUS_AT + 4 + 8;
 /// Where `previous` sits in a split record: after the vertex, the four
 /// counts, two positions, error, distance and radius.
 const PREVIOUS_AT: usize = 4 + 2 + 2 + 2 + 2 + 12 + 12 + 4 + 4 + 4;
+
+/// `previous` of a split record for a vertex not split before.
+const NO_SPLIT: u32 = u32::MAX;
 
 /// The previous split of each vertex, along the file's split order.
 pub struct PreviousSplits {
@@ -257,7 +257,7 @@ struct Index {
 /// sphere (around the mean of its splits' `vertex_at`, enclosing each
 /// split's region), largest distance and error, and the ids of the first
 /// triangle and wedge its splits add. One pass over the splits; memory:
-/// one page.
+/// one page, and what `in_chunks` holds of one chunk.
 fn page_index(splits: &dyn SplitSource, page_bytes: usize, base_triangles: u64, base_wedges: u64, k: usize) -> Index {
     let mut entries: Vec<PageEntry> = Vec::new();
     let mut page: Vec<([f32; 3], f32, NormalCone)> = Vec::new();
