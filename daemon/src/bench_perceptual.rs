@@ -11,22 +11,25 @@
 //!    ratio, collapse tests and comparisons, and the comparisons per second
 //!    inside simplification;
 //! 3. on the bunny, for viewers at 1, 3 and 10 diagonals: triangles a viewer
-//!    needs (`extract --distance`) with diffuse, glossy, and textured (low-
-//!    and high-frequency colours, as global masking sees them) materials,
+//!    needs (`extract --distance`) with diffuse, glossy, textured (low-
+//!    and high-frequency colours, as global masking sees them) and g-BRDF
+//!    (the generated bundle, planar uv, four tiles across) materials,
 //!    against geometric-only at the error that maps to the same distance
 //!    (1/30° rule), and each level's rendered difference from the input
 //!    (flat-shaded CPU renders, 512², 30° field of view: mean |ΔRGB| over
 //!    the object's pixels and the share of pixels differing by more than 8).
 
 use std::path::Path;
+use std::sync::Arc;
 use std::time::Instant;
 
 use anyhow::Result;
 use serde_json::{json, Value};
 
 use jnd_mesh::perceptual::frame::{normalize, Look};
+use jnd_mesh::perceptual::gbrdf::GBrdfMaterials;
 use jnd_mesh::perceptual::global_masking::{global_masking, SurfaceColour};
-use jnd_mesh::perceptual::reflectance::Material;
+use jnd_mesh::perceptual::reflectance::{Material, Shading};
 use jnd_mesh::perceptual::{CollapseLooks, PerceptualModel, PerceptualSettings};
 use jnd_mesh::simplify::SimplifyOptions;
 use jnd_storage::jpm::JpmReader;
@@ -119,7 +122,7 @@ fn timing(cfg: &Config, name: &str, pos: &[[f32; 3]], tris: &[[u32; 3]], work: &
     let mut model = PerceptualModel::new(settings(cfg, DIFFUSE), Vec::new(), None);
     let t = Instant::now();
     if cfg.perceptual.masking_views > 0 {
-        model.set_masking(global_masking(pos, tris, SurfaceColour::White, &DIFFUSE, cfg.perceptual.peak_luminance, cfg.perceptual.masking_views, cfg.perceptual.masking_resolution));
+        model.set_masking(global_masking(pos, tris, SurfaceColour::White, Shading::MetallicRoughness(&DIFFUSE), cfg.perceptual.peak_luminance, cfg.perceptual.masking_views, cfg.perceptual.masking_resolution));
     }
     let masking = t.elapsed().as_secs_f64();
     let (mut geometric, mut perceptual) = (f64::INFINITY, f64::INFINITY);
@@ -200,12 +203,30 @@ fn materials(cfg: &Config, pos: &[[f32; 3]], tris: &[[u32; 3]], work: &Path) -> 
         eprintln!("bench: bunny, {label} …");
         let mut model = PerceptualModel::new(settings(cfg, *mat), Vec::new(), None);
         if p.masking_views > 0 {
-            model.set_masking(global_masking(pos, tris, colours.map_or(SurfaceColour::White, SurfaceColour::PerVertex), mat, p.peak_luminance, p.masking_views, p.masking_resolution));
+            model.set_masking(global_masking(pos, tris, colours.map_or(SurfaceColour::White, SurfaceColour::PerVertex), Shading::MetallicRoughness(mat), p.peak_luminance, p.masking_views, p.masking_resolution));
         }
         let file = work.join("m.jpm");
         simplify_once(cfg, pos, tris, Some(&model), &file)?;
         measure(label, &file, &mut rows, false)?;
     }
+    // The generated g-BRDF (glossy lacquer tiles in grooves of felt, as
+    // `jnd gen btf` renders it), four tiles across the object's x–y extent.
+    eprintln!("bench: bunny, g-BRDF …");
+    let g = GBrdfMaterials::from_bundle(&jnd_material::synthetic::synthetic_gbrdf(64, 64, 1), 4.0);
+    let uv: Vec<[f32; 2]> = pos.iter().map(|p| [(p[0] - lo[0]) / extent, (p[1] - lo[1]) / extent]).collect();
+    let (vertex_material, tint): (Vec<u32>, Vec<[f32; 3]>) = uv.iter().map(|&c| g.at(c)).unzip();
+    let corner_uv: Vec<[[f32; 2]; 3]> = tris.iter().map(|t| t.map(|v| uv[v as usize].map(|x| x * g.uv_scale as f32))).collect();
+    let mut model = PerceptualModel::new(PerceptualSettings { gbrdf: Some(Arc::new(g.clone())), ..settings(cfg, DIFFUSE) }, vertex_material, None);
+    model.set_tint(tint);
+    if p.masking_views > 0 {
+        let white = vec![[1.0f32; 3]; pos.len()];
+        let textures = [Some(g.diffuse_texture())];
+        let colour = SurfaceColour::Textured { uv: &corner_uv, material: None, textures: &textures, tint: &white };
+        model.set_masking(global_masking(pos, tris, colour, model.shading(g.most_common()), p.peak_luminance, p.masking_views, p.masking_resolution));
+    }
+    let file = work.join("m.jpm");
+    simplify_once(cfg, pos, tris, Some(&model), &file)?;
+    measure("g-BRDF (generated lacquer and felt)", &file, &mut rows, false)?;
     let file = work.join("g.jpm");
     simplify_once(cfg, pos, tris, None, &file)?;
     measure("geometric only (error = D·tan 1/30°)", &file, &mut rows, true)?;

@@ -2,6 +2,7 @@
 //! and the `.jpm` part of `jnd stats`.
 
 use std::path::{Path, PathBuf};
+use std::sync::Arc;
 use std::time::Instant;
 
 use anyhow::{bail, Context, Result};
@@ -11,7 +12,8 @@ use serde_json::{json, Value};
 use jnd_mesh::hausdorff;
 use jnd_mesh::perceptual::global_masking::{global_masking, SurfaceColour};
 use jnd_mesh::perceptual::texture::Texture;
-use jnd_mesh::perceptual::reflectance::Material;
+use jnd_mesh::perceptual::gbrdf::GBrdfMaterials;
+use jnd_mesh::perceptual::reflectance::{Material, Shading};
 use jnd_mesh::perceptual::PerceptualModel;
 use jnd_mesh::simplify::{simplify as run_simplify, SimplifyOptions};
 use jnd_mesh::wedges::Wedges;
@@ -19,7 +21,7 @@ use jnd_storage::jpm::{AttributeLayout, JpmReader, ProgressiveMesh, Refined, DEF
 use jnd_storage::store::bbox_diagonal;
 use jnd_storage::MeshStore;
 
-use crate::cmd::{open_or_import, write_mesh_file};
+use crate::cmd::{open_or_import, write_mesh_file, BadInput};
 use crate::config::{parse_bytes, Config};
 use crate::rss::peak_rss_bytes;
 
@@ -57,6 +59,11 @@ pub struct SimplifyArgs {
     /// config.
     #[arg(long)]
     pub keep_holes: bool,
+    /// A g-BRDF bundle folder (`jnd btf`) the mesh is made of, laid over
+    /// it by its texture coordinates, for the perceptual metric. Default:
+    /// `perceptual.gbrdf` of the config.
+    #[arg(long)]
+    pub gbrdf: Option<PathBuf>,
     #[arg(long)]
     pub memory_budget: Option<String>,
     #[arg(long)]
@@ -73,11 +80,23 @@ pub fn simplify(a: &SimplifyArgs, cfg: &Config) -> Result<Value> {
         Some(s) => parse_bytes(s)?,
         None => cfg.memory_budget_bytes()?,
     };
+    let metric = a.metric.clone().unwrap_or_else(|| cfg.simplify.metric.clone());
+    let with_bundle;
+    let cfg = match &a.gbrdf {
+        Some(_) if metric != "perceptual" => bail!("--gbrdf is read by the perceptual metric only (--metric {metric} was chosen)"),
+        Some(dir) => {
+            let dir = std::path::absolute(dir).with_context(|| format!("--gbrdf {}", dir.display()))?;
+            let mut c = cfg.clone();
+            c.perceptual.gbrdf = dir.to_str().with_context(|| format!("--gbrdf {}: not a UTF-8 path", dir.display()))?.to_string();
+            with_bundle = c;
+            &with_bundle
+        }
+        None => cfg,
+    };
     let t = Instant::now();
     let (store, _tmp) = open_or_import(&a.input, budget)?;
     let (pos, tris) = (store.positions(), store.triangles());
     let diag = bbox_diagonal(store.meta.bbox);
-    let metric = a.metric.clone().unwrap_or_else(|| cfg.simplify.metric.clone());
     let request = SimplifyRequest { error: a.error, triangles: a.triangles.unwrap_or(0), attributes: !a.no_attributes, perceptual: metric == "perceptual", close_holes: cfg.simplify.close_holes && !a.keep_holes };
     let (pm, attributes) = simplify_store(&store, &request, cfg, budget, &a.output)?;
     let seconds = t.elapsed().as_secs_f64();
@@ -152,10 +171,12 @@ pub fn simplify_store(store: &MeshStore, request: &SimplifyRequest, cfg: &Config
 }
 
 /// The perceptual model for a store: the config's sampling and display,
-/// the store's materials (glTF metallic-roughness factors; base-colour
-/// textures are not sampled), global masking from renders with the vertex
-/// colours of `wedges`, and the GPU when `gpu` allows one that is not a
-/// software rasterizer (on llvmpipe the CPU twin is faster).
+/// the store's materials (glTF metallic-roughness factors), or the
+/// g-BRDF bundle of `perceptual.gbrdf` laid over the mesh by its uv
+/// (`load_gbrdf`), global masking from renders with the vertex colours of
+/// `wedges` and the diffuse textures (the bundle's c_d map with a bundle),
+/// and the GPU when `gpu` allows one that is not a software rasterizer (on
+/// llvmpipe the CPU twin is faster).
 pub fn perceptual_model(store: &MeshStore, wedges: Option<&Wedges>, cfg: &Config) -> Result<PerceptualModel> {
     let p = &cfg.perceptual;
     let fallback = Material { base_colour: [1.0; 3], metallic: p.metallic, roughness: p.roughness, anisotropy: 0.0 };
@@ -173,9 +194,26 @@ pub fn perceptual_model(store: &MeshStore, wedges: Option<&Wedges>, cfg: &Config
     if materials.is_empty() {
         materials.push(fallback);
     }
-    // A vertex takes the material of its first triangle.
-    let vertex_material = match store.triangle_materials() {
-        Some(tm) if materials.len() > 1 => {
+    // The bundle reads texture coordinates even where the output drops them.
+    let own_wedges = match (wedges, p.gbrdf.is_empty()) {
+        (None, false) => Wedges::from_store(store),
+        _ => None,
+    };
+    let wedges = wedges.or(own_wedges.as_ref());
+    // Diffuse textures, sampled per pixel in the masking renders where the
+    // mesh has uv (without a bundle, whose c_d map takes their place).
+    let textures = if p.masking_views > 0 && p.gbrdf.is_empty() { diffuse_textures(store) } else { Vec::new() };
+    let uv_at = wedges.and_then(|w| w.layout.uv_at().map(|at| (w, at)));
+    let corner_uv: Vec<[[f32; 2]; 3]> = match uv_at {
+        Some((w, at)) if !p.gbrdf.is_empty() || textures.iter().any(Option::is_some) => w.corners.iter().map(|c| c.map(|x| { let v = w.value(x); [v[at], v[at + 1]] })).collect(),
+        _ => Vec::new(),
+    };
+    let gbrdf = load_gbrdf(store, &corner_uv, cfg)?;
+    // A vertex takes the material of its first triangle (of its first
+    // corner's texel with a bundle, and that texel's c_d as its tint).
+    let vertex_material = match (&gbrdf, store.triangle_materials()) {
+        (Some((_, vm, _)), _) => vm.clone(),
+        (None, Some(tm)) if materials.len() > 1 => {
             let mut vm = vec![u32::MAX; store.positions().len()];
             for (t, tri) in store.triangles().iter().enumerate() {
                 for &v in tri {
@@ -191,11 +229,19 @@ pub fn perceptual_model(store: &MeshStore, wedges: Option<&Wedges>, cfg: &Config
     };
     let mode = jnd_gpu::GpuMode::parse(&cfg.gpu).unwrap_or(jnd_gpu::GpuMode::Auto);
     let gpu = jnd_gpu::GpuContext::for_mode_hardware(mode)?;
-    let mut model = PerceptualModel::new(cfg.perceptual_settings(materials), vertex_material.clone(), gpu);
+    let mut settings = cfg.perceptual_settings(materials);
+    settings.gbrdf = gbrdf.as_ref().map(|(g, _, _)| g.clone());
+    let mut model = PerceptualModel::new(settings, vertex_material.clone(), gpu);
+    if let Some((_, _, tint)) = &gbrdf {
+        model.set_tint(tint.clone());
+    }
     if p.masking_views > 0 {
         let t = Instant::now();
-        // Per-vertex colour (of its first corner's wedge) times its material's base colour.
+        // Per-vertex colour (of its first corner's wedge) times its
+        // material's base colour (a bundle's c_d comes by texture).
         let colour_at = wedges.and_then(|w| w.layout.color_at().map(|at| (w, at)));
+        // The first material's reflectance, white: the colours carry its base.
+        let surface = Material { base_colour: [1.0; 3], ..model.settings.materials[0] };
         let mut colours = vec![[1.0f32; 3]; store.positions().len()];
         if let Some((w, at)) = colour_at {
             for (t, tri) in store.triangles().iter().enumerate().rev() {
@@ -205,31 +251,63 @@ pub fn perceptual_model(store: &MeshStore, wedges: Option<&Wedges>, cfg: &Config
                 }
             }
         }
-        for (v, c) in colours.iter_mut().enumerate() {
-            let base = model.settings.materials[vertex_material.get(v).copied().unwrap_or(0) as usize].base_colour;
-            *c = [0, 1, 2].map(|k| c[k] * base[k] as f32);
-        }
-        let surface = Material { base_colour: [1.0; 3], ..model.settings.materials[0] };
-        // Diffuse textures, sampled per pixel where the mesh has uv.
-        let textures = diffuse_textures(store);
-        let uv_at = wedges.and_then(|w| w.layout.uv_at().map(|at| (w, at)));
-        let corner_uv: Vec<[[f32; 2]; 3]> = match uv_at {
-            Some((w, at)) if textures.iter().any(Option::is_some) => w.corners.iter().map(|c| c.map(|x| { let v = w.value(x); [v[at], v[at + 1]] })).collect(),
-            _ => Vec::new(),
+        let (shading, textures, corner_uv) = match &gbrdf {
+            Some((g, _, _)) => {
+                let scaled = corner_uv.iter().map(|c| c.map(|uv| uv.map(|x| (x as f64 * g.uv_scale) as f32))).collect();
+                (model.shading(g.most_common()), vec![Some(g.diffuse_texture())], scaled)
+            }
+            None => {
+                for (v, c) in colours.iter_mut().enumerate() {
+                    let base = model.settings.materials[vertex_material.get(v).copied().unwrap_or(0) as usize].base_colour;
+                    *c = [0, 1, 2].map(|k| c[k] * base[k] as f32);
+                }
+                (Shading::MetallicRoughness(&surface), textures, corner_uv)
+            }
         };
         let colour = if corner_uv.is_empty() {
             SurfaceColour::PerVertex(&colours)
         } else {
-            SurfaceColour::Textured { uv: &corner_uv, material: store.triangle_materials(), textures: &textures, tint: &colours }
+            SurfaceColour::Textured { uv: &corner_uv, material: if gbrdf.is_some() { None } else { store.triangle_materials() }, textures: &textures, tint: &colours }
         };
-        let field = global_masking(store.positions(), store.triangles(), colour, &surface, p.peak_luminance, p.masking_views, p.masking_resolution);
+        let field = global_masking(store.positions(), store.triangles(), colour, shading, p.peak_luminance, p.masking_views, p.masking_resolution);
         crate::progress::stage(format_args!(
             "perceptual: global masking from {} renders of {}²{} in {:.2} s",
-            p.masking_views, p.masking_resolution, if corner_uv.is_empty() { "" } else { " with diffuse textures" }, t.elapsed().as_secs_f64()
+            p.masking_views, p.masking_resolution, if corner_uv.is_empty() { "" } else if gbrdf.is_some() { " with the g-BRDF's diffuse map" } else { " with diffuse textures" }, t.elapsed().as_secs_f64()
         ));
         model.set_masking(field);
     }
     Ok(model)
+}
+
+/// The bundle of `perceptual.gbrdf` (relative to the mesh's folder) laid
+/// over the mesh by `corner_uv`, with each vertex's basis material and
+/// tint (c_d) from its first corner's texel; `None` when no bundle is set.
+/// A bundle that does not read, or a mesh without texture coordinates, is
+/// an error naming both.
+fn load_gbrdf(store: &MeshStore, corner_uv: &[[[f32; 2]; 3]], cfg: &Config) -> Result<Option<(Arc<GBrdfMaterials>, Vec<u32>, Vec<[f32; 3]>)>> {
+    let p = &cfg.perceptual;
+    if p.gbrdf.is_empty() {
+        return Ok(None);
+    }
+    let dir = Path::new(&store.meta.source).parent().map(Path::to_path_buf).unwrap_or_default().join(&p.gbrdf);
+    if corner_uv.is_empty() {
+        return Err(BadInput(format!("{}: the g-BRDF bundle {} is laid over the mesh by its texture coordinates, and the mesh has none", store.meta.source, dir.display())).into());
+    }
+    let t = Instant::now();
+    let bundle = jnd_storage::gbrdf_bundle::read_bundle(&dir).with_context(|| format!("reading the g-BRDF bundle for {}", store.meta.source))?;
+    let g = GBrdfMaterials::from_bundle(&bundle, p.gbrdf_uv_scale);
+    let n = store.positions().len();
+    let (mut material, mut tint) = (vec![0u32; n], vec![[1.0f32; 3]; n]);
+    for (tri, uv) in store.triangles().iter().zip(corner_uv).rev() {
+        for (&v, &c) in tri.iter().zip(uv) {
+            (material[v as usize], tint[v as usize]) = g.at(c);
+        }
+    }
+    crate::progress::stage(format_args!(
+        "perceptual: g-BRDF {} ({}×{} texels, materials {}) laid over the mesh in {:.2} s",
+        dir.display(), g.width, g.height, g.basis.iter().map(|b| b.name.as_str()).collect::<Vec<_>>().join(", "), t.elapsed().as_secs_f64()
+    ));
+    Ok(Some((Arc::new(g), material, tint)))
 }
 
 /// The store's materials' diffuse textures, decoded (PNG, EXR or HDR files

@@ -71,6 +71,11 @@ pub struct PerceptualConfig {
     /// Test the next block of the collapse queue while the current one is
     /// applied (`SimplifyOptions::double_buffered`).
     pub double_buffer: bool,
+    /// A g-BRDF bundle folder the mesh is made of, laid over it by its
+    /// texture coordinates ("": none); relative to the mesh's folder.
+    pub gbrdf: String,
+    /// Bundle tiles per unit of texture coordinate.
+    pub gbrdf_uv_scale: f64,
 }
 
 #[derive(Debug, Clone, Deserialize, Serialize)]
@@ -243,6 +248,9 @@ impl Config {
         if p.masking_views > 1024 || (p.masking_views > 0 && !(16..=4096).contains(&p.masking_resolution)) {
             bail!("perceptual: masking_views must be ≤ 1024 and masking_resolution in 16…4096");
         }
+        if !(p.gbrdf_uv_scale > 0.0 && p.gbrdf_uv_scale.is_finite()) {
+            bail!("perceptual.gbrdf_uv_scale = {}: expected bundle tiles per unit of uv, > 0", p.gbrdf_uv_scale);
+        }
         if !matches!(cfg.lightfield.transform.as_str(), "log" | "linear") {
             bail!("lightfield.transform = \"{}\": expected \"log\" or \"linear\"", cfg.lightfield.transform);
         }
@@ -266,6 +274,7 @@ impl Config {
             peak_luminance: p.peak_luminance,
             colour_levels: p.colour_levels,
             materials,
+            gbrdf: None,
         }
     }
 

@@ -426,6 +426,9 @@ struct Mesh {
     /// changed (the block's stamped vertices), so a test reads its
     /// corners' looks instead of computing them.
     current_looks: Option<ScratchVec<Look>>,
+    /// Perceptual metric: each original vertex's colour factor in its looks
+    /// (`PerceptualModel::vertex_tint`, a g-BRDF's c_d; empty: white).
+    tint: std::sync::Arc<[[f32; 3]]>,
     /// Perceptual metric: per corner `3 f + k`, the split distance last
     /// tested for the edge from that corner to the next of its triangle,
     /// per unit of that collapse's star radius (0 before any test; a split
@@ -1350,16 +1353,18 @@ impl Mesh {
         (CollapseLooks { source: s, target: t, original, previous, new, radius }, corners)
     }
 
-    /// Linear RGB of `v`'s first corner's wedge, white without colours.
+    /// Linear RGB of `v`'s first corner's wedge (white without colours)
+    /// times `v`'s tint.
     fn colour_now(&self, v: u32) -> [f32; 3] {
-        let Some(a) = &self.attrs else { return [1.0; 3] };
-        let Some(at) = a.quadrics.layout().color_at() else { return [1.0; 3] };
+        let tint = self.tint.get(v as usize).copied().unwrap_or([1.0; 3]);
+        let Some(a) = &self.attrs else { return tint };
+        let Some(at) = a.quadrics.layout().color_at() else { return tint };
         match self.corners(v).next() {
             Some(c) => {
                 let w = self.wedge_value(a, a.wedge[c as usize]);
-                [w[at], w[at + 1], w[at + 2]]
+                [w[at] * tint[0], w[at + 1] * tint[1], w[at + 2] * tint[2]]
             }
-            None => [1.0; 3],
+            None => tint,
         }
     }
 
@@ -1618,6 +1623,7 @@ pub fn simplify(
         rim: None,
         distance_factor: opts.visual.map(|v| v.distance_per_deviation()),
         current_looks: None,
+        tint: opts.visual.map_or_else(|| std::sync::Arc::new([]) as std::sync::Arc<[[f32; 3]]>, |v| v.vertex_tint()),
         edge_hints: None,
     };
     if over_budget() {

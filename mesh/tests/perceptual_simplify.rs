@@ -2,12 +2,18 @@
 //! tests): a uniformly coloured diffuse plane is limited by geometry only;
 //! a sharp specular highlight resists simplification more than a diffuse
 //! surface of the same shape; a high-frequency texture (global masking)
-//! allows more collapses than a smooth one. "More collapses at distance D"
+//! allows more collapses than a smooth one; a g-BRDF's glossy basis
+//! material resists more than its broad one, and its diffuse colour is
+//! seen where it changes. "More collapses at distance D"
 //! is counted as the splits a viewer at D still needs (split distance ≥ D).
 
+use std::sync::Arc;
+
 use jnd_mesh::generate::{sphere, terrain, GeneratedMesh};
+use jnd_material::parabolic_ndf::{to_parabolic, ParabolicNdf};
+use jnd_mesh::perceptual::gbrdf::{BasisMaterial, GBrdfMaterials};
 use jnd_mesh::perceptual::global_masking::{global_masking, SurfaceColour};
-use jnd_mesh::perceptual::reflectance::Material;
+use jnd_mesh::perceptual::reflectance::{Material, Shading};
 use jnd_mesh::perceptual::{PerceptualModel, PerceptualSettings};
 use jnd_mesh::simplify::{simplify, SimplifyOptions, SimplifyResult};
 
@@ -69,7 +75,7 @@ fn a_high_frequency_texture_allows_more_collapses_than_a_smooth_one() {
     let busy: Vec<[f32; 3]> = m.positions.iter().map(|p| if ((p[0] * 50.0) as i32 + (p[1] * 50.0) as i32) % 2 == 0 { [0.15; 3] } else { [0.85; 3] }).collect();
     let with_masking = |colours: &[[f32; 3]]| {
         let mut model = model(DIFFUSE);
-        model.set_masking(global_masking(&m.positions, &m.triangles, SurfaceColour::PerVertex(colours), &DIFFUSE, 1000.0, 8, 256));
+        model.set_masking(global_masking(&m.positions, &m.triangles, SurfaceColour::PerVertex(colours), Shading::MetallicRoughness(&DIFFUSE), 1000.0, 8, 256));
         model
     };
     let (a, b) = (with_masking(&smooth), with_masking(&busy));
@@ -113,4 +119,65 @@ fn with_an_error_limit_the_bound_holds_and_no_split_is_nearer_than_its_deviation
     for c in r.collapses.iter() {
         assert!(c.distance >= k * c.error * (1.0 - 1e-6), "split distance {} below {k} × deviation {}", c.distance, c.error);
     }
+}
+
+/// A round Gaussian lobe in the parabolic plane, normalized (∫p dω = 1).
+fn round_lobe(size: usize, sigma: f64) -> ParabolicNdf {
+    let mut n = ParabolicNdf::from_fn(size, |h| {
+        let (s, t) = to_parabolic(h);
+        [(-(s * s + t * t) / (2.0 * sigma * sigma)).exp(); 3]
+    });
+    let total = n.integral()[0];
+    n.values.iter_mut().for_each(|v| *v = v.map(|x| x / total));
+    n.conserve_energy();
+    n
+}
+
+/// A model of two g-BRDF basis materials, 0 a sharp gloss (c_s 0.5, a lobe
+/// of σ 0.05 on the parabolic map, about 6° of half vector), 1 a broad
+/// "felt" (c_s 0.08, σ 0.45), every vertex of `material` with `tint` as c_d.
+fn gbrdf_model(material: u32, tint: &dyn Fn(usize) -> [f32; 3], vertices: usize) -> PerceptualModel {
+    let basis = vec![
+        BasisMaterial { name: "gloss".into(), ndf: round_lobe(64, 0.05), c_s: 0.5, r0: 0.05 },
+        BasisMaterial { name: "felt".into(), ndf: round_lobe(16, 0.45), c_s: 0.08, r0: 0.03 },
+    ];
+    let g = GBrdfMaterials { basis, width: 1, height: 1, dominant: vec![material], diffuse: vec![[0.3; 3]], uv_scale: 1.0 };
+    let settings = PerceptualSettings { gbrdf: Some(Arc::new(g)), ..Default::default() };
+    let mut model = PerceptualModel::new(settings, vec![material; vertices], None);
+    model.set_tint((0..vertices).map(tint).collect());
+    model
+}
+
+#[test]
+fn a_glossy_gbrdf_material_resists_simplification_more_than_a_broad_one() {
+    let m = sphere(8_000);
+    let n = m.positions.len();
+    let grey = |_: usize| [0.3f32; 3];
+    let (gloss, felt) = (run(&m, &gbrdf_model(0, &grey, n)), run(&m, &gbrdf_model(1, &grey, n)));
+    let diag = 2.0 * 3f64.sqrt();
+    let mut more = 0;
+    for d in [0.5, 1.0, 2.0, 4.0, 8.0].map(|x| x * diag) {
+        let (ng, nf) = (needed(&gloss, d), needed(&felt, d));
+        eprintln!("D = {d:.2}: gloss {ng} splits, felt {nf}");
+        more += usize::from(ng > nf);
+    }
+    assert!(more >= 4, "the glossy basis material needs more splits at most distances");
+}
+
+#[test]
+fn a_gbrdf_diffuse_colour_that_changes_is_seen_where_a_uniform_one_is_not() {
+    // A flat square of felt: uniform c_d is limited by geometry only (as
+    // the diffuse plane above); stripes of c_d across it are seen beyond
+    // the geometric bound, so the tint reaches the looks.
+    let mut m = terrain(5_000);
+    m.positions.iter_mut().for_each(|p| p[2] = 0.0);
+    let n = m.positions.len();
+    let uniform = gbrdf_model(1, &|_| [0.4; 3], n);
+    let xs: Vec<f32> = m.positions.iter().map(|p| p[0]).collect();
+    let striped = gbrdf_model(1, &|v| if (xs[v] * 10.0) as i32 % 2 == 0 { [0.2, 0.25, 0.5] } else { [0.5, 0.3, 0.1] }, n);
+    let k = uniform.distance_per_deviation();
+    let beyond = |r: &SimplifyResult| r.collapses.iter().filter(|c| c.distance > k * c.error * (1.0 + 1e-6) + 1e-12).count();
+    let (ru, rs) = (run(&m, &uniform), run(&m, &striped));
+    assert_eq!(beyond(&ru), 0, "uniform felt: geometry only");
+    assert!(beyond(&rs) > 50, "striped c_d: {} of {} splits seen beyond their geometric bound", beyond(&rs), rs.collapses.len());
 }

@@ -26,7 +26,7 @@ use rayon::prelude::*;
 
 use super::color::opponent;
 use super::frame::normalize;
-use super::reflectance::{shade, Material};
+use super::reflectance::Shading;
 use super::texture::Texture;
 use crate::vec3::{cross, dot, sub};
 use jnd_gpu::visual_distance::MASK_BANDS;
@@ -70,7 +70,7 @@ pub fn sphere_directions(count: usize, turn: f64) -> Vec<[f64; 3]> {
         .collect()
 }
 
-/// What colours the rendered surface, multiplying the material's base colour.
+/// What colours the rendered surface (`Shading::shade`'s colour).
 #[derive(Clone, Copy)]
 pub enum SurfaceColour<'a> {
     White,
@@ -83,8 +83,8 @@ pub enum SurfaceColour<'a> {
 }
 
 /// Render `views` images of `resolution²` and gather the masking field;
-/// `material` is the surface's material.
-pub fn global_masking(positions: &[[f32; 3]], tris: &[[u32; 3]], colour: SurfaceColour, material: &Material, peak_luminance: f64, views: usize, resolution: usize) -> MaskingField {
+/// `shading` is the surface's material.
+pub fn global_masking(positions: &[[f32; 3]], tris: &[[u32; 3]], colour: SurfaceColour, shading: Shading, peak_luminance: f64, views: usize, resolution: usize) -> MaskingField {
     let n = positions.len();
     let p = |v: u32| positions[v as usize].map(|x| x as f64);
     // Bounding sphere (box centre, farthest vertex).
@@ -117,7 +117,7 @@ pub fn global_masking(positions: &[[f32; 3]], tris: &[[u32; 3]], colour: Surface
         .zip(lights.into_par_iter())
         .map(|(w, l)| {
             let l = if dot(l, w) < 0.0 { l.map(|x| -x) } else { l };
-            render_view(positions, tris, &normals, colour, material, peak_luminance, centre, radius, w, l, resolution)
+            render_view(positions, tris, &normals, colour, shading, peak_luminance, centre, radius, w, l, resolution)
         })
         .collect();
     let mut amplitude = vec![[0f32; MASK_BANDS]; n];
@@ -134,7 +134,7 @@ pub fn global_masking(positions: &[[f32; 3]], tris: &[[u32; 3]], colour: Surface
 /// One orthographic render from direction `w` (towards the viewer), lit
 /// from `l`; per vertex the band amplitudes around its pixel (0 if hidden).
 #[allow(clippy::too_many_arguments)]
-fn render_view(positions: &[[f32; 3]], tris: &[[u32; 3]], normals: &[[f64; 3]], surface: SurfaceColour, material: &Material, peak: f64, centre: [f64; 3], radius: f64, w: [f64; 3], l: [f64; 3], res: usize) -> Vec<[f32; MASK_BANDS]> {
+fn render_view(positions: &[[f32; 3]], tris: &[[u32; 3]], normals: &[[f64; 3]], surface: SurfaceColour, shading: Shading, peak: f64, centre: [f64; 3], radius: f64, w: [f64; 3], l: [f64; 3], res: usize) -> Vec<[f32; MASK_BANDS]> {
     let u = normalize(cross(if w[2].abs() < 0.9 { [0.0, 0.0, 1.0] } else { [1.0, 0.0, 0.0] }, w));
     let v = cross(w, u);
     let to_view = |q: [f64; 3]| [dot(q, u), dot(q, v), dot(q, w)];
@@ -202,8 +202,7 @@ fn render_view(positions: &[[f32; 3]], tris: &[[u32; 3]], normals: &[[f64; 3]], 
             let nv = normalize(to_view(normal[i]));
             let nv = if nv[2] < 0.0 { nv.map(|x| -x) } else { nv };
             let t = super::frame::reference_tangent(nv);
-            let mat = Material { base_colour: [0, 1, 2].map(|k| material.base_colour[k] * colour[i][k] as f64), ..*material };
-            opponent(shade(&mat, nv, t, lv), peak)[0] as f32
+            opponent(shading.shade(colour[i].map(f64::from), nv, t, lv), peak)[0] as f32
         })
         .collect();
     let bands = laplacian_pyramid(&image, res);
@@ -278,6 +277,7 @@ fn laplacian_pyramid(image: &[f32], res: usize) -> Vec<(Vec<f32>, usize)> {
 mod tests {
     use super::*;
     use crate::generate::terrain;
+    use crate::perceptual::reflectance::Material;
 
     #[test]
     fn a_high_frequency_texture_masks_more_than_a_smooth_one() {
@@ -288,8 +288,8 @@ mod tests {
         // A checkerboard a few vertices wide.
         let busy: Vec<[f32; 3]> = m.positions.iter().map(|p| if ((p[0] * 40.0) as i32 + (p[1] * 40.0) as i32) % 2 == 0 { [0.2; 3] } else { [0.8; 3] }).collect();
         let mat = Material { roughness: 1.0, ..Default::default() };
-        let a = global_masking(&m.positions, &m.triangles, SurfaceColour::PerVertex(&smooth), &mat, 1000.0, 6, 128);
-        let b = global_masking(&m.positions, &m.triangles, SurfaceColour::PerVertex(&busy), &mat, 1000.0, 6, 128);
+        let a = global_masking(&m.positions, &m.triangles, SurfaceColour::PerVertex(&smooth), Shading::MetallicRoughness(&mat), 1000.0, 6, 128);
+        let b = global_masking(&m.positions, &m.triangles, SurfaceColour::PerVertex(&busy), Shading::MetallicRoughness(&mat), 1000.0, 6, 128);
         // Away from the square's edge (a silhouette against the background).
         let inner: Vec<usize> = (0..m.positions.len()).filter(|&v| m.positions[v][..2].iter().all(|&x| (0.15..=0.85).contains(&x))).collect();
         let mean = |f: &MaskingField, band: usize| inner.iter().map(|&v| f.amplitude[v][band] as f64).sum::<f64>() / inner.len() as f64;
@@ -317,7 +317,7 @@ mod tests {
         let mat = Material { roughness: 1.0, ..Default::default() };
         let field = |t: Texture| {
             let textures = [Some(t)];
-            global_masking(&m.positions, &m.triangles, SurfaceColour::Textured { uv: &uv, material: None, textures: &textures, tint: &tint }, &mat, 1000.0, 6, 256)
+            global_masking(&m.positions, &m.triangles, SurfaceColour::Textured { uv: &uv, material: None, textures: &textures, tint: &tint }, Shading::MetallicRoughness(&mat), 1000.0, 6, 256)
         };
         let (busy, plain) = (field(checker), field(flat));
         let inner: Vec<usize> = (0..m.positions.len()).filter(|&v| m.positions[v][..2].iter().all(|&x| (0.15..=0.85).contains(&x))).collect();

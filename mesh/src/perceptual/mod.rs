@@ -28,6 +28,7 @@
 pub mod color;
 pub mod csf;
 pub mod frame;
+pub mod gbrdf;
 pub mod geometric_bound;
 pub mod global_masking;
 pub mod masking;
@@ -36,14 +37,15 @@ pub mod sh_transform;
 pub mod texture;
 pub mod visual_distance;
 
-use std::sync::OnceLock;
+use std::sync::{Arc, OnceLock};
 
 use rayon::prelude::*;
 
 use frame::{carry_tangent, reference_tangent, rotation_angles, Look};
 use jnd_gpu::visual_distance::{VisualComparison, VisualDistanceKernel, VisualParams, MASK_BANDS};
 use jnd_gpu::GpuContext;
-use reflectance::{spectrum, Material, Sampling};
+use gbrdf::GBrdfMaterials;
+use reflectance::{spectrum_of, Material, Sampling, Shading};
 use sh_transform::HemisphereTransform;
 use visual_distance::VisualDistance;
 
@@ -58,11 +60,15 @@ pub struct PerceptualSettings {
     /// The store's materials (index = the material a vertex takes from its
     /// first triangle); one default when the store has none.
     pub materials: Vec<Material>,
+    /// A g-BRDF bundle laid over the mesh: when set, a vertex's material
+    /// indexes its basis materials (shaded by the d-BRDF) instead of
+    /// `materials`, and its colour is the c_d at its uv (`gbrdf`).
+    pub gbrdf: Option<Arc<GBrdfMaterials>>,
 }
 
 impl Default for PerceptualSettings {
     fn default() -> Self {
-        PerceptualSettings { sampling: Sampling::DEFAULT, peak_luminance: 1000.0, colour_levels: 8, materials: vec![Material::default()] }
+        PerceptualSettings { sampling: Sampling::DEFAULT, peak_luminance: 1000.0, colour_levels: 8, materials: vec![Material::default()], gbrdf: None }
     }
 }
 
@@ -104,6 +110,9 @@ pub struct PerceptualModel {
     slots: Vec<OnceLock<Slot>>,
     /// The material of each original vertex (empty: all 0).
     vertex_material: Vec<u32>,
+    /// Each original vertex's colour factor, multiplying its vertex colour
+    /// in every look the simplifier builds (empty: white).
+    vertex_tint: Arc<[[f32; 3]]>,
     /// Global masking per original vertex (empty: none).
     masking: Vec<[f32; MASK_BANDS]>,
     gpu: Option<(GpuContext, VisualDistanceKernel)>,
@@ -130,6 +139,11 @@ impl std::fmt::Debug for PerceptualModel {
     }
 }
 
+/// Materials the classes are made of (at least one).
+fn material_count(s: &PerceptualSettings) -> usize {
+    s.gbrdf.as_ref().map_or(s.materials.len(), |g| g.basis.len()).max(1)
+}
+
 impl PerceptualModel {
     /// Precompute the transform; `vertex_material` may be empty (one
     /// material); `gpu` runs the kernel when given.
@@ -139,12 +153,30 @@ impl PerceptualModel {
         let omegas = s.omegas().into_iter().map(|w| [w[0], w[1], w[2], 0.0]).collect();
         let params = visual_distance::params(s.terms(), s.light, [f32::INFINITY; MASK_BANDS]);
         let levels = settings.colour_levels.max(2);
-        let classes = settings.materials.len().max(1) * levels * levels * levels;
+        let classes = material_count(&settings) * levels * levels * levels;
         let gpu = gpu.map(|ctx| {
             let k = VisualDistanceKernel::new(&ctx);
             (ctx, k)
         });
-        PerceptualModel { settings, transform, omegas, params, slots: (0..classes).map(|_| OnceLock::new()).collect(), vertex_material, masking: Vec::new(), gpu, tested: Default::default(), compared: Default::default(), nanos: Default::default() }
+        PerceptualModel { settings, transform, omegas, params, slots: (0..classes).map(|_| OnceLock::new()).collect(), vertex_material, vertex_tint: Arc::new([]), masking: Vec::new(), gpu, tested: Default::default(), compared: Default::default(), nanos: Default::default() }
+    }
+
+    /// Tint each original vertex's colour (the g-BRDF's c_d at its uv).
+    pub fn set_tint(&mut self, tint: Vec<[f32; 3]>) {
+        self.vertex_tint = tint.into();
+    }
+
+    /// The colour factor of every original vertex (empty: white).
+    pub fn vertex_tint(&self) -> Arc<[[f32; 3]]> {
+        self.vertex_tint.clone()
+    }
+
+    /// How material `m`'s classes are shaded.
+    pub fn shading(&self, m: u32) -> Shading<'_> {
+        match self.settings.gbrdf.as_deref().filter(|g| !g.basis.is_empty()) {
+            Some(g) => Shading::DBrdf(&g.basis[(m as usize).min(g.basis.len() - 1)]),
+            None => Shading::MetallicRoughness(self.settings.materials.get(m as usize).or(self.settings.materials.last()).unwrap_or(&Material::DEFAULT)),
+        }
     }
 
     /// Use a global masking field (one entry per original vertex).
@@ -174,7 +206,7 @@ impl PerceptualModel {
             let enc = if c <= 0.003_130_8 { 12.92 * c } else { 1.055 * c.max(0.0).powf(1.0 / 2.4) - 0.055 };
             ((enc.clamp(0.0, 1.0) * (l - 1) as f32).round() as usize).min(l - 1)
         };
-        let m = (look.material as usize).min(self.settings.materials.len().max(1) - 1);
+        let m = (look.material as usize).min(material_count(&self.settings) - 1);
         (((m * l + q(look.colour[0])) * l + q(look.colour[1])) * l + q(look.colour[2])) as u32
     }
 
@@ -190,9 +222,8 @@ impl PerceptualModel {
             let (m, rgb) = (c / (l * l * l), c % (l * l * l));
             let level = |i: usize| color::srgb_to_linear(i as f64 / (l - 1) as f64);
             let colour = [level(rgb / (l * l)), level(rgb / l % l), level(rgb % l)];
-            let base = self.settings.materials.get(m).copied().unwrap_or_default();
-            let mat = Material { base_colour: [0, 1, 2].map(|k| base.base_colour[k] * colour[k]), ..base };
-            let s = spectrum(&mat, &self.settings.sampling, &self.transform, self.settings.peak_luminance);
+            let shading = self.shading(m as u32);
+            let s = spectrum_of(&|n, t, l| shading.shade(colour, n, t, l), &self.settings.sampling, &self.transform, self.settings.peak_luminance);
             let mut data = s.per_light;
             data.extend_from_slice(&s.max);
             let rank = VisualDistance::new(self.params, &self.omegas).rank(&data);
@@ -208,8 +239,7 @@ impl PerceptualModel {
     /// What a look brings to each comparison it is in: its opponent
     /// colour under its material and its class.
     fn lit(&self, l: &Look) -> Lit {
-        let base = self.settings.materials.get(l.material as usize).copied().unwrap_or_default().base_colour;
-        let opponent = color::opponent([0, 1, 2].map(|k| base[k] * l.colour[k] as f64), self.settings.peak_luminance);
+        let opponent = color::opponent(self.shading(l.material).albedo(l.colour.map(f64::from)), self.settings.peak_luminance);
         Lit { look: *l, opponent, class: self.class_of(l) }
     }
 
@@ -396,6 +426,32 @@ mod tests {
         let c = collapse([0.0, 0.0, 1.0], [0.004, 0.0, 1.0], [[0.8; 3]; 2], 0.01);
         let (d, g) = (diffuse.collapse_distances(&[c], &[0.0])[0], glossy.collapse_distances(&[c], &[0.0])[0]);
         assert!(g > 1.3 * d && d > 0.0, "glossy {g} diffuse {d}");
+    }
+
+    #[test]
+    fn a_gbrdf_vertex_is_shaded_by_its_basis_material_and_tinted_by_its_c_d() {
+        use jnd_material::synthetic::synthetic_gbrdf;
+        let g = gbrdf::GBrdfMaterials::from_bundle(&synthetic_gbrdf(32, 32, 1), 1.0);
+        let settings = PerceptualSettings { gbrdf: Some(Arc::new(g.clone())), ..Default::default() };
+        // Vertex 0 lacquer, vertex 1 felt; one store material only.
+        let model = PerceptualModel::new(settings, vec![0, 1], None);
+        let c = collapse([0.0, 0.0, 1.0], [0.05, 0.0, 1.0], [[0.4; 3]; 2], 0.01);
+        let (lacquer, felt) = (model.comparisons_of(&CollapseLooks { target: 0, ..c }), model.comparisons_of(&CollapseLooks { target: 1, ..c }));
+        assert_ne!(lacquer[0].class_a / 512, felt[0].class_a / 512, "the basis material picks the class");
+        match (model.shading(0), model.shading(1)) {
+            (Shading::DBrdf(a), Shading::DBrdf(b)) => assert_eq!((a.name.as_str(), b.name.as_str()), ("lacquer", "felt")),
+            other => panic!("{other:?}"),
+        }
+        // The slot is the d-BRDF's spectrum of that material and colour.
+        // 0.4 is 0.665 sRGB-encoded: level 5 of 0…7.
+        let colour = [color::srgb_to_linear(5.0 / 7.0); 3];
+        let want = reflectance::spectrum_of(&|n, t, l| gbrdf::shade(&g.basis[1], colour, n, t, l), &model.settings.sampling, &model.transform, 1000.0);
+        assert_eq!(&model.slot(felt[0].class_a)[..want.per_light.len()], &want.per_light[..]);
+        // The DC term compares c_d: a change of it is seen.
+        let flat = CollapseLooks { target: 1, ..collapse([0.0, 0.0, 1.0], [0.0, 0.0, 1.0], [[0.4; 3]; 2], 0.01) };
+        let changed = CollapseLooks { new: Look { colour: [0.2, 0.25, 0.5], ..flat.new }, ..flat };
+        let (d, same) = (model.collapse_distances(&[changed], &[0.0])[0], model.collapse_distances(&[flat], &[0.0])[0]);
+        assert!(d > same, "{d} vs {same}");
     }
 
     #[test]

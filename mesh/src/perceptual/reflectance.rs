@@ -9,7 +9,8 @@
 //! material alone, so they are computed once per material class.
 //!
 //! Shading (interpretation, the thesis renders "the same shader as the
-//! viewer"): glTF metallic-roughness — Lambert `(1 − metallic)·base/π` plus
+//! viewer"): a g-BRDF basis material by the d-BRDF (`gbrdf`), else glTF
+//! metallic-roughness — Lambert `(1 − metallic)·base/π` plus
 //! GGX specular `D·G·F / (4·n·l·n·v)` (Smith G, Schlick F with
 //! `F0 = mix(0.04, base, metallic)`), anisotropic when `anisotropy ≠ 0`
 //! (`α_x, α_y = roughness²·(1 ± anisotropy)`), lit with irradiance π so a
@@ -21,6 +22,7 @@
 //! a two-sided pair). Units: JND.
 
 use super::color::opponent;
+use super::gbrdf::{self, BasisMaterial};
 use super::sh_transform::{degree_order, hemisphere_samples, HemisphereTransform};
 use std::f64::consts::PI;
 
@@ -36,9 +38,41 @@ pub struct Material {
     pub anisotropy: f64,
 }
 
+impl Material {
+    /// Mid grey, dielectric, roughness 0.5.
+    pub const DEFAULT: Material = Material { base_colour: [0.5; 3], metallic: 0.0, roughness: 0.5, anisotropy: 0.0 };
+}
+
 impl Default for Material {
     fn default() -> Self {
-        Material { base_colour: [0.5; 3], metallic: 0.0, roughness: 0.5, anisotropy: 0.0 }
+        Material::DEFAULT
+    }
+}
+
+/// What a surface is made of, shaded with a colour: glTF
+/// metallic-roughness (the colour multiplies its base colour) or a g-BRDF
+/// basis material (the colour is its c_d).
+#[derive(Debug, Clone, Copy)]
+pub enum Shading<'a> {
+    MetallicRoughness(&'a Material),
+    DBrdf(&'a BasisMaterial),
+}
+
+impl Shading<'_> {
+    /// The diffuse albedo under `colour`, linear RGB.
+    pub fn albedo(&self, colour: [f64; 3]) -> [f64; 3] {
+        match self {
+            Shading::MetallicRoughness(m) => [0, 1, 2].map(|k| m.base_colour[k] * colour[k]),
+            Shading::DBrdf(_) => colour,
+        }
+    }
+
+    /// One sample in the view frame ([`shade`], [`gbrdf::shade`]).
+    pub fn shade(&self, colour: [f64; 3], n: [f64; 3], t: [f64; 3], l: [f64; 3]) -> [f64; 3] {
+        match self {
+            Shading::MetallicRoughness(m) => shade(&Material { base_colour: self.albedo(colour), ..**m }, n, t, l),
+            Shading::DBrdf(b) => gbrdf::shade(b, colour, n, t, l),
+        }
     }
 }
 
@@ -128,6 +162,13 @@ pub struct Spectrum {
 
 /// Shade, transform and take amplitudes (see the module header).
 pub fn spectrum(mat: &Material, sampling: &Sampling, transform: &HemisphereTransform, peak_luminance: f64) -> Spectrum {
+    spectrum_of(&|n, t, l| shade(mat, n, t, l), sampling, transform, peak_luminance)
+}
+
+/// [`spectrum`] of any shading `shade(n, t, l)` in the view frame (view =
+/// +z; linear RGB radiance relative to the display peak), such as a g-BRDF
+/// material's (`gbrdf::shade`).
+pub fn spectrum_of(shade: &dyn Fn([f64; 3], [f64; 3], [f64; 3]) -> [f64; 3], sampling: &Sampling, transform: &HemisphereTransform, peak_luminance: f64) -> Spectrum {
     assert_eq!((transform.degree, transform.res), (sampling.degree, sampling.tangential), "transform for this sampling");
     let normals = hemisphere_samples(sampling.tangential);
     let ns = normals.len();
@@ -151,7 +192,7 @@ pub fn spectrum(mat: &Material, sampling: &Sampling, transform: &HemisphereTrans
                 let t0 = t0.map(|x| x / len);
                 let b0 = [n[1] * t0[2] - n[2] * t0[1], n[2] * t0[0] - n[0] * t0[2], n[0] * t0[1] - n[1] * t0[0]];
                 let t = [0, 1, 2].map(|c| turn.cos() * t0[c] + turn.sin() * b0[c]);
-                let o = opponent(shade(mat, *n, t, light), peak_luminance);
+                let o = opponent(shade(*n, t, light), peak_luminance);
                 resp[s] = o.map(|x| x as f32);
             }
             for ch in 0..3 {
