@@ -338,3 +338,79 @@ fn lightfield_pack_relight_and_process() {
     assert!(dir.path().join("outbox/field/field.lightfield/pack.json").is_file());
     assert!(dir.path().join("outbox/field/manifest.json").is_file());
 }
+
+/// A wavy square of `n × n` quads with texture coordinates, as OBJ text.
+fn uv_grid_obj(n: usize) -> String {
+    let mut s = String::new();
+    for j in 0..=n {
+        for i in 0..=n {
+            let (x, y) = (i as f64 / n as f64, j as f64 / n as f64);
+            s += &format!("v {x} {y} {}\nvt {x} {y}\n", 0.05 * (7.0 * x).sin() * (5.0 * y).cos());
+        }
+    }
+    let at = |i: usize, j: usize| j * (n + 1) + i + 1;
+    for j in 0..n {
+        for i in 0..n {
+            let (a, b, c, d) = (at(i, j), at(i + 1, j), at(i + 1, j + 1), at(i, j + 1));
+            s += &format!("f {a}/{a} {b}/{b} {c}/{c}\nf {a}/{a} {c}/{c} {d}/{d}\n");
+        }
+    }
+    s
+}
+
+#[test]
+fn simplify_lays_a_gbrdf_bundle_over_the_mesh_by_its_uv() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = |n: &str| dir.path().join(n).to_str().unwrap().to_string();
+    let out = jnd(&["gen", "btf", "-o", &d("btf"), "--size", "32x32", "--max-theta", "15"], &[]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let bundle = d("btf/truth.gbrdf");
+    std::fs::write(d("grid.obj"), uv_grid_obj(40)).unwrap();
+    let simplify = |mesh: &str, out: &str, extra: &[&str]| {
+        let mut args = vec!["simplify", mesh, "-o", out, "--triangles", "400", "--json"];
+        args.extend_from_slice(extra);
+        jnd(&args, &[("JND_LOG", "info")])
+    };
+    let out = simplify(&d("grid.obj"), &d("grid.jpm"), &["--metric", "perceptual", "--gbrdf", &bundle]);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{err}");
+    assert!(err.contains("g-BRDF") && err.contains("truth.gbrdf") && err.contains("lacquer, felt"), "the bundle is named in the log: {err}");
+    assert!(err.contains("with the g-BRDF's diffuse map"), "{err}");
+    let j = json_of(&out);
+    assert!(j["output_triangles"].as_u64().unwrap() <= 400, "{j}");
+    assert!(std::path::Path::new(&d("grid.jpm")).is_file());
+    // The config's key, relative to the mesh's folder, does the same.
+    std::fs::write(d("jnd.toml"), "[perceptual]\ngbrdf = \"btf/truth.gbrdf\"\n").unwrap();
+    let out = jnd(&["simplify", &d("grid.obj"), "-o", &d("by_config.jpm"), "--triangles", "400", "--metric", "perceptual", "--config", &d("jnd.toml")], &[]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert_eq!(std::fs::read(d("by_config.jpm")).unwrap(), std::fs::read(d("grid.jpm")).unwrap(), "same bundle, same file");
+    // A folder asset whose sidecar names the bundle inside it.
+    let asset = dir.path().join("chair");
+    std::fs::create_dir(&asset).unwrap();
+    std::fs::rename(d("grid.obj"), asset.join("chair.obj")).unwrap();
+    std::fs::rename(&bundle, asset.join("cloth.gbrdf")).unwrap();
+    std::fs::write(asset.join("chair.jnd.json"), r#"{"settings": {"simplify": {"metric": "perceptual"}, "perceptual": {"gbrdf": "cloth.gbrdf", "gbrdf_uv_scale": 4}}}"#).unwrap();
+    let out = jnd(&["process", asset.to_str().unwrap(), "--outbox", &d("out"), "--json"], &[("JND_LOG", "info")]);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{err}");
+    assert!(err.contains("chair/cloth.gbrdf") && err.contains("laid over the mesh"), "{err}");
+    assert_eq!(json_of(&out)["assets"][0]["metric"], "perceptual");
+    assert!(std::path::Path::new(&d("out/chair/chair.jpm")).is_file());
+    std::fs::rename(asset.join("chair.obj"), d("grid.obj")).unwrap();
+    std::fs::rename(asset.join("cloth.gbrdf"), &bundle).unwrap();
+    // Without texture coordinates, a bundle that is not there, or the
+    // geometric metric: a clear error and no output.
+    let out = jnd(&["gen", "sphere", "--triangles", "2000", "-o", &d("sphere.ply")], &[]);
+    assert!(out.status.success());
+    for (mesh, extra, says) in [
+        (d("sphere.ply"), vec!["--metric", "perceptual", "--gbrdf", bundle.as_str()], vec!["sphere.ply", "truth.gbrdf", "texture coordinates"]),
+        (d("grid.obj"), vec!["--metric", "perceptual", "--gbrdf", "no/such.gbrdf"], vec!["such.gbrdf"]),
+        (d("grid.obj"), vec!["--metric", "geometric", "--gbrdf", bundle.as_str()], vec!["--gbrdf", "perceptual metric only"]),
+    ] {
+        let out = simplify(&mesh, &d("failed.jpm"), &extra);
+        assert_eq!(out.status.code(), Some(1), "{extra:?}");
+        let e = json_of(&out)["error"].as_str().unwrap().to_string();
+        assert!(says.iter().all(|s| e.contains(s)), "{extra:?}: {e}");
+        assert!(!std::path::Path::new(&d("failed.jpm")).exists(), "no partial output");
+    }
+}
