@@ -121,15 +121,17 @@ impl std::error::Error for ImportError {}
 /// A failure reading or writing a mesh store or an exported file.
 #[derive(Debug, thiserror::Error)]
 pub enum StoreError {
-    #[error("{path}: {source}")]
-    Io { path: PathBuf, source: std::io::Error },
+    /// The I/O error is in the message, not a source: printed with its
+    /// chain, it would repeat.
+    #[error("{path}: {error}")]
+    Io { path: PathBuf, error: std::io::Error },
     #[error("{path}: invalid store: {msg}")]
     Invalid { path: PathBuf, msg: String },
 }
 
 impl StoreError {
     pub fn io(path: impl Into<PathBuf>, source: std::io::Error) -> Self {
-        StoreError::Io { path: path.into(), source }
+        StoreError::Io { path: path.into(), error: source }
     }
     pub fn invalid(path: impl Into<PathBuf>, msg: impl Into<String>) -> Self {
         StoreError::Invalid { path: path.into(), msg: msg.into() }
