@@ -411,6 +411,7 @@ fn simplify_lays_a_gbrdf_bundle_over_the_mesh_by_its_uv() {
         assert_eq!(out.status.code(), Some(1), "{extra:?}");
         let e = json_of(&out)["error"].as_str().unwrap().to_string();
         assert!(says.iter().all(|s| e.contains(s)), "{extra:?}: {e}");
+        assert!(e.matches("os error").count() <= 1, "the cause once: {e}");
         assert!(!std::path::Path::new(&d("failed.jpm")).exists(), "no partial output");
     }
 }
