@@ -400,7 +400,7 @@ fn build_asset(input: &Path, stem: &str, reported: &Path, outbox: &Path, staging
                 "order": order.name(), "vertices": r.meta.vertices, "triangles": r.meta.triangles,
                 "base_triangles": lod.base_triangles, "splits": lod.splits,
                 "hausdorff_bound": lod.hausdorff_bound, "error_estimate": lod.error_estimate,
-                "metric": cfg.simplify.metric, "perceptual_tests": lod.perceptual_tests,
+                "metric": cfg.simplify.metric, "perceptual_tests": lod.perceptual_tests, "perceptual_gbrdf": lod.perceptual_gbrdf,
             })
         }
     };
@@ -436,6 +436,8 @@ struct Lod {
     error_estimate: Value,
     /// With the perceptual metric, the collapses and comparisons tested.
     perceptual_tests: Value,
+    /// The g-BRDF bundle the perceptual test read.
+    perceptual_gbrdf: Option<std::path::PathBuf>,
 }
 
 /// The pipeline's simplify stage: the ordered store at `store` to a `.jpm`
@@ -453,6 +455,7 @@ fn simplify_store(store: &Path, output: &Path, cfg: &Config, budget: u64) -> Res
         hausdorff_bound: if bounded { json!(pm.error) } else { Value::Null },
         error_estimate: if bounded { Value::Null } else { json!(pm.error) },
         perceptual_tests: json!(pm.perceptual_counts),
+        perceptual_gbrdf: pm.perceptual_gbrdf,
     })
 }
 

@@ -125,6 +125,7 @@ pub fn simplify(a: &SimplifyArgs, cfg: &Config) -> Result<Value> {
         "metric": metric,
         "perceptual_device": pm.perceptual_device,
         "perceptual_tests": pm.perceptual_counts,
+        "perceptual_gbrdf": pm.perceptual_gbrdf,
         "attributes": attributes,
         "output": a.output,
     }))
@@ -167,6 +168,7 @@ pub fn simplify_store(store: &MeshStore, request: &SimplifyRequest, cfg: &Config
     let mut pm = simplify_to_jpm(store.positions(), store.triangles(), store.meta.bbox, &opts, wedges.as_ref(), output, Some(&|| store.release()))?;
     pm.perceptual_device = model.as_ref().map(|m| m.device());
     pm.perceptual_counts = model.as_ref().map(|m| m.counts());
+    pm.perceptual_gbrdf = model.as_ref().and_then(|_| gbrdf_dir(store, cfg));
     Ok((pm, names))
 }
 
@@ -279,6 +281,13 @@ pub fn perceptual_model(store: &MeshStore, wedges: Option<&Wedges>, cfg: &Config
     Ok(model)
 }
 
+/// The folder `perceptual.gbrdf` names for `store` (relative to the mesh's
+/// folder); `None` when it names none.
+fn gbrdf_dir(store: &MeshStore, cfg: &Config) -> Option<PathBuf> {
+    let g = &cfg.perceptual.gbrdf;
+    (!g.is_empty()).then(|| Path::new(&store.meta.source).parent().map(Path::to_path_buf).unwrap_or_default().join(g))
+}
+
 /// The bundle of `perceptual.gbrdf` (relative to the mesh's folder) laid
 /// over the mesh by `corner_uv`, with each vertex's basis material and
 /// tint (c_d) from its first corner's texel; `None` when no bundle is set.
@@ -286,10 +295,7 @@ pub fn perceptual_model(store: &MeshStore, wedges: Option<&Wedges>, cfg: &Config
 /// an error naming both.
 fn load_gbrdf(store: &MeshStore, corner_uv: &[[[f32; 2]; 3]], cfg: &Config) -> Result<Option<(Arc<GBrdfMaterials>, Vec<u32>, Vec<[f32; 3]>)>> {
     let p = &cfg.perceptual;
-    if p.gbrdf.is_empty() {
-        return Ok(None);
-    }
-    let dir = Path::new(&store.meta.source).parent().map(Path::to_path_buf).unwrap_or_default().join(&p.gbrdf);
+    let Some(dir) = gbrdf_dir(store, cfg) else { return Ok(None) };
     if corner_uv.is_empty() {
         return Err(BadInput(format!("{}: the g-BRDF bundle {} is laid over the mesh by its texture coordinates, and the mesh has none", store.meta.source, dir.display())).into());
     }
@@ -344,6 +350,8 @@ pub struct Simplified {
     /// Where the perceptual test ran ("CPU" or the adapter); `None`: geometric.
     pub perceptual_device: Option<String>,
     pub perceptual_counts: Option<jnd_mesh::perceptual::PerceptualCounts>,
+    /// The g-BRDF bundle the perceptual test read, if any.
+    pub perceptual_gbrdf: Option<PathBuf>,
 }
 
 /// Simplify, number the progressive mesh and write it to `output`,
@@ -382,6 +390,7 @@ pub fn simplify_to_jpm(pos: &[[f32; 3]], tris: &[[u32; 3]], bbox: [[f32; 3]; 2],
         base_triangles: numbered.base_triangles.clone(),
         perceptual_device: None,
         perceptual_counts: None,
+        perceptual_gbrdf: None,
     })
 }
 

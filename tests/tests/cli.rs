@@ -267,6 +267,7 @@ fn attributes_survive_simplify_and_extract() {
     let j = json_of(&jnd(&["simplify", &d("grid.obj"), "-o", &d("grid.jpm"), "--triangles", "200", "--json"], &[]));
     assert_eq!(j["attributes"], serde_json::json!(["uv"]), "{j}");
     assert!(j["output_triangles"].as_u64().unwrap() <= 400, "{j}");
+    assert!(j["perceptual_gbrdf"].as_str().unwrap().ends_with("btf/truth.gbrdf"), "{j}");
     // The full level has one vertex per (position, uv): 25 × 25 plus the seam's 25.
     let e = json_of(&jnd(&["extract", &d("grid.jpm"), "-o", &d("full.ply"), "--json"], &[]));
     assert_eq!(e["vertices"], 25 * 25 + 25, "{e}");
@@ -378,6 +379,7 @@ fn simplify_lays_a_gbrdf_bundle_over_the_mesh_by_its_uv() {
     assert!(err.contains("with the g-BRDF's diffuse map"), "{err}");
     let j = json_of(&out);
     assert!(j["output_triangles"].as_u64().unwrap() <= 400, "{j}");
+    assert!(j["perceptual_gbrdf"].as_str().unwrap().ends_with("btf/truth.gbrdf"), "{j}");
     assert!(std::path::Path::new(&d("grid.jpm")).is_file());
     // The config's key, relative to the mesh's folder, does the same.
     std::fs::write(d("jnd.toml"), "[perceptual]\ngbrdf = \"btf/truth.gbrdf\"\n").unwrap();
@@ -394,7 +396,9 @@ fn simplify_lays_a_gbrdf_bundle_over_the_mesh_by_its_uv() {
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(out.status.success(), "{err}");
     assert!(err.contains("chair/cloth.gbrdf") && err.contains("laid over the mesh"), "{err}");
-    assert_eq!(json_of(&out)["assets"][0]["metric"], "perceptual");
+    let j = json_of(&out);
+    assert_eq!(j["assets"][0]["metric"], "perceptual");
+    assert!(j["assets"][0]["perceptual_gbrdf"].as_str().unwrap().ends_with("chair/cloth.gbrdf"), "{j}");
     assert!(std::path::Path::new(&d("out/chair/chair.jpm")).is_file());
     std::fs::rename(asset.join("chair.obj"), d("grid.obj")).unwrap();
     std::fs::rename(asset.join("cloth.gbrdf"), &bundle).unwrap();
