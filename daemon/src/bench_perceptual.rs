@@ -17,7 +17,9 @@
 //!    against geometric-only at the error that maps to the same distance
 //!    (1/30° rule), and each level's rendered difference from the input
 //!    (flat-shaded CPU renders, 512², 30° field of view: mean |ΔRGB| over
-//!    the object's pixels and the share of pixels differing by more than 8).
+//!    the object's pixels and the share of pixels differing by more than 8),
+//!    and the geometric-only triangles whose render differs as much
+//!    (`equal_difference`, from 32 finer geometric levels per distance).
 
 use std::path::Path;
 use std::sync::Arc;
@@ -166,6 +168,20 @@ fn difference(a: &[u8], b: &[u8], background: &[u8]) -> (f64, f64) {
     (sum / n.max(1) as f64, over as f64 / n.max(1) as f64)
 }
 
+/// Triangles at mean |ΔRGB| `want` on a curve of (triangles, mean |ΔRGB|)
+/// levels, coarse to fine (the difference falling to 0 at the input):
+/// linear between the two levels around it; the coarsest level's count
+/// when even it differs by no more.
+fn equal_difference(curve: &[(usize, f64)], want: f64) -> f64 {
+    match curve.windows(2).find(|w| w[0].1 > want && w[1].1 <= want) {
+        Some(w) => {
+            let ((t0, d0), (t1, d1)) = (w[0], w[1]);
+            t0 as f64 + (t1 as f64 - t0 as f64) * (d0 - want) / (d0 - d1)
+        }
+        None => curve.first().map_or(0.0, |c| c.0 as f64),
+    }
+}
+
 fn materials(cfg: &Config, pos: &[[f32; 3]], tris: &[[u32; 3]], work: &Path) -> Result<(String, Vec<Value>)> {
     let bbox = jnd_storage::store::bbox_of(pos.iter().copied());
     let diag = jnd_storage::store::bbox_diagonal(bbox);
@@ -230,11 +246,39 @@ fn materials(cfg: &Config, pos: &[[f32; 3]], tris: &[[u32; 3]], work: &Path) -> 
     let file = work.join("g.jpm");
     simplify_once(cfg, pos, tris, None, &file)?;
     measure("geometric only (error = D·tan 1/30°)", &file, &mut rows, true)?;
-    let mut table = format!("{:<40} {:>10} {:>10} {:>12} {:>14}\n", "bunny, viewer at D", "diagonals", "triangles", "mean |ΔRGB|", "pixels Δ > 8");
+    // Geometric-only levels at errors from D·tan 1/30° down by steps of
+    // 2^¼ (to 1/256 of it) and the input, rendered at each D: for every
+    // row, the geometric triangles whose image differs as much as the
+    // row's (its mean |ΔRGB|), interpolated between the two levels around
+    // it, and the row's triangles over those.
+    const LEVELS: usize = 32;
+    eprintln!("bench: bunny, geometric levels at matched image difference …");
+    let mut curves: Vec<Vec<(usize, f64)>> = Vec::new();
+    for (i, &k) in distances.iter().enumerate() {
+        let e_d = k * diag * jnd_mesh::progressive::JND_ANGLE_DEG.to_radians().tan();
+        let mut curve = Vec::new();
+        for step in 0..=LEVELS {
+            // The last: every split, the input itself.
+            let e = if step == LEVELS { -1.0 } else { e_d * 0.5f64.powf(step as f64 / 4.0) };
+            let (lp, lt) = level_at(&file, &|s| s.error as f64 > e)?;
+            curve.push((lt.len(), difference(&original[i], &render(&lp, &lt, centre, k * diag), &background).0));
+        }
+        curves.push(curve);
+    }
+    for r in rows.iter_mut() {
+        let i = distances.iter().position(|&k| Some(k) == r["diagonals"].as_f64()).unwrap_or(0);
+        let want = r["image_mean_abs_difference"].as_f64().unwrap_or(0.0);
+        let matched = equal_difference(&curves[i], want);
+        r["geometric_triangles_at_equal_difference"] = json!(matched.round());
+        r["triangles_over_matched_geometric"] = json!(r["triangles"].as_f64().unwrap_or(0.0) / matched.max(1.0));
+    }
+    let mut table = format!("{:<40} {:>10} {:>10} {:>12} {:>14} {:>14} {:>7}\n", "bunny, viewer at D", "diagonals", "triangles", "mean |ΔRGB|", "pixels Δ > 8", "geom. at = Δ", "ratio");
     for r in &rows {
+        let matched = r["geometric_triangles_at_equal_difference"].as_f64().unwrap_or(0.0);
+        let ratio = r["triangles_over_matched_geometric"].as_f64().unwrap_or(0.0);
         table += &format!(
-            "{:<40} {:>10} {:>10} {:>12.2} {:>13.1}%\n",
-            r["material"].as_str().unwrap_or(""), r["diagonals"].as_f64().unwrap_or(0.0), r["triangles"].as_u64().unwrap_or(0), r["image_mean_abs_difference"].as_f64().unwrap_or(0.0), 100.0 * r["image_share_over_8"].as_f64().unwrap_or(0.0)
+            "{:<40} {:>10} {:>10} {:>12.2} {:>13.1}% {:>14.0} {:>7.2}\n",
+            r["material"].as_str().unwrap_or(""), r["diagonals"].as_f64().unwrap_or(0.0), r["triangles"].as_u64().unwrap_or(0), r["image_mean_abs_difference"].as_f64().unwrap_or(0.0), 100.0 * r["image_share_over_8"].as_f64().unwrap_or(0.0), matched, ratio
         );
     }
     Ok((table, rows))
@@ -277,4 +321,19 @@ pub fn run(a: &BenchArgs, cfg: &Config, inputs: &[(std::path::PathBuf, String)],
     }
     print_table(a.json, &table);
     Ok(json!({"machine": machine(), "throughput": throughput_rows, "timing": timings, "materials": material_rows}))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::equal_difference;
+
+    #[test]
+    fn equal_difference_interpolates_between_the_levels_around_it() {
+        let curve = [(100, 4.0), (200, 2.0), (300, 0.0)];
+        assert_eq!(equal_difference(&curve, 3.0), 150.0);
+        assert_eq!(equal_difference(&curve, 2.0), 200.0);
+        assert_eq!(equal_difference(&curve, 0.5), 275.0);
+        // No coarser level to compare with: the coarsest.
+        assert_eq!(equal_difference(&curve, 9.0), 100.0);
+    }
 }
