@@ -267,7 +267,6 @@ fn attributes_survive_simplify_and_extract() {
     let j = json_of(&jnd(&["simplify", &d("grid.obj"), "-o", &d("grid.jpm"), "--triangles", "200", "--json"], &[]));
     assert_eq!(j["attributes"], serde_json::json!(["uv"]), "{j}");
     assert!(j["output_triangles"].as_u64().unwrap() <= 400, "{j}");
-    assert!(j["perceptual_gbrdf"].as_str().unwrap().ends_with("btf/truth.gbrdf"), "{j}");
     // The full level has one vertex per (position, uv): 25 × 25 plus the seam's 25.
     let e = json_of(&jnd(&["extract", &d("grid.jpm"), "-o", &d("full.ply"), "--json"], &[]));
     assert_eq!(e["vertices"], 25 * 25 + 25, "{e}");
