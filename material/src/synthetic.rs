@@ -15,9 +15,14 @@ pub const RELIEF: f32 = 2.0;
 pub const NDF_SIZE: usize = 16;
 
 /// An elliptical Gaussian lobe in the parabolic plane (σ_s, σ_t), tinted,
-/// normalized to ∫p dω = 1 per channel's peak.
+/// normalized to ∫p dω = 1 per channel's peak, on an `NDF_SIZE` table.
 pub fn lobe(sigma_s: f64, sigma_t: f64, tint: [f64; 3]) -> ParabolicNdf {
-    let mut n = ParabolicNdf::from_fn(NDF_SIZE, |h| {
+    lobe_on(NDF_SIZE, sigma_s, sigma_t, tint)
+}
+
+/// [`lobe`] on a `size × size` table (a narrow lobe needs a fine one).
+pub fn lobe_on(size: usize, sigma_s: f64, sigma_t: f64, tint: [f64; 3]) -> ParabolicNdf {
+    let mut n = ParabolicNdf::from_fn(size, |h| {
         let (s, t) = to_parabolic(h);
         let g = (-(s * s) / (2.0 * sigma_s * sigma_s) - (t * t) / (2.0 * sigma_t * sigma_t)).exp();
         tint.map(|c| c * g)

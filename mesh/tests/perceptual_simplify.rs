@@ -10,7 +10,7 @@
 use std::sync::Arc;
 
 use jnd_mesh::generate::{sphere, terrain, GeneratedMesh};
-use jnd_material::parabolic_ndf::{to_parabolic, ParabolicNdf};
+use jnd_material::synthetic::lobe_on;
 use jnd_mesh::perceptual::gbrdf::{BasisMaterial, GBrdfMaterials};
 use jnd_mesh::perceptual::global_masking::{global_masking, SurfaceColour};
 use jnd_mesh::perceptual::reflectance::{Material, Shading};
@@ -121,25 +121,13 @@ fn with_an_error_limit_the_bound_holds_and_no_split_is_nearer_than_its_deviation
     }
 }
 
-/// A round Gaussian lobe in the parabolic plane, normalized (∫p dω = 1).
-fn round_lobe(size: usize, sigma: f64) -> ParabolicNdf {
-    let mut n = ParabolicNdf::from_fn(size, |h| {
-        let (s, t) = to_parabolic(h);
-        [(-(s * s + t * t) / (2.0 * sigma * sigma)).exp(); 3]
-    });
-    let total = n.integral()[0];
-    n.values.iter_mut().for_each(|v| *v = v.map(|x| x / total));
-    n.conserve_energy();
-    n
-}
-
 /// A model of two g-BRDF basis materials, 0 a sharp gloss (c_s 0.5, a lobe
 /// of σ 0.05 on the parabolic map, about 6° of half vector), 1 a broad
 /// "felt" (c_s 0.08, σ 0.45), every vertex of `material` with `tint` as c_d.
 fn gbrdf_model(material: u32, tint: &dyn Fn(usize) -> [f32; 3], vertices: usize) -> PerceptualModel {
     let basis = vec![
-        BasisMaterial { name: "gloss".into(), ndf: round_lobe(64, 0.05), c_s: 0.5, r0: 0.05 },
-        BasisMaterial { name: "felt".into(), ndf: round_lobe(16, 0.45), c_s: 0.08, r0: 0.03 },
+        BasisMaterial { name: "gloss".into(), ndf: lobe_on(64, 0.05, 0.05, [1.0; 3]), c_s: 0.5, r0: 0.05 },
+        BasisMaterial { name: "felt".into(), ndf: lobe_on(16, 0.45, 0.45, [1.0; 3]), c_s: 0.08, r0: 0.03 },
     ];
     let g = GBrdfMaterials { basis, width: 1, height: 1, dominant: vec![material], diffuse: vec![[0.3; 3]], uv_scale: 1.0 };
     let settings = PerceptualSettings { gbrdf: Some(Arc::new(g)), ..Default::default() };
