@@ -32,6 +32,19 @@ fn needed(r: &SimplifyResult, d: f64) -> usize {
     r.collapses.iter().filter(|c| c.distance >= d).count()
 }
 
+/// Of viewers at 0.5, 1, 2, 4 and 8 diagonals of the generated sphere,
+/// how many need more splits of run `a` than of run `b`.
+fn more_on_the_sphere(a: (&str, &SimplifyResult), b: (&str, &SimplifyResult)) -> usize {
+    let diag = 2.0 * 3f64.sqrt();
+    let mut more = 0;
+    for d in [0.5, 1.0, 2.0, 4.0, 8.0].map(|x| x * diag) {
+        let (na, nb) = (needed(a.1, d), needed(b.1, d));
+        eprintln!("D = {d:.2}: {} {na} splits, {} {nb}", a.0, b.0);
+        more += usize::from(na > nb);
+    }
+    more
+}
+
 const DIFFUSE: Material = Material { base_colour: [0.6; 3], metallic: 0.0, roughness: 1.0, anisotropy: 0.0 };
 const GLOSSY: Material = Material { base_colour: [0.9; 3], metallic: 1.0, roughness: 0.15, anisotropy: 0.0 };
 
@@ -54,14 +67,7 @@ fn a_uniform_diffuse_plane_is_limited_by_geometry_only() {
 fn a_sharp_highlight_resists_simplification_more_than_a_diffuse_surface() {
     let m = sphere(8_000);
     let (diffuse, glossy) = (run(&m, &model(DIFFUSE)), run(&m, &model(GLOSSY)));
-    let diag = 2.0 * 3f64.sqrt();
-    let mut more = 0;
-    for d in [0.5, 1.0, 2.0, 4.0, 8.0].map(|x| x * diag) {
-        let (nd, ng) = (needed(&diffuse, d), needed(&glossy, d));
-        eprintln!("D = {d:.2}: diffuse {nd} splits, glossy {ng}");
-        more += usize::from(ng > nd);
-    }
-    assert!(more >= 4, "the glossy surface needs more splits at most distances");
+    assert!(more_on_the_sphere(("glossy", &glossy), ("diffuse", &diffuse)) >= 4, "the glossy surface needs more splits at most distances");
 }
 
 #[test]
@@ -142,14 +148,7 @@ fn a_glossy_gbrdf_material_resists_simplification_more_than_a_broad_one() {
     let n = m.positions.len();
     let grey = |_: usize| [0.3f32; 3];
     let (gloss, felt) = (run(&m, &gbrdf_model(0, &grey, n)), run(&m, &gbrdf_model(1, &grey, n)));
-    let diag = 2.0 * 3f64.sqrt();
-    let mut more = 0;
-    for d in [0.5, 1.0, 2.0, 4.0, 8.0].map(|x| x * diag) {
-        let (ng, nf) = (needed(&gloss, d), needed(&felt, d));
-        eprintln!("D = {d:.2}: gloss {ng} splits, felt {nf}");
-        more += usize::from(ng > nf);
-    }
-    assert!(more >= 4, "the glossy basis material needs more splits at most distances");
+    assert!(more_on_the_sphere(("gloss", &gloss), ("felt", &felt)) >= 4, "the glossy basis material needs more splits at most distances");
 }
 
 #[test]
