@@ -285,7 +285,13 @@ pub fn perceptual_model(store: &MeshStore, wedges: Option<&Wedges>, cfg: &Config
 /// folder); `None` when it names none.
 fn gbrdf_dir(store: &MeshStore, cfg: &Config) -> Option<PathBuf> {
     let g = &cfg.perceptual.gbrdf;
-    (!g.is_empty()).then(|| Path::new(&store.meta.source).parent().map(Path::to_path_buf).unwrap_or_default().join(g))
+    (!g.is_empty()).then(|| source_folder(store).join(g))
+}
+
+/// The folder of the mesh file a store was imported from, where the files
+/// its materials and settings name are looked up.
+fn source_folder(store: &MeshStore) -> PathBuf {
+    Path::new(&store.meta.source).parent().map(Path::to_path_buf).unwrap_or_default()
 }
 
 /// The bundle of `perceptual.gbrdf` (relative to the mesh's folder) laid
@@ -320,7 +326,7 @@ fn load_gbrdf(store: &MeshStore, corner_uv: &[[[f32; 2]; 3]], cfg: &Config) -> R
 /// beside the source, as its materials name them); one that is missing or
 /// does not decode is left out with a warning, never an error.
 fn diffuse_textures(store: &MeshStore) -> Vec<Option<Texture>> {
-    let dir = Path::new(&store.meta.source).parent().map(Path::to_path_buf).unwrap_or_default();
+    let dir = source_folder(store);
     store
         .meta
         .materials
